@@ -1,0 +1,31 @@
+# strasnet: the two README commands are `make demo` and `make test`.
+SHELL := /bin/bash
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STRASNET := $(VENV)/bin/strasnet
+STAMP := $(VENV)/.installed
+export PYVISTA_OFF_SCREEN := true
+
+.PHONY: install demo test test-slow clean
+
+install: $(STAMP)
+
+# Idempotent: re-runs only when the project description changes.
+$(STAMP): pyproject.toml scripts/install-system-deps.sh
+	bash scripts/install-system-deps.sh
+	test -x $(PY) || python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[test]'
+	touch $(STAMP)
+
+demo: install
+	$(STRASNET) demo outputs/demo
+
+test: install
+	$(PY) -m pytest -q
+
+test-slow: install
+	$(PY) -m pytest -q -m slow
+
+clean:
+	rm -rf outputs logs

@@ -1,0 +1,5 @@
+# @package _global_
+trainer:
+  overfit_batches: 2
+  max_epochs: 30
+  accelerator: cpu

@@ -1,0 +1,4 @@
+# @package _global_
+trainer:
+  profiler: simple
+  max_epochs: 1

@@ -1,0 +1,122 @@
+"""The `strasnet` command line: one table of subcommands, each a thin wrapper.
+
+`fit`, `test` and `cv` hand their arguments to Hydra untouched, so every Hydra feature works
+(`key=value` overrides, `-m` multirun, `--cfg job`, `hydra.run.dir=...`).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+app = typer.Typer(
+    name="strasnet",
+    help="Self-supervised 3-D pose regression of flexible surgical instruments "
+    "(the kinematic bottleneck of Sestini et al., RA-L 2021).",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+# Hydra parses these itself: typer must pass unknown options and extra arguments through.
+HYDRA_CONTEXT = {"allow_extra_args": True, "ignore_unknown_options": True}
+
+
+def _parse_size(size: str) -> tuple[int, int]:
+    try:
+        h, w = (int(v) for v in size.lower().split("x"))
+    except ValueError:
+        raise typer.BadParameter(f"--size must look like HxW (e.g. 96x128), got '{size}'")
+    if h <= 0 or w <= 0:
+        raise typer.BadParameter(f"--size must be positive, got '{size}'")
+    return h, w
+
+
+@app.command()
+def generate(
+    out: Path = typer.Argument(..., help="Folder to create (must not exist or be empty)."),
+    frames: int = typer.Option(120, "--frames", "-n", min=1, help="Number of frames."),
+    seed: int = typer.Option(0, "--seed", help="Seed: the same seed gives the same bytes."),
+    size: str = typer.Option("96x128", "--size", help="Image size HxW."),
+    days: int = typer.Option(1, "--days", min=1, help="Recording days (for leave-one-day-out CV)."),
+    backgrounds: Optional[Path] = typer.Option(
+        None, "--backgrounds", help="Folder of background-only images (default: procedural tissue)."
+    ),
+    robot: Optional[Path] = typer.Option(None, "--robot", help="Robot YAML (default: conf/robot/stras.yaml)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
+    preview: bool = typer.Option(True, "--preview/--no-preview", help="Write OUT/preview.png."),
+) -> None:
+    """Generate a semi-synthetic dataset: sample k, render, blend onto backgrounds, add k_s noise."""
+    from strasnet.data.generate import generate_dataset
+    from strasnet.data.preview import write_preview
+    from strasnet.robot.config import default_robot, load_robot
+
+    h, w = _parse_size(size)
+    rob = load_robot(robot) if robot else default_robot()
+    root = generate_dataset(
+        out, frames=frames, seed=seed, size=(h, w), days=days, backgrounds=backgrounds,
+        robot=rob, overwrite=overwrite,
+    )
+    if preview:
+        write_preview(root, root / "preview.png")
+    typer.echo(f"wrote {frames} frames to {root}")
+
+
+@app.command("check-data")
+def check_data(root: Path = typer.Argument(..., help="Dataset folder (meta.yaml, frames.csv, ...).")) -> None:
+    """Validate a dataset folder; list every problem with its file or row; exit 1 if any."""
+    from strasnet.data.validate import check_data_report
+
+    problems = check_data_report(root)
+    raise typer.Exit(code=1 if problems else 0)
+
+
+def _hydra(entry: str, args: list[str]) -> None:
+    """Run a Hydra entry point of `strasnet.train` with `args` as its command line."""
+    from strasnet import train
+
+    sys.argv = [f"strasnet {entry}", *args]
+    getattr(train, f"{entry}_main")()
+
+
+@app.command(context_settings=HYDRA_CONTEXT)
+def fit(ctx: typer.Context) -> None:
+    """Train a stage: `strasnet fit stage=physical|inpaint|bottleneck|baseline [key=value ...]`.
+
+    Hydra overrides follow, e.g. `data.root=DIR trainer.max_epochs=5 experiment=smoke`;
+    `-m` sweeps (`-m stage=bottleneck tolerance=0.05,0.1`), `--cfg job` prints the composed config.
+    """
+    _hydra("fit", ctx.args)
+
+
+@app.command(context_settings=HYDRA_CONTEXT)
+def test(ctx: typer.Context) -> None:
+    """Evaluate on a dataset's test split: `strasnet test stage=... ckpt=PATH [key=value ...]`.
+
+    Writes results.json and results.md into the run folder.
+    """
+    _hydra("test", ctx.args)
+
+
+@app.command()
+def demo(
+    out: Path = typer.Argument(Path("outputs/demo"), help="Folder for the demo's dataset and results."),
+    frames: int = typer.Option(240, "--frames", "-n", min=8, help="Frames of the demo dataset."),
+    size: str = typer.Option("64x80", "--size", help="Image size HxW."),
+    seed: int = typer.Option(0, "--seed"),
+) -> None:
+    """The main job on the embedded default: generate a small dataset, check it, preview it."""
+    from strasnet.pipeline.demo import run_demo
+
+    run_demo(out, frames=frames, size=_parse_size(size), seed=seed)
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

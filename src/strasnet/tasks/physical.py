@@ -1,0 +1,116 @@
+"""PhysicalModuleTask: train the learned renderer rho (normalised k -> one mask per instrument).
+
+Paper section II-C: a generator-like network trained with BCE on pairs (k, m) rendered by the
+robot model. Here the pairs come from ``KinematicPairsDataModule`` (reference or analytic
+renderer); IoU is the mean of per-frame IoUs (see ``strasnet.evaluation.metrics``).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import torch
+import torch.nn.functional as F
+
+from strasnet.evaluation.metrics import MaskIoU
+from strasnet.models.physical import PhysicalModule
+from strasnet.tasks.base import BaseTask
+
+
+def dice_loss(pred: torch.Tensor, target: torch.Tensor, eps: float = 1.0) -> torch.Tensor:
+    """Soft Dice loss over each mask (B, I, H, W), averaged."""
+    inter = (pred * target).flatten(2).sum(-1)
+    total = pred.flatten(2).sum(-1) + target.flatten(2).sum(-1)
+    return (1 - (2 * inter + eps) / (total + eps)).mean()
+
+
+class PhysicalModuleTask(BaseTask):
+    monitor = "val/iou"
+    mode = "max"
+
+    def __init__(
+        self,
+        robot: dict,
+        image_size: Sequence[int],
+        base_channels: int = 32,
+        lr: float = 5e-4,
+        loss: str = "bce",
+        dice_weight: float = 1.0,
+        **kwargs: Any,
+    ):
+        super().__init__(robot, image_size)
+        if loss not in ("bce", "dice", "bce+dice"):
+            raise ValueError(f"stage.task.loss: expected bce, dice or bce+dice, got '{loss}'")
+        self.save_hyperparameters()
+        self.net = PhysicalModule(
+            n_joints=self.robot.n_joints,
+            n_instruments=len(self.robot.instruments),
+            height=self.image_size[0],
+            width=self.image_size[1],
+            base_channels=base_channels,
+        )
+        n_inst = len(self.robot.instruments)
+        self.val_iou = MaskIoU(n_inst)
+        self.test_iou = MaskIoU(n_inst)
+
+    def forward(self, k_norm: torch.Tensor) -> torch.Tensor:
+        return self.net(k_norm)  # (B, I, H, W) in (0, 1)
+
+    def _loss(self, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        loss = pred.new_zeros(())
+        if "bce" in self.hparams.loss:
+            loss = loss + F.binary_cross_entropy(pred.clamp(1e-6, 1 - 1e-6), target)
+        if "dice" in self.hparams.loss:
+            loss = loss + self.hparams.dice_weight * dice_loss(pred, target)
+        return loss
+
+    def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
+        pred = self(batch["k_norm"])
+        loss = self._loss(pred, batch["masks"])
+        self.log("train/loss", loss, prog_bar=True, on_step=True, on_epoch=True)
+        return loss
+
+    def validation_step(self, batch: dict, batch_idx: int) -> None:
+        pred = self(batch["k_norm"])
+        self.log("val/loss", self._loss(pred, batch["masks"]), prog_bar=True)
+        self.val_iou.update(pred, batch["masks"])
+        if batch_idx == 0:
+            self.log_image_grid("val/gt_vs_pred", [batch["masks"], pred])
+
+    def on_validation_epoch_end(self) -> None:
+        iou = self.val_iou.compute()
+        self.val_iou.reset()
+        for name, v in zip(self.robot.instrument_names, iou):
+            self.log(f"val/iou_{name}", v)
+        self.log("val/iou", iou.mean(), prog_bar=True)
+
+    def test_step(self, batch: dict, batch_idx: int) -> None:
+        self.test_iou.update(self(batch["k_norm"]), batch["masks"])
+
+    def on_test_epoch_end(self) -> None:
+        iou = self.test_iou.compute()
+        count = self.test_iou.count
+        self.test_iou.reset()
+        names = self.robot.instrument_names
+        for name, v in zip(names, iou):
+            self.log(f"test/iou_{name}", v)
+        self.log("test/iou", iou.mean())
+        results = {
+            "stage": "physical",
+            "metric": "mean of per-frame IoU (frames where both masks are empty left out)",
+            "iou": float(iou.mean()),
+            "instruments": {n: {"iou": float(v), "frames": int(c)} for n, v, c in zip(names, iou, count)},
+            "image_size": list(self.image_size),
+        }
+        rows = "\n".join(f"| {n} | {float(v):.3f} | {int(c)} |" for n, v, c in zip(names, iou, count))
+        md = (
+            "# Physical module (rho) on its test pairs\n\n"
+            f"Image size {self.image_size[0]} x {self.image_size[1]}; IoU = mean of per-frame IoUs.\n\n"
+            "| instrument | IoU | frames |\n| --- | --- | --- |\n"
+            f"{rows}\n| mean | {float(iou.mean()):.3f} | |\n\n"
+            "Paper (570 x 760, 100 epochs on 100k pairs): mean IoU 0.943.\n"
+        )
+        self.write_results(results, md)
+
+    def configure_optimizers(self):
+        return torch.optim.Adam(self.parameters(), lr=self.hparams.lr)

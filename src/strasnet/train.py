@@ -1,0 +1,119 @@
+"""Hydra entry points behind `strasnet fit` and `strasnet test`.
+
+The composed configuration (``conf/config.yaml``) names a stage; the stage's config names its
+LightningModule (``stage.task``) and, through its defaults, its DataModule (``data``). Modules
+receive plain values and objects, never the whole config.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+from typing import Any
+
+import hydra
+import lightning as L
+from omegaconf import DictConfig, OmegaConf
+
+from strasnet.paths import CONF_DIR
+
+log = logging.getLogger("strasnet")
+
+HYDRA_ARGS = dict(version_base="1.3", config_path=str(CONF_DIR), config_name="config")
+
+
+def _plain(cfg: Any) -> Any:
+    return OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else cfg
+
+
+def build_callbacks(cfg: DictConfig) -> list:
+    return [hydra.utils.instantiate(c) for c in (cfg.get("callbacks") or {}).values() if c]
+
+
+def build_loggers(cfg: DictConfig) -> list:
+    return [hydra.utils.instantiate(c) for c in (cfg.get("logger") or {}).values() if c]
+
+
+def build_datamodule(cfg: DictConfig) -> L.LightningDataModule:
+    # The robot group is passed to DataModules that make their own data (pairs, backgrounds);
+    # a dataset on disk carries its own robot in meta.yaml.
+    return hydra.utils.instantiate(cfg.data, _convert_="all")
+
+
+def build_task(cfg: DictConfig, datamodule: L.LightningDataModule) -> L.LightningModule:
+    from strasnet.tasks.registry import task_kwargs
+
+    extra = task_kwargs(cfg, datamodule)
+    return hydra.utils.instantiate(cfg.stage.task, _convert_="all", **extra)
+
+
+def build_trainer(cfg: DictConfig) -> L.Trainer:
+    return hydra.utils.instantiate(
+        cfg.trainer, callbacks=build_callbacks(cfg), logger=build_loggers(cfg) or False
+    )
+
+
+def output_dir(cfg: DictConfig) -> Path:
+    out = Path(cfg.paths.output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def run_fit(cfg: DictConfig) -> dict:
+    """Train the configured stage; returns the run summary also written to ``fit.json``."""
+    L.seed_everything(cfg.seed, workers=True)
+    datamodule = build_datamodule(cfg)
+    task = build_task(cfg, datamodule)
+    trainer = build_trainer(cfg)
+    trainer.fit(task, datamodule=datamodule, ckpt_path=cfg.get("ckpt"))
+    ckpt_cb = trainer.checkpoint_callback
+    summary = {
+        "stage": cfg.stage.name,
+        "output_dir": str(output_dir(cfg)),
+        "best_ckpt": getattr(ckpt_cb, "best_model_path", None) or None,
+        "last_ckpt": getattr(ckpt_cb, "last_model_path", None) or None,
+        "monitor": cfg.stage.monitor,
+        "best_score": _to_float(getattr(ckpt_cb, "best_model_score", None)),
+        "metrics": {k: _to_float(v) for k, v in trainer.callback_metrics.items()},
+        "epochs": trainer.current_epoch,
+        "global_step": trainer.global_step,
+    }
+    (output_dir(cfg) / "fit.json").write_text(json.dumps(summary, indent=2))
+    log.info("fit done: %s", json.dumps({k: summary[k] for k in ("best_ckpt", "best_score")}))
+    return summary
+
+
+def run_test(cfg: DictConfig) -> dict:
+    """Evaluate on the test split; the task writes results.json / results.md to the run folder."""
+    from strasnet.tasks.registry import load_task
+
+    L.seed_everything(cfg.seed, workers=True)
+    datamodule = build_datamodule(cfg)
+    if cfg.get("ckpt"):
+        task = load_task(cfg, cfg.ckpt)
+    else:
+        task = build_task(cfg, datamodule)
+    task.results_dir = output_dir(cfg)
+    trainer = build_trainer(cfg)
+    trainer.test(task, datamodule=datamodule)
+    results_path = output_dir(cfg) / "results.json"
+    return json.loads(results_path.read_text()) if results_path.exists() else {}
+
+
+def _to_float(v):
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return None
+
+
+@hydra.main(**HYDRA_ARGS)
+def fit_main(cfg: DictConfig) -> float | None:
+    summary = run_fit(cfg)
+    return summary["best_score"]  # Hydra sweepers (Optuna) optimise this value
+
+
+@hydra.main(**{**HYDRA_ARGS, "config_name": "test"})
+def test_main(cfg: DictConfig) -> None:
+    run_test(cfg)

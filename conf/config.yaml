@@ -5,7 +5,8 @@ defaults:
   - paths: default
   - robot: stras
   - data: semisynthetic
-  - stage: bottleneck
+  - stage: ???
+  - regressor: resnet50
   - trainer: default
   - logger: tensorboard
   - callbacks: default

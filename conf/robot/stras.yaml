@@ -44,11 +44,20 @@ camera:
   near: 2.0   # mm; geometry closer to the image plane than this is clipped
 joints:
   # Sampling ranges of the semi-synthetic generator and the [0, 1] normalisation of the networks.
+  # r and b: the 1st-99th percentiles of recorded STRAS motor data (6255 frames). t: the recorded
+  # widths (left -31..8, right -30..18) shifted, because the motor zero is not our geometric zero
+  # (t = 0: bending section starts at the exit); unshifted, most frames would be retracted.
+  # Measured (uniform samples in these ranges, 80k, undistorted projection at 760 x 570, clipped at
+  # z >= near; docs/robot.md "Default joint ranges"): frames with >= 10 mm of centre line inside
+  # the image: left 99.8 %, right 90.5 %, both 90.3 %; tip inside the image: left 93.2 %, right
+  # 79.2 %. Frames with t < 0 (bending section partly retracted): left 38 %, right 2 %. The right
+  # arm leaves the view when it bends outwards (b < -1.5 at small t); more retraction there costs
+  # view (right -10..38: 84 %).
   ranges:
-    left_t: [-10.0, 25.0]
+    left_t: [-15.0, 24.0]   # recorded -31..8 shifted by +16 mm
     left_r: [-84.0, 16.0]
     left_b: [-4.8, 0.5]
-    right_t: [-10.0, 25.0]
+    right_t: [-1.0, 47.0]   # recorded -30..18 shifted by +29 mm
     right_r: [-50.0, 65.0]
     right_b: [-4.6, 4.6]
   # Standard deviation of the Gaussian noise that turns k into a simulated measurement k_s.

@@ -66,11 +66,18 @@ def generate(
 
 
 @app.command("check-data")
-def check_data(root: Path = typer.Argument(..., help="Dataset folder (meta.yaml, frames.csv, ...).")) -> None:
+def check_data(
+    root: Path = typer.Argument(..., help="Dataset folder (meta.yaml, frames.csv, ...)."),
+    kind: Optional[str] = typer.Option(
+        None, "--kind", help="Also check what a kind of dataset needs: semisynthetic, phantom or invivo."
+    ),
+) -> None:
     """Validate a dataset folder; list every problem with its file or row; exit 1 if any."""
-    from strasnet.data.validate import check_data_report
+    from strasnet.data.validate import KIND_REQUIREMENTS, check_data_report
 
-    problems = check_data_report(root)
+    if kind is not None and kind not in KIND_REQUIREMENTS:
+        raise typer.BadParameter(f"--kind must be one of {', '.join(KIND_REQUIREMENTS)}, got '{kind}'")
+    problems, _ = check_data_report(root, kind=kind)
     raise typer.Exit(code=1 if problems else 0)
 
 
@@ -84,7 +91,7 @@ def _hydra(entry: str, args: list[str]) -> None:
 
 @app.command(context_settings=HYDRA_CONTEXT)
 def fit(ctx: typer.Context) -> None:
-    """Train a stage: `strasnet fit stage=physical|inpaint|bottleneck|baseline [key=value ...]`.
+    """Train a stage: `strasnet fit stage=physical|inpaint|bottleneck|baseline KEY=VALUE ...`.
 
     Hydra overrides follow, e.g. `data.root=DIR trainer.max_epochs=5 experiment=smoke`;
     `-m` sweeps (`-m stage=bottleneck tolerance=0.05,0.1`), `--cfg job` prints the composed config.
@@ -94,7 +101,7 @@ def fit(ctx: typer.Context) -> None:
 
 @app.command(context_settings=HYDRA_CONTEXT)
 def test(ctx: typer.Context) -> None:
-    """Evaluate on a dataset's test split: `strasnet test stage=... ckpt=PATH [key=value ...]`.
+    """Evaluate on a dataset's test split: `strasnet test stage=... ckpt=PATH KEY=VALUE ...`.
 
     Writes results.json and results.md into the run folder.
     """
@@ -104,11 +111,11 @@ def test(ctx: typer.Context) -> None:
 @app.command()
 def demo(
     out: Path = typer.Argument(Path("outputs/demo"), help="Folder for the demo's dataset and results."),
-    frames: int = typer.Option(240, "--frames", "-n", min=8, help="Frames of the demo dataset."),
+    frames: int = typer.Option(600, "--frames", "-n", min=8, help="Frames of the demo dataset."),
     size: str = typer.Option("64x80", "--size", help="Image size HxW."),
     seed: int = typer.Option(0, "--seed"),
 ) -> None:
-    """The main job on the embedded default: generate a small dataset, check it, preview it."""
+    """The main job on the embedded default: dataset, every stage, the Table II-style result."""
     from strasnet.pipeline.demo import run_demo
 
     run_demo(out, frames=frames, size=_parse_size(size), seed=seed)

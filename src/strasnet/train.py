@@ -86,14 +86,11 @@ def run_fit(cfg: DictConfig) -> dict:
 
 def run_test(cfg: DictConfig) -> dict:
     """Evaluate on the test split; the task writes results.json / results.md to the run folder."""
-    from strasnet.tasks.registry import load_task
+    from strasnet.tasks.registry import build_test_task
 
     L.seed_everything(cfg.seed, workers=True)
     datamodule = build_datamodule(cfg)
-    if cfg.get("ckpt"):
-        task = load_task(cfg, cfg.ckpt)
-    else:
-        task = build_task(cfg, datamodule)
+    task = build_test_task(cfg, datamodule)
     task.results_dir = output_dir(cfg)
     trainer = build_trainer(cfg)
     trainer.test(task, datamodule=datamodule)

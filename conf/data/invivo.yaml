@@ -1,0 +1,12 @@
+# In-vivo recordings over several days: measured k_s only, masks on each day's test frames.
+# Leave-one-day-out cross-validation: data.fold=<day> (e.g. a sweep over the days).
+_target_: strasnet.data.datamodule.InVivoDataModule
+root: ${paths.data_dir}/invivo
+batch_size: 8
+num_workers: 0
+image_size: [64, 80]
+fold: null              # a day of frames.csv to hold out; null trains on all days
+val_fraction: 0.0
+seed: 0
+pin_memory: false
+check_images: true

@@ -1,0 +1,10 @@
+# Phantom recordings: measured k_s only, masks on the test frames (IoU).
+_target_: strasnet.data.datamodule.PhantomDataModule
+root: ${paths.data_dir}/phantom
+batch_size: 8
+num_workers: 0
+image_size: [64, 80]
+val_fraction: 0.0
+seed: 0
+pin_memory: false
+check_images: true

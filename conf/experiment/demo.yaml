@@ -1,0 +1,17 @@
+# @package _global_
+# `make demo`: the whole pipeline at 64 x 80 on 2 CPU cores in well under 30 minutes.
+defaults:
+  - override /regressor: resnet18
+  - override /trainer: cpu
+  - override /logger: many
+
+trainer:
+  max_epochs: 8
+  log_every_n_steps: 5
+
+data:
+  image_size: [64, 80]
+  batch_size: 16
+
+physical: analytic
+tolerance: 0.1

@@ -1,0 +1,25 @@
+# @package _global_
+# Seconds-long runs of any stage on a tiny dataset (CI and tests): tiny images and networks,
+# two epochs. The stages still learn; tests check that their losses fall.
+defaults:
+  - override /regressor: resnet18
+  - override /trainer: cpu
+  - override /logger: many
+
+trainer:
+  max_epochs: 3
+  log_every_n_steps: 1
+  # few batches per epoch, whatever the stage's data
+  limit_train_batches: 8
+  limit_val_batches: 4
+
+data:
+  image_size: [32, 40]
+  batch_size: 8
+
+physical: analytic
+tolerance: 0.1
+
+regressor:
+  head_channels: 16
+  head_hidden: [32, 16]

@@ -1,0 +1,15 @@
+# @package _global_
+# The regressor alone on L_a (paper V): tolerance=0 is BSupK_s, the bottleneck's t BSupSoftK_s.
+stage:
+  name: baseline
+  monitor: val/select
+  mode: min
+  task:
+    _target_: strasnet.tasks.baseline.BaselineTask
+    regressor: ${regressor}
+    tolerance: ${tolerance}
+    lr: 5.0e-4
+    weight_decay: 0.0
+    lr_schedule: cosine
+    grad_clip: 1.0
+    ema_decay: 0.99

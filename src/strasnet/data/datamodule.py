@@ -1,0 +1,324 @@
+"""LightningDataModules over a dataset folder: semi-synthetic, phantom and in-vivo.
+
+Every module validates the whole dataset in ``setup`` before anything else, so a broken
+conversion fails with the full list of problems instead of a crash hours into training. Batches
+are dicts (see :class:`FrameDataset`); images are resized on the fly to ``image_size`` (area
+interpolation for images, nearest for masks, so masks stay binary), and ``.camera`` is the
+robot's camera for that size.
+
+Splits: ``train`` / ``val`` / ``test`` come from frames.csv. ``val_fraction`` moves a seeded
+fraction of the train frames to validation (for datasets without a val split). ``fold=<day>``
+holds one day out (leave-one-day-out cross-validation): train and val use the other days'
+train and val frames, test uses the held-out day's frames that have masks.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Sequence
+
+import cv2
+import lightning as L
+import numpy as np
+import torch
+from torch.utils.data import DataLoader
+from torch.utils.data import Dataset as TorchDataset
+from torch.utils.data import default_collate
+
+from strasnet.data.format import (
+    Dataset,
+    DatasetError,
+    FrameRecord,
+    Problem,
+    load_meta,
+    read_dataset,
+)
+from strasnet.data.validate import KIND_REQUIREMENTS, validate_dataset
+from strasnet.robot.config import Camera, Robot
+
+
+class FrameDataset(TorchDataset):
+    """Frames of a dataset as tensors, resized to ``image_size`` = (H, W).
+
+    An item: ``image`` (3, H, W) float in [0, 1]; ``ks``/``ks_norm`` (n,) float32 physical and
+    normalised measured joints; ``k``/``k_norm`` (n,) ground truth (zeros when unknown) with
+    ``has_k``; ``masks`` (I, H, W) float {0, 1} (zeros when unknown) with ``has_masks``;
+    ``frame`` int64 id; ``day`` as in frames.csv (int or str).
+    """
+
+    def __init__(
+        self, dataset: Dataset, records: Sequence[FrameRecord], image_size: tuple[int, int]
+    ):
+        self.dataset = dataset
+        self.records = list(records)
+        self.image_size = image_size
+        self.robot = dataset.robot
+
+    def __len__(self) -> int:
+        return len(self.records)
+
+    def _resize(self, array: np.ndarray, interpolation: int) -> np.ndarray:
+        h, w = self.image_size
+        if array.shape[:2] == (h, w):
+            return array
+        return cv2.resize(array, (w, h), interpolation=interpolation)  # cv2 takes (width, height)
+
+    def __getitem__(self, idx: int) -> dict[str, Any]:
+        rec = self.records[idx]
+        n = self.robot.n_joints
+        img = self._resize(self.dataset.read_image(rec), cv2.INTER_AREA)  # (H, W, 3) uint8
+        image = torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1).float() / 255.0
+        joints = self.robot.joints
+        ks = rec.ks.astype(np.float32)
+        k = k_norm = np.zeros(n, np.float32)  # unknown ground truth: zeros, has_k False
+        if rec.k is not None:
+            k, k_norm = rec.k.astype(np.float32), joints.normalise(rec.k).astype(np.float32)
+        h, w = self.image_size
+        if rec.masks is not None:
+            raw = self.dataset.read_masks(rec)  # (I, H0, W0) bool
+            masks = np.stack(
+                [self._resize(m.astype(np.uint8), cv2.INTER_NEAREST) for m in raw]
+            ).astype(np.float32)  # (I, H, W)
+        else:
+            masks = np.zeros((len(self.robot.instruments), h, w), np.float32)
+        return {
+            "image": image,
+            "ks": torch.from_numpy(ks),
+            "ks_norm": torch.from_numpy(joints.normalise(rec.ks).astype(np.float32)),
+            "k": torch.from_numpy(k),
+            "k_norm": torch.from_numpy(k_norm),
+            "has_k": torch.tensor(rec.k is not None),
+            "masks": torch.from_numpy(masks),
+            "has_masks": torch.tensor(rec.masks is not None),
+            "frame": torch.tensor(rec.frame, dtype=torch.int64),
+            "day": rec.day,
+        }
+
+
+def collate_frames(items: list[dict[str, Any]]) -> dict[str, Any]:
+    """Default collation, except ``day`` stays a list (days may be strings)."""
+    days = [it["day"] for it in items]
+    batch = default_collate([{k: v for k, v in it.items() if k != "day"} for it in items])
+    batch["day"] = days
+    return batch
+
+
+def _size(value) -> tuple[int, int] | None:
+    if value is None:
+        return None
+    h, w = (int(v) for v in value)
+    if h <= 0 or w <= 0:
+        raise ValueError(f"image_size {list(value)} must be [height, width] > 0")
+    return h, w
+
+
+class StrasDataModule(L.LightningDataModule):
+    """A dataset folder as train / val / test / predict dataloaders (see the module docstring).
+
+    Subclasses name their dataset ``kind``; what that kind must hold (``require_k``,
+    ``require_masks``, ``cv_days``) is :data:`strasnet.data.validate.KIND_REQUIREMENTS`, the
+    same table ``strasnet check-data --kind`` uses, and ``setup`` refuses a dataset without it.
+    """
+
+    kind: str | None = None
+
+    def __init__(
+        self,
+        root: str | Path,
+        batch_size: int = 8,
+        num_workers: int = 0,
+        image_size: Sequence[int] | None = None,
+        fold: int | str | None = None,
+        pin_memory: bool = False,
+        seed: int = 0,
+        val_fraction: float = 0.0,
+        check_images: bool = True,
+        shuffle: bool = True,
+        drop_last: bool = False,
+    ):
+        super().__init__()
+        if not 0.0 <= float(val_fraction) < 1.0:
+            raise ValueError(f"val_fraction {val_fraction} must be in [0, 1)")
+        if int(batch_size) < 1:
+            raise ValueError(f"batch_size {batch_size} must be >= 1")
+        self.root = Path(root)
+        self.batch_size = int(batch_size)
+        self.num_workers = int(num_workers)
+        self._image_size = _size(image_size)
+        self.fold = fold
+        self.pin_memory = bool(pin_memory)
+        self.seed = int(seed)
+        self.val_fraction = float(val_fraction)
+        self.check_images = bool(check_images)
+        self.shuffle = bool(shuffle)
+        self.drop_last = bool(drop_last)
+        self.save_hyperparameters()
+        self._meta: dict | None = None
+        self._robot: Robot | None = None
+        self._data: Dataset | None = None
+        self._validated = False
+        self.train_set = self.val_set = self.test_set = None
+
+    # --- what the dataset is, readable before setup -------------------------------------
+    @property
+    def _requirements(self) -> dict[str, bool]:
+        return KIND_REQUIREMENTS.get(self.kind, {}) if self.kind else {}
+
+    @property
+    def require_k(self) -> bool:
+        return self._requirements.get("require_k", False)
+
+    @property
+    def require_masks(self) -> bool:
+        return self._requirements.get("require_masks", False)
+
+    @property
+    def cv_days(self) -> bool:
+        return self._requirements.get("cv_days", False)
+
+    def _read_meta(self) -> None:
+        if self._robot is None:
+            problems: list[Problem] = []
+            meta, robot = load_meta(self.root, problems)
+            if problems:
+                raise DatasetError(self.root, problems)
+            self._meta, self._robot = meta, robot
+
+    @property
+    def meta(self) -> dict:
+        self._read_meta()
+        return self._meta
+
+    @property
+    def robot(self) -> Robot:
+        """The robot of meta.yaml (its camera as written there; :attr:`camera` is the one of
+        the batches)."""
+        self._read_meta()
+        return self._robot
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """(H, W) of the batches: ``image_size`` if given, else the dataset's own."""
+        if self._image_size is not None:
+            return self._image_size
+        h, w = self.meta["image_size"]
+        return int(h), int(w)
+
+    @property
+    def camera(self) -> Camera:
+        """The robot's camera resized to :attr:`image_size`."""
+        return self.robot.camera.resized(*self.image_size)
+
+    @property
+    def data(self) -> Dataset:
+        if self._data is None:
+            self._data = read_dataset(self.root)
+        return self._data
+
+    @property
+    def days(self) -> list[int | str]:
+        return self.data.days
+
+    # --- splits ---------------------------------------------------------------------------
+    def _fold_day(self):
+        """The held-out day matching ``fold`` (Hydra may give '2' for day 2 or the reverse)."""
+        if self.fold is None:
+            return None
+        for d in self.days:
+            if str(d) == str(self.fold):
+                return d
+        raise ValueError(f"fold={self.fold!r}: no such day in {self.root} (days: {self.days})")
+
+    def split_records(self) -> dict[str, list[FrameRecord]]:
+        """The records of each stage (train / val / test) after fold and val_fraction."""
+        data, held = self.data, self._fold_day()
+        if held is None:
+            train = data.select("train")
+            val = data.select("val")
+            test = data.select("test", has_masks=True if self.require_masks else None)
+        else:
+            train = data.select("train", exclude_day=held)
+            val = data.select("val", exclude_day=held)
+            test = data.select(day=held, has_masks=True)
+        if self.val_fraction > 0 and train:
+            rng = np.random.default_rng(self.seed)
+            n_val = int(round(self.val_fraction * len(train)))
+            moved = set(rng.permutation(len(train))[:n_val].tolist())
+            val = val + [r for i, r in enumerate(train) if i in moved]
+            train = [r for i, r in enumerate(train) if i not in moved]
+        if not train:
+            where = f" with fold={self.fold!r}" if self.fold is not None else ""
+            raise DatasetError(self.root, f"no train frame{where}")
+        return {"train": train, "val": val, "test": test}
+
+    def setup(self, stage: str | None = None) -> None:
+        """Validate the whole dataset (raising :class:`DatasetError` with every problem), then
+        build the splits. Runs once; later calls are no-ops."""
+        if self.train_set is not None:
+            return
+        if not self._validated:
+            problems = validate_dataset(
+                self.root,
+                check_images=self.check_images,
+                require_k=self.require_k,
+                require_masks=self.require_masks,
+                cv_days=self.cv_days and self.fold is not None,
+            )
+            if problems:
+                raise DatasetError(self.root, problems)
+            self._validated = True
+        splits = self.split_records()
+        size = self.image_size
+        self.train_set = FrameDataset(self.data, splits["train"], size)
+        self.val_set = FrameDataset(self.data, splits["val"], size)
+        self.test_set = FrameDataset(self.data, splits["test"], size)
+
+    # --- loaders --------------------------------------------------------------------------
+    def _loader(self, ds: FrameDataset, train: bool) -> DataLoader:
+        if ds is None:
+            raise RuntimeError("call setup() before asking for a dataloader")
+        gen = torch.Generator().manual_seed(self.seed) if train and self.shuffle else None
+        return DataLoader(
+            ds,
+            batch_size=self.batch_size,
+            shuffle=train and self.shuffle,
+            generator=gen,
+            drop_last=train and self.drop_last,
+            num_workers=self.num_workers,
+            pin_memory=self.pin_memory,
+            persistent_workers=self.num_workers > 0,
+            collate_fn=collate_frames,
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        return self._loader(self.train_set, train=True)
+
+    def val_dataloader(self):
+        # An empty val split means "no validation": Lightning skips an empty list.
+        return self._loader(self.val_set, train=False) if len(self.val_set or []) else []
+
+    def test_dataloader(self) -> DataLoader:
+        return self._loader(self.test_set, train=False)
+
+    def predict_dataloader(self) -> DataLoader:
+        """The test frames, in order (for exporting predictions)."""
+        return self._loader(self.test_set, train=False)
+
+
+class SemiSyntheticDataModule(StrasDataModule):
+    """Rendered instruments on real backgrounds: every frame has ground truth k (and masks)."""
+
+    kind = "semisynthetic"
+
+
+class PhantomDataModule(StrasDataModule):
+    """Phantom recordings: measured k_s only; the test frames have masks (IoU)."""
+
+    kind = "phantom"
+
+
+class InVivoDataModule(StrasDataModule):
+    """In-vivo recordings over several days: k_s only, masks on test frames; ``fold=<day>`` for
+    leave-one-day-out (every day must then have test frames with masks)."""
+
+    kind = "invivo"

@@ -1,0 +1,35 @@
+"""Markdown tables laid out like the paper's Table II (k known) and Table III (masks only)."""
+
+from __future__ import annotations
+
+LABELS = {"raw_ks": "raw k_s", "bsup_ks": "BSupK_s", "bsup_soft_ks": "BSupSoftK_s", "ours": "ours"}
+COLUMNS = (("t_mae_mm", "t [mm]", 2), ("r_mae_deg", "r [deg]", 2), ("b_mae_mm", "b [mm]", 2), ("iou", "IoU", 3))
+
+
+def _cell(entry: dict, key: str, digits: int) -> str:
+    v = entry.get(key)
+    return "" if v is None else f"{v:.{digits}f}"
+
+
+def results_markdown(results: dict, title: str | None = None) -> str:
+    """One row per method; per instrument the columns present in the results."""
+    methods = results["methods"]
+    instruments = list(next(iter(methods.values())).keys())
+    present = [c for c in COLUMNS if any(c[0] in methods[m][i] for m in methods for i in instruments)]
+    table = "Table II" if any(c[0] != "iou" for c in present) else "Table III"
+    head = ["method"] + [f"{inst} {label}" for inst in instruments for _, label, _ in present]
+    lines = [
+        f"# {title or 'Results'} ({table} layout)",
+        "",
+        f"Dataset: {results.get('dataset') or '-'}, split {results.get('split', 'test')}, "
+        f"{results.get('n_frames', '?')} frames at {results['image_size'][0]} x {results['image_size'][1]}; "
+        f"MAE in physical units (lower is better), IoU of the re-projected masks rendered by the "
+        f"{results.get('iou_renderer', 'reference')} renderer (higher is better).",
+        "",
+        "| " + " | ".join(head) + " |",
+        "| " + " | ".join("---" for _ in head) + " |",
+    ]
+    for m, per_inst in methods.items():
+        cells = [_cell(per_inst[i], key, d) for i in instruments for key, _, d in present]
+        lines.append("| " + " | ".join([LABELS.get(m, m)] + cells) + " |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,43 @@
+"""BaselineTask: the regressor alone, trained on L_a against k_s (paper, section V).
+
+``tolerance=0`` is BSupK_s (plain MSE to the measured kinematics); the bottleneck's tolerance
+gives BSupSoftK_s. Selection is label-free: the validation L_a against k_s.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import torch
+
+from strasnet.tasks.regression import RegressionTask
+
+
+class BaselineTask(RegressionTask):
+    def __init__(self, robot: dict, image_size: Sequence[int], tolerance: float = 0.0, **kwargs: Any):
+        super().__init__(robot, image_size, tolerance=tolerance, **kwargs)
+        self.save_hyperparameters()
+
+    def training_step(self, batch: dict, batch_idx: int) -> None:
+        opt = self.optimizers()
+        loss = self.loss_a(self.regressor(batch["image"]), batch["ks_norm"])
+        if self.guarded_step(opt, loss, self.regressor):
+            self.update_ema()
+        self.log("train/loss_a", loss, prog_bar=True, on_step=True, on_epoch=True)
+
+    def validation_step(self, batch: dict, batch_idx: int) -> None:
+        k_hat_norm = self.psi(batch["image"])
+        loss_a = self.loss_a(k_hat_norm, batch["ks_norm"])
+        self.log("val/loss_a", loss_a)
+        self.log("val/select", loss_a, prog_bar=True)
+        k_hat = self.robot.joints.denormalise(k_hat_norm)
+        self.update_gt_metrics(batch, k_hat)
+        if batch_idx == 0:
+            r = self.eval_renderer
+            self.log_image_grid(
+                "val/image_ks_pred", [batch["image"], r.hard(batch["ks"]).float(), r.hard(k_hat).float()]
+            )
+
+    def configure_optimizers(self):
+        opt, sched = self.make_optimizer(self.regressor.parameters(), self.hparams.lr)
+        return opt if sched is None else {"optimizer": opt, "lr_scheduler": sched}

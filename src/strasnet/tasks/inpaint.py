@@ -1,0 +1,158 @@
+"""InpaintTask: train the backgroundizer's partial-convolution inpainting network.
+
+Paper section II-B / IV-A: trained on background-only images, the holes being grid-expanded
+masks of random kinematics (``BackgroundsDataModule`` draws them with the k_s noise model so
+they look like the masks seen later). Validation and test compare the inpainted holes with the
+true background (hole L1, PSNR and SSIM of the composed image) and, as a reference that needs
+no training, with OpenCV's Telea inpainting of the same holes.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import cv2
+import numpy as np
+import torch
+from torchmetrics import MeanMetric, MetricCollection
+from torchmetrics.image import PeakSignalNoiseRatio, StructuralSimilarityIndexMeasure
+
+from strasnet.losses.inpaint import InpaintingLoss
+from strasnet.losses.perceptual import PerceptualLoss
+from strasnet.models.backgroundizer import Backgroundizer
+from strasnet.models.inpaint import PartialConvUNet
+from strasnet.tasks.base import BaseTask
+
+
+def telea_inpaint(image: torch.Tensor, hole: torch.Tensor, radius: int = 3) -> torch.Tensor:
+    """OpenCV's Telea inpainting of a batch (B, 3, H, W) in [0, 1] with holes (B, 1, H, W)."""
+    out = []
+    for img, m in zip(image.detach().cpu(), hole.detach().cpu()):
+        u8 = (img.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
+        mask = (m[0].numpy() > 0.5).astype(np.uint8)
+        res = cv2.inpaint(np.ascontiguousarray(u8), mask, radius, cv2.INPAINT_TELEA)
+        out.append(torch.from_numpy(res).permute(2, 0, 1).float() / 255)
+    return torch.stack(out).to(image.device)
+
+
+def _image_metrics(prefix: str) -> MetricCollection:
+    return MetricCollection(
+        {
+            "hole_l1": MeanMetric(),
+            "psnr": PeakSignalNoiseRatio(data_range=1.0),
+            "ssim": StructuralSimilarityIndexMeasure(data_range=1.0),
+        },
+        prefix=prefix,
+    )
+
+
+class InpaintTask(BaseTask):
+    monitor = "val/loss"
+    mode = "min"
+
+    def __init__(
+        self,
+        robot: dict,
+        image_size: Sequence[int],
+        base: int = 32,
+        depth: int = 4,
+        lr: float = 1e-3,
+        grid: Sequence[int] = (6, 8),
+        expansion: str = "grid",
+        perceptual_backbone: str = "efficientnet_lite0",
+        perceptual_weights: str | None = "imagenet",
+        w_valid: float = 1.0,
+        w_hole: float = 6.0,
+        w_perceptual: float = 0.05,
+        w_style: float = 0.0,
+        w_tv: float = 0.1,
+        **kwargs: Any,
+    ):
+        super().__init__(robot, image_size)
+        self.save_hyperparameters()
+        inpainter = PartialConvUNet(in_channels=3, base=base, depth=depth)
+        self.backgroundizer = Backgroundizer(self.robot, self.image_size, inpainter, grid, expansion)
+        needs_features = w_perceptual > 0 or w_style > 0
+        perceptual = (
+            PerceptualLoss(backbone=perceptual_backbone, weights=perceptual_weights) if needs_features else None
+        )
+        self.loss_fn = InpaintingLoss(
+            perceptual, valid=w_valid, hole=w_hole, perceptual_weight=w_perceptual, style=w_style, tv=w_tv
+        )
+        self.val_metrics = _image_metrics("val/")
+        self.test_metrics = _image_metrics("test/")
+        self.test_telea = _image_metrics("test/telea_")
+
+    @property
+    def inpainter(self) -> PartialConvUNet:
+        return self.backgroundizer.inpainter
+
+    def _step(self, batch: dict) -> tuple[dict, torch.Tensor, torch.Tensor]:
+        image = batch["image"]
+        hole = self.backgroundizer.hole_mask(batch["ks"])
+        out = self.inpainter(image, hole)
+        return self.loss_fn(out, image, hole), out, hole
+
+    def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
+        terms, _, _ = self._step(batch)
+        for k, v in terms.items():
+            self.log(f"train/{k}", v, prog_bar=k == "loss", on_step=k == "loss", on_epoch=True)
+        return terms["loss"]
+
+    def _update(self, metrics: MetricCollection, composed: torch.Tensor, image: torch.Tensor, hole: torch.Tensor):
+        area = hole.sum((1, 2, 3)).clamp(min=1) * 3
+        hole_l1 = ((composed - image).abs() * hole).sum((1, 2, 3)) / area  # (B,) mean over hole pixels
+        metrics["hole_l1"].update(hole_l1)
+        metrics["psnr"].update(composed, image)
+        metrics["ssim"].update(composed, image)
+
+    def validation_step(self, batch: dict, batch_idx: int) -> None:
+        terms, out, hole = self._step(batch)
+        self.log("val/loss", terms["loss"], prog_bar=True)
+        composed = self.inpainter.compose(batch["image"], out, hole).clamp(0, 1)
+        self._update(self.val_metrics, composed, batch["image"], hole)
+        if batch_idx == 0:
+            masked = batch["image"] * (1 - hole)
+            self.log_image_grid("val/image_hole_masked_xb", [batch["image"], hole, masked, composed])
+
+    def on_validation_epoch_end(self) -> None:
+        self.log_dict(self.val_metrics.compute(), prog_bar=False)
+        self.val_metrics.reset()
+
+    def test_step(self, batch: dict, batch_idx: int) -> None:
+        _, out, hole = self._step(batch)
+        image = batch["image"]
+        self._update(self.test_metrics, self.inpainter.compose(image, out, hole).clamp(0, 1), image, hole)
+        self._update(self.test_telea, telea_inpaint(image, hole), image, hole)
+
+    def on_test_epoch_end(self) -> None:
+        ours = {k.removeprefix("test/"): float(v) for k, v in self.test_metrics.compute().items()}
+        telea = {k.removeprefix("test/telea_"): float(v) for k, v in self.test_telea.compute().items()}
+        self.test_metrics.reset()
+        self.test_telea.reset()
+        self.log_dict({f"test/{k}": v for k, v in ours.items()})
+        results = {
+            "stage": "inpaint",
+            "image_size": list(self.image_size),
+            "grid": list(self.backgroundizer.grid),
+            "expansion": self.backgroundizer.expansion,
+            "perceptual": self.hparams.perceptual_backbone if self.loss_fn.perceptual else "none",
+            "methods": {"partial_conv_unet": ours, "opencv_telea": telea},
+        }
+        rows = "\n".join(
+            f"| {name} | {m['hole_l1']:.4f} | {m['psnr']:.2f} | {m['ssim']:.3f} |"
+            for name, m in results["methods"].items()
+        )
+        md = (
+            "# Backgroundizer (beta) on held-out backgrounds\n\n"
+            f"Image size {self.image_size[0]} x {self.image_size[1]}, holes: {results['expansion']} "
+            f"expansion on a {self.backgroundizer.grid[0]} x {self.backgroundizer.grid[1]} grid of masks "
+            "of random kinematics. Hole L1 is the mean absolute error over hole pixels; PSNR and SSIM "
+            "are on the composed image.\n\n"
+            "| method | hole L1 | PSNR dB | SSIM |\n| --- | --- | --- | --- |\n"
+            f"{rows}\n"
+        )
+        self.write_results(results, md)
+
+    def configure_optimizers(self):
+        return torch.optim.Adam(self.inpainter.parameters(), lr=self.hparams.lr)

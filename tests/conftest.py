@@ -1,0 +1,75 @@
+"""Shared fixtures: tiny datasets written with the real writer (``strasnet.data.format``).
+
+``make_dataset(root, n=12, size=(32, 40), days=2, with_k=True, with_masks=True)`` writes random
+images, rectangular masks and kinematics (k uniform in the robot's ranges, k_s = k + the robot's
+noise) and returns the root. ``tiny_dataset`` is one such dataset in ``tmp_path``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import pytest
+
+from strasnet.data.format import DatasetWriter, make_meta
+from strasnet.robot.config import Robot, default_robot
+
+# Split of the j-th frame of a day: every day with 3 or more frames has train, val and test.
+SPLIT_CYCLE = ("train", "val", "test", "train", "train", "train")
+
+
+def write_random_dataset(
+    root: str | Path,
+    n: int = 12,
+    size: tuple[int, int] = (32, 40),
+    days: int | Sequence[int | str] = 2,
+    with_k: bool = True,
+    with_masks: bool | str = True,
+    seed: int = 0,
+    robot: Robot | None = None,
+    overwrite: bool = False,
+    name: str = "tiny",
+) -> Path:
+    """Write a random dataset; ``days`` is a count (days 1..days) or the day labels.
+
+    ``with_masks``: True for every frame, ``"test"`` for test frames only, False for none. Frames
+    are spread over the days in contiguous blocks; each day's frames cycle through SPLIT_CYCLE.
+    """
+    robot = robot or default_robot()
+    rng = np.random.default_rng(seed)
+    labels = list(range(1, days + 1)) if isinstance(days, int) else list(days)
+    h, w = size
+    lo, hi = robot.joints.lower, robot.joints.upper
+    meta = make_meta(name, robot, size, source={"generator": "tests/conftest.py", "seed": seed})
+    per_day = np.array_split(np.arange(n), len(labels))
+    with DatasetWriter(root, meta, overwrite=overwrite) as writer:
+        for day, frames in zip(labels, per_day):
+            for j, _ in enumerate(frames):
+                split = SPLIT_CYCLE[j % len(SPLIT_CYCLE)]
+                image = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+                k = rng.uniform(lo, hi)
+                ks = k + rng.normal(size=k.shape) * robot.joints.noise_sigma
+                masks = None
+                if with_masks is True or (with_masks == "test" and split == "test"):
+                    masks = np.zeros((len(robot.instruments), h, w), dtype=bool)
+                    for m in masks:
+                        y0, x0 = rng.integers(0, h // 2), rng.integers(0, w // 2)
+                        dy, dx = rng.integers(2, h // 2), rng.integers(2, w // 2)
+                        m[y0 : y0 + dy, x0 : x0 + dx] = True
+                writer.add(image, ks, day, split, k=k if with_k else None, masks=masks)
+    return Path(root)
+
+
+@pytest.fixture
+def make_dataset():
+    """Factory: ``make_dataset(root, n=12, size=(32, 40), days=2, with_k=True, with_masks=True,
+    seed=0, robot=None)`` -> root Path."""
+    return write_random_dataset
+
+
+@pytest.fixture
+def tiny_dataset(tmp_path, make_dataset) -> Path:
+    """A 12-frame, 32 x 40, two-day dataset with k and masks everywhere."""
+    return make_dataset(tmp_path / "tiny")

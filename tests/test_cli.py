@@ -1,0 +1,105 @@
+"""The command line and the Hydra composition behind it."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import hydra
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from omegaconf import OmegaConf
+from typer.testing import CliRunner
+
+from strasnet.cli import app
+from strasnet.paths import CONF_DIR
+
+runner = CliRunner()
+SUBCOMMANDS = ["generate", "check-data", "fit", "test", "demo"]
+STAGES = ["physical", "inpaint", "baseline", "bottleneck", "evaluate"]
+
+
+def test_top_level_help_lists_every_subcommand():
+    res = runner.invoke(app, ["--help"])
+    assert res.exit_code == 0
+    for cmd in SUBCOMMANDS:
+        assert cmd in res.output
+
+
+@pytest.mark.parametrize("cmd", SUBCOMMANDS)
+def test_subcommand_help(cmd):
+    res = runner.invoke(app, [cmd, "--help"])
+    assert res.exit_code == 0, res.output
+    assert "Usage" in res.output
+
+
+def test_generate_rejects_a_bad_size(tmp_path):
+    res = runner.invoke(app, ["generate", str(tmp_path / "d"), "--size", "96by128"])
+    assert res.exit_code != 0
+    assert "HxW" in res.output
+    assert not (tmp_path / "d").exists()
+
+
+def _compose(overrides, config_name="config"):
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return compose(config_name=config_name, overrides=overrides, return_hydra_config=True)
+
+
+@pytest.mark.parametrize("stage", STAGES)
+def test_every_stage_composes_and_names_its_task(stage):
+    cfg = _compose([f"stage={stage}"])
+    assert cfg.stage.name == stage
+    cls = hydra.utils.get_class(cfg.stage.task._target_)
+    assert cls.__name__.endswith("Task")
+
+
+def test_stage_picks_its_data_and_overrides_reach_the_task():
+    assert _compose(["stage=physical"]).data._target_.endswith("KinematicPairsDataModule")
+    assert _compose(["stage=inpaint"]).data._target_.endswith("BackgroundsDataModule")
+    cfg = _compose(["stage=bottleneck", "tolerance=0.05", "physical=learned"])
+    assert cfg.data._target_.endswith("SemiSyntheticDataModule")
+    assert cfg.stage.task.tolerance == 0.05 and cfg.stage.task.physical == "learned"
+    assert _compose(["stage=baseline", "regressor=resnet18"]).stage.task.regressor.backbone == "resnet18"
+
+
+def test_missing_stage_is_a_clear_error():
+    from hydra.errors import ConfigCompositionException, MissingConfigException
+
+    with pytest.raises((ConfigCompositionException, MissingConfigException, Exception)) as e:
+        cfg = _compose([])
+        OmegaConf.to_container(cfg, resolve=True)
+    assert "stage" in str(e.value)
+
+
+@pytest.mark.parametrize(
+    "group", sorted(p.name for p in CONF_DIR.iterdir() if p.is_dir() and p.name not in ("hydra", "local"))
+)
+def test_every_option_of_every_group_composes(group):
+    for option in sorted((CONF_DIR / group).glob("*.yaml")):
+        extra = [] if group == "stage" else ["stage=physical"]
+        cfg = _compose([*extra, f"{group}={option.stem}"])
+        assert cfg is not None
+
+
+def test_cfg_job_prints_the_composed_config(tmp_path):
+    out = subprocess.run(
+        [sys.executable, "-m", "strasnet.cli", "fit", "stage=baseline", "tolerance=0.02", "--cfg", "job"],
+        capture_output=True, text=True, cwd=tmp_path, timeout=120,
+    )
+    assert out.returncode == 0, out.stderr
+    cfg = OmegaConf.create(out.stdout)
+    assert cfg.tolerance == 0.02
+    assert cfg.stage.task._target_ == "strasnet.tasks.baseline.BaselineTask"
+
+
+def test_run_folders_follow_the_layout():
+    cfg = _compose(["stage=physical"])
+    raw = OmegaConf.to_container(cfg.hydra, resolve=False)
+    assert raw["run"]["dir"].startswith("${paths.log_dir}/${task_name}/runs/")
+    assert raw["sweep"]["dir"].startswith("${paths.log_dir}/${task_name}/multiruns/")
+    assert raw["sweep"]["subdir"] == "${hydra.job.num}"
+    assert cfg.task_name == "fit"
+    assert _compose(["stage=physical"], config_name="test").task_name == "test"

@@ -47,12 +47,13 @@ joints:
   # r and b: the 1st-99th percentiles of recorded STRAS motor data (6255 frames). t: the recorded
   # widths (left -31..8, right -30..18) shifted, because the motor zero is not our geometric zero
   # (t = 0: bending section starts at the exit); unshifted, most frames would be retracted.
-  # Measured (uniform samples in these ranges, 80k, undistorted projection at 760 x 570, clipped at
-  # z >= near; docs/robot.md "Default joint ranges"): frames with >= 10 mm of centre line inside
-  # the image: left 99.8 %, right 90.5 %, both 90.3 %; tip inside the image: left 93.2 %, right
-  # 79.2 %. Frames with t < 0 (bending section partly retracted): left 38 %, right 2 %. The right
-  # arm leaves the view when it bends outwards (b < -1.5 at small t); more retraction there costs
-  # view (right -10..38: 84 %).
+  # Measured (80k uniform samples in these ranges, undistorted projection at 760 x 570, clipped
+  # at z >= near; method in docs/robot.md "Default joint ranges"): frames with >= 10 mm of centre
+  # line inside the image: left 99.8 %, right 90.3 %, both 90.1 %; tip inside the image: left
+  # 93.2 %, right 79.0 %. Frames with t < 0 (bending section partly retracted): left 38.5 %
+  # (up to 15 of its 18.5 mm inside), right 2.0 % (up to 1 mm). The right arm leaves the view
+  # when it bends outwards (b < -1.5 mm at small t), so more retraction costs view there
+  # (right -10..38: 84 % in view).
   ranges:
     left_t: [-15.0, 24.0]   # recorded -31..8 shifted by +16 mm
     left_r: [-84.0, 16.0]

@@ -9,6 +9,7 @@ stage:
   mode: max
   task:
     _target_: strasnet.tasks.physical.PhysicalModuleTask
-    base_channels: 32
+    base_channels: 16   # CPU size; the paper-size experiments widen it
+    max_channels: 128
     lr: 5.0e-4
     loss: bce  # bce | dice | bce+dice

@@ -67,14 +67,15 @@ def run_fit(cfg: DictConfig) -> dict:
     task = build_task(cfg, datamodule)
     trainer = build_trainer(cfg)
     trainer.fit(task, datamodule=datamodule, ckpt_path=cfg.get("ckpt"))
-    ckpt_cb = trainer.checkpoint_callback
+    best_cb = next((c for c in trainer.checkpoint_callbacks if c.monitor), None)
+    last_cb = next((c for c in trainer.checkpoint_callbacks if not c.monitor), None)
     summary = {
         "stage": cfg.stage.name,
         "output_dir": str(output_dir(cfg)),
-        "best_ckpt": getattr(ckpt_cb, "best_model_path", None) or None,
-        "last_ckpt": getattr(ckpt_cb, "last_model_path", None) or None,
+        "best_ckpt": (best_cb.best_model_path or None) if best_cb else None,
+        "last_ckpt": (last_cb.best_model_path or None) if last_cb else None,
         "monitor": cfg.stage.monitor,
-        "best_score": _to_float(getattr(ckpt_cb, "best_model_score", None)),
+        "best_score": _to_float(best_cb.best_model_score) if best_cb else None,
         "metrics": {k: _to_float(v) for k, v in trainer.callback_metrics.items()},
         "epochs": trainer.current_epoch,
         "global_step": trainer.global_step,

@@ -21,9 +21,9 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from strasnet.data.backgrounds import Augmentation, BackgroundError, fit_to_size, list_background_images, read_rgb
+from strasnet.data.format import BACKGROUNDS_DIR
 from strasnet.robot.config import Robot, robot_from_dict
 
-BACKGROUNDS_DIR = "backgrounds"
 AUGMENTATIONS = {"none": None, "light": Augmentation(), "heavy": Augmentation.heavy()}
 
 

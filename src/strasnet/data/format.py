@@ -40,6 +40,9 @@ META_FILE = "meta.yaml"
 FRAMES_FILE = "frames.csv"
 IMAGES_DIR = "images"
 MASKS_DIR = "masks"
+# Optional: instrument-free images (the generator writes those of its training frames), read by
+# the inpainting stage.
+BACKGROUNDS_DIR = "backgrounds"
 SPLITS = ("train", "val", "test")
 BASE_COLUMNS = ("frame", "image", "day", "split")
 META_KEYS = ("name", "source", "image_size", "robot", "joints", "format_version")
@@ -722,6 +725,15 @@ class DatasetWriter:
                 raise FileExistsError(
                     f"{self.root} exists and is not empty; pass overwrite=True to replace it"
                 )
+
+    def add_file(self, rel: str, data: bytes) -> str:
+        """Write an extra file (e.g. ``backgrounds/000001.png``) inside the dataset root."""
+        if self._tmp is None:
+            raise RuntimeError("DatasetWriter.add_file outside its `with` block (or after commit)")
+        target = resolve_inside(self._tmp, rel)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_bytes(data)
+        return rel
 
     # frames ------------------------------------------------------------------------
     def add(

@@ -13,11 +13,17 @@ from strasnet.robot.config import Camera
 
 
 def distort_normalised(xn: torch.Tensor, yn: torch.Tensor, dist) -> tuple[torch.Tensor, torch.Tensor]:
-    """OpenCV's radial-tangential model on normalised coordinates (k1, k2, p1, p2[, k3])."""
+    """OpenCV's radial-tangential model on normalised coordinates, (k1, k2, p1, p2[, k3]) or
+    (k1, k2, p1, p2, k3, k4, k5, k6).
+
+    With 8 coefficients the radial factor is OpenCV's rational one,
+    (1 + k1 r^2 + k2 r^4 + k3 r^6) / (1 + k4 r^2 + k5 r^4 + k6 r^6).
+    """
     k1, k2, p1, p2 = (float(d) for d in dist[:4])
     k3 = float(dist[4]) if len(dist) > 4 else 0.0
+    k4, k5, k6 = (float(d) for d in dist[5:8]) if len(dist) >= 8 else (0.0, 0.0, 0.0)
     r2 = xn * xn + yn * yn
-    radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
     xd = xn * radial + 2 * p1 * xn * yn + p2 * (r2 + 2 * xn * xn)
     yd = yn * radial + p1 * (r2 + 2 * yn * yn) + 2 * p2 * xn * yn
     return xd, yd

@@ -189,7 +189,11 @@ def robot_from_dict(cfg: Mapping[str, Any]) -> Robot:
                 f"{where}.bending_section: {bend} must index a section after the sheath"
             )
         ex = _get(inst, "exit", where)
-        rot = axis_angle_matrix(_get(ex, "axis", where + ".exit"), float(ex.get("angle_deg", 0.0)))
+        axis = _get(ex, "axis", where + ".exit")
+        try:
+            rot = axis_angle_matrix(axis, float(ex.get("angle_deg", 0.0)))
+        except RobotConfigError as e:
+            raise RobotConfigError(f"{where}.{e}") from e
         trans = np.asarray(_get(ex, "translation", where + ".exit"), dtype=np.float64)
         if trans.shape != (3,):
             raise RobotConfigError(f"{where}.exit.translation: expected 3 numbers")
@@ -217,7 +221,10 @@ def robot_from_dict(cfg: Mapping[str, Any]) -> Robot:
     ranges, sigma = _get(jcfg, "ranges", "robot.joints"), jcfg.get("noise_sigma", {})
     lower, upper, sig = [], [], []
     for n in names:
-        lo, hi = (float(v) for v in _get(ranges, n, "robot.joints.ranges"))
+        pair = _get(ranges, n, "robot.joints.ranges")
+        if not isinstance(pair, (list, tuple)) or len(pair) != 2:
+            raise RobotConfigError(f"robot.joints.ranges.{n}: expected [lower, upper]: {pair!r}")
+        lo, hi = (float(v) for v in pair)
         if not hi > lo:
             raise RobotConfigError(f"robot.joints.ranges.{n}: upper must exceed lower")
         lower.append(lo)

@@ -43,15 +43,16 @@ class Centerline:
 
     def segments(self):
         """Segment end points (..., I, M, 2, 3), radius (I, M) and validity (..., I, M)."""
-        same = self.section[:, 1:] == self.section[:, :-1]  # (I, P-1)
-        # The layout is the same for every instrument of a robot built by forward_kinematics,
-        # so one index list serves them all.
-        idx = torch.nonzero(same[0]).squeeze(-1)
+        sec = self.section
+        same = (sec[:, 1:] == sec[:, :-1]) & (sec[:, 1:] >= 0)  # (I, P-1)
+        # Instruments may lay their sections out differently (another bending_section, fewer
+        # sections): keep every pair that is a segment of some instrument, invalid for the others.
+        idx = torch.nonzero(same.any(0)).squeeze(-1)
         a = self.points[..., idx, :]
         b = self.points[..., idx + 1, :]
         seg = torch.stack([a, b], dim=-2)
         radius = self.radius[:, idx]
-        valid = self.valid[..., idx] & self.valid[..., idx + 1]
+        valid = self.valid[..., idx] & self.valid[..., idx + 1] & same[:, idx]
         return seg, radius, valid
 
 

@@ -22,7 +22,7 @@ class BaseTask(L.LightningModule):
     monitor: str = "val/loss"
     mode: str = "min"
 
-    def __init__(self, robot: dict, image_size: Sequence[int], **_: Any):
+    def __init__(self, robot: dict, image_size: Sequence[int]):
         super().__init__()
         self.robot: Robot = robot_from_dict(robot)
         self.image_size = (int(image_size[0]), int(image_size[1]))

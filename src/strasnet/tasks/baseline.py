@@ -39,5 +39,5 @@ class BaselineTask(RegressionTask):
             )
 
     def configure_optimizers(self):
-        opt, sched = self.make_optimizer(self.regressor.parameters(), self.hparams.lr)
+        opt, sched = self.make_optimizer(self.regressor.parameters(), self.lr)
         return opt if sched is None else {"optimizer": opt, "lr_scheduler": sched}

@@ -117,7 +117,7 @@ class BottleneckTask(RegressionTask):
             self.log_image_grid("val/image_ks_pred_xb_recon", [x, ks_mask, m_hat, x_b, x_hat])
 
     def configure_optimizers(self):
-        opt_psi, s_psi = self.make_optimizer(self.regressor.parameters(), self.hparams.lr)
+        opt_psi, s_psi = self.make_optimizer(self.regressor.parameters(), self.lr)
         opt_phi, s_phi = self.make_optimizer(self.phi.parameters(), self.hparams.lr_decoder)
         if s_psi is None:
             return [opt_psi, opt_phi]

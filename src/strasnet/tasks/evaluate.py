@@ -50,7 +50,6 @@ class EvaluationTask(L.LightningModule):
         methods: dict[str, str] | None = None,
         iou_renderer: str = "reference",
         dataset_name: str = "",
-        **_: Any,
     ):
         super().__init__()
         if iou_renderer not in ("reference", "analytic"):

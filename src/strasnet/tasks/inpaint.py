@@ -66,7 +66,6 @@ class InpaintTask(BaseTask):
         w_perceptual: float = 0.05,
         w_style: float = 0.0,
         w_tv: float = 0.1,
-        **kwargs: Any,
     ):
         super().__init__(robot, image_size)
         self.save_hyperparameters()

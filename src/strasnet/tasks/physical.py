@@ -7,7 +7,7 @@ renderer); IoU is the mean of per-frame IoUs (see ``strasnet.evaluation.metrics`
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from typing import Sequence
 
 import torch
 import torch.nn.functional as F
@@ -32,11 +32,11 @@ class PhysicalModuleTask(BaseTask):
         self,
         robot: dict,
         image_size: Sequence[int],
-        base_channels: int = 32,
+        base_channels: int = 16,
+        max_channels: int = 128,
         lr: float = 5e-4,
         loss: str = "bce",
         dice_weight: float = 1.0,
-        **kwargs: Any,
     ):
         super().__init__(robot, image_size)
         if loss not in ("bce", "dice", "bce+dice"):
@@ -48,6 +48,7 @@ class PhysicalModuleTask(BaseTask):
             height=self.image_size[0],
             width=self.image_size[1],
             base_channels=base_channels,
+            max_channels=max_channels,
         )
         n_inst = len(self.robot.instruments)
         self.val_iou = MaskIoU(n_inst)
@@ -56,23 +57,23 @@ class PhysicalModuleTask(BaseTask):
     def forward(self, k_norm: torch.Tensor) -> torch.Tensor:
         return self.net(k_norm)  # (B, I, H, W) in (0, 1)
 
-    def _loss(self, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-        loss = pred.new_zeros(())
-        if "bce" in self.hparams.loss:
-            loss = loss + F.binary_cross_entropy(pred.clamp(1e-6, 1 - 1e-6), target)
+    def _loss(self, logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        loss = logits.new_zeros(())
+        if "bce" in self.hparams.loss:  # on logits: the numerically safe form of the paper's BCE
+            loss = loss + F.binary_cross_entropy_with_logits(logits, target)
         if "dice" in self.hparams.loss:
-            loss = loss + self.hparams.dice_weight * dice_loss(pred, target)
+            loss = loss + self.hparams.dice_weight * dice_loss(torch.sigmoid(logits), target)
         return loss
 
     def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
-        pred = self(batch["k_norm"])
-        loss = self._loss(pred, batch["masks"])
+        loss = self._loss(self.net.logits(batch["k_norm"]), batch["masks"])
         self.log("train/loss", loss, prog_bar=True, on_step=True, on_epoch=True)
         return loss
 
     def validation_step(self, batch: dict, batch_idx: int) -> None:
-        pred = self(batch["k_norm"])
-        self.log("val/loss", self._loss(pred, batch["masks"]), prog_bar=True)
+        logits = self.net.logits(batch["k_norm"])
+        pred = torch.sigmoid(logits)
+        self.log("val/loss", self._loss(logits, batch["masks"]), prog_bar=True)
         self.val_iou.update(pred, batch["masks"])
         if batch_idx == 0:
             self.log_image_grid("val/gt_vs_pred", [batch["masks"], pred])

@@ -9,7 +9,7 @@ under ``val/gt/...`` and never used to choose anything.
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from typing import Sequence
 
 import torch
 from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
@@ -47,13 +47,13 @@ class RegressionTask(BaseTask):
         lr_schedule: str = "cosine",
         grad_clip: float | None = 1.0,
         ema_decay: float = 0.99,
-        **kwargs: Any,
     ):
         super().__init__(robot, image_size)
         if lr_schedule not in ("cosine", "constant"):
             raise ValueError(f"stage.task.lr_schedule: expected cosine or constant, got '{lr_schedule}'")
         self.automatic_optimization = False
         self.tolerance = float(tolerance)
+        self.lr, self.weight_decay, self.lr_schedule, self.grad_clip = lr, weight_decay, lr_schedule, grad_clip
         self.regressor = build_regressor(regressor or {}, self.robot)
         # An exponential moving average of psi's weights is what validation, test and export
         # use: one epoch's luck weighs little in it (DESIGN: these trainings swing).
@@ -89,8 +89,8 @@ class RegressionTask(BaseTask):
             return False
         opt.zero_grad(set_to_none=True)
         self.manual_backward(loss)
-        if self.hparams.grad_clip:
-            self.clip_gradients(opt, gradient_clip_val=self.hparams.grad_clip, gradient_clip_algorithm="norm")
+        if self.grad_clip:
+            self.clip_gradients(opt, gradient_clip_val=self.grad_clip, gradient_clip_algorithm="norm")
         opt.step()
         return True
 
@@ -99,8 +99,8 @@ class RegressionTask(BaseTask):
             self.ema.update_parameters(self.regressor)
 
     def make_optimizer(self, params, lr: float):
-        opt = torch.optim.Adam(params, lr=lr, weight_decay=self.hparams.weight_decay)
-        if self.hparams.lr_schedule == "constant":
+        opt = torch.optim.Adam(params, lr=lr, weight_decay=self.weight_decay)
+        if self.lr_schedule == "constant":
             return opt, None
         epochs = max(1, int(self.trainer.max_epochs or 1)) if self._trainer is not None else 1
         return opt, torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=epochs, eta_min=lr * 0.05)

@@ -1,0 +1,102 @@
+"""The learned physical module rho: normalised joints -> one soft mask per instrument.
+
+Paper, section II-C: a generator-like network imitates forward kinematics + camera + rasteriser.
+One fully connected layer maps the joint vector to a small seed feature map; a fully
+convolutional stack then alternates a 3 x 3 convolution and a stride-2 transposed convolution
+(x2 upsampling each), and a last 3 x 3 convolution with a sigmoid gives the masks. Trained with
+binary cross-entropy on pairs (k, m) from the renderer (use :meth:`PhysicalModule.logits` with
+``BCEWithLogitsLoss``: it is the numerically safe form of the paper's BCE on sigmoid outputs).
+
+Any image size works: the seed map is ``ceil(H / 2^d) x ceil(W / 2^d)`` and the output is cropped
+to (H, W). The number of upsamplings ``d`` defaults to the smallest that brings the seed's longer
+side to at most ``max_seed`` (8) pixels, e.g. d = 4 at 64 x 80 (seed 4 x 5) and d = 7 at
+570 x 760 (seed 5 x 6, grown to 640 x 768 and cropped). Widths double towards the seed from ``base_channels``
+at full resolution, capped at ``max_channels``.
+
+One output channel per instrument (paper: one image with a single channel; per-instrument masks
+are what this code base's data and IoU metrics carry; their union is the paper's mask).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+
+def default_depth(height: int, width: int, max_seed: int = 8) -> int:
+    """Smallest number of x2 upsamplings whose seed map has its longer side <= ``max_seed``."""
+    d = 0
+    while math.ceil(max(height, width) / 2**d) > max_seed:
+        d += 1
+    return max(d, 1)
+
+
+class PhysicalModule(nn.Module):
+    """rho: k normalised (B, n_joints) -> masks (B, n_instruments, height, width) in (0, 1).
+
+    Args:
+        n_joints: length of the joint vector (6 for STRAS), normalised to [0, 1].
+        n_instruments: output channels, one mask per instrument (robot order).
+        height, width: output size in pixels.
+        base_channels: width of the full-resolution stage.
+        depth: number of x2 upsamplings; ``None`` picks :func:`default_depth`.
+        max_channels: cap of the widths near the seed.
+        norm: BatchNorm after every convolution (generator style); off gives a per-sample mapping
+            that is identical in train and eval mode.
+    """
+
+    def __init__(
+        self,
+        n_joints: int = 6,
+        n_instruments: int = 2,
+        height: int = 64,
+        width: int = 80,
+        base_channels: int = 32,
+        depth: int | None = None,
+        max_channels: int = 512,
+        norm: bool = True,
+    ) -> None:
+        super().__init__()
+        if min(n_joints, n_instruments, height, width, base_channels) < 1:
+            raise ValueError(
+                f"PhysicalModule: n_joints={n_joints}, n_instruments={n_instruments}, height={height}, "
+                f"width={width}, base_channels={base_channels}; all must be >= 1"
+            )
+        d = default_depth(height, width) if depth is None else int(depth)
+        if d < 1:
+            raise ValueError(f"PhysicalModule: depth={depth}; must be >= 1")
+        self.n_joints, self.n_instruments, self.height, self.width, self.depth = n_joints, n_instruments, height, width, d
+        self.seed_hw = (math.ceil(height / 2**d), math.ceil(width / 2**d))
+        widths = [min(base_channels * 2 ** (d - j), max_channels) for j in range(d + 1)]  # seed -> full res
+        self.seed_channels = widths[0]
+
+        self.fc = nn.Sequential(
+            nn.Linear(n_joints, widths[0] * self.seed_hw[0] * self.seed_hw[1]),
+            nn.ReLU(inplace=True),
+        )
+
+        def norm_act(c: int) -> list[nn.Module]:
+            return ([nn.BatchNorm2d(c)] if norm else []) + [nn.ReLU(inplace=True)]
+
+        layers: list[nn.Module] = []
+        for j in range(d):
+            c_in, c_out = widths[j], widths[j + 1]
+            layers += [nn.Conv2d(c_in, c_in, 3, padding=1, bias=not norm), *norm_act(c_in)]
+            # kernel 4, stride 2, padding 1: exactly doubles the size, no checkerboard offset
+            layers += [nn.ConvTranspose2d(c_in, c_out, 4, stride=2, padding=1, bias=not norm), *norm_act(c_out)]
+        layers.append(nn.Conv2d(widths[-1], n_instruments, 3, padding=1))
+        self.body = nn.Sequential(*layers)
+
+    def logits(self, k: torch.Tensor) -> torch.Tensor:
+        """Pre-sigmoid masks: (B, n_joints) -> (B, n_instruments, height, width)."""
+        if k.dim() != 2 or k.shape[1] != self.n_joints:
+            raise ValueError(f"PhysicalModule: k must be (B, {self.n_joints}) normalised joints, got {tuple(k.shape)}")
+        seed = self.fc(k).view(k.shape[0], self.seed_channels, *self.seed_hw)  # (B, C0, h0, w0)
+        out = self.body(seed)  # (B, I, h0 * 2^d, w0 * 2^d)
+        return out[..., : self.height, : self.width]
+
+    def forward(self, k: torch.Tensor) -> torch.Tensor:
+        """Soft masks in (0, 1): (B, n_joints) -> (B, n_instruments, height, width)."""
+        return torch.sigmoid(self.logits(k))

@@ -1,0 +1,222 @@
+"""The kinematic regressor psi: image -> normalised joint values of every instrument.
+
+Paper, section II-D: a shared ResNet-50 trunk truncated after its first stages, then one head per
+instrument (four convolutions, global average pooling, three fully connected layers, n/m outputs).
+The instruments are largely independent, so the heads share nothing but the trunk features.
+
+Choices the paper leaves open, and why (docs/networks.md has the long form):
+
+- ``cut``: the last torchvision stage kept. ``'layer2'`` (stem + layer1 + layer2) is the default:
+  layer1 + layer2 of ResNet-50 hold 3 + 4 bottleneck blocks of 3 convolutions each, i.e. 21
+  convolutions, the one reading of the paper's "21 residual blocks" that a ResNet-50 allows
+  (it has only 16 blocks in all).
+- Output: a plain linear layer by default. The targets k_s normalised over the robot's joint ranges
+  lie outside [0, 1] whenever the noise pushes them there; a sigmoid onto [0, 1] could not fit
+  them and would bias the k_s-supervised baselines towards the centre. ``output_range=(lo, hi)``
+  swaps in a sigmoid scaled onto a widened range for users whose physical module must never see
+  values far outside its training range. Either way the last bias starts at the centre of the
+  joint ranges (0.5), so the first predictions are the mean configuration, not noise.
+- ImageNet input normalisation is inside the module, so callers always pass images in [0, 1]
+  (the same tensors the decoder and the losses see) and an exported model needs no preprocessing.
+- ``weights=None`` is random initialisation (torchvision's); ``'imagenet'`` or a path loads a
+  torchvision ImageNet state dict through ``strasnet.models.pretrained.resolve_weights``, which
+  fails clearly when the file is absent (nothing is ever downloaded).
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from collections.abc import Sequence
+from pathlib import Path
+
+import torch
+from torch import nn
+from torchvision import models as tvm
+
+from strasnet.models.pretrained import (
+    IMAGENET_MEAN,
+    IMAGENET_STD,
+    load_matching,
+    read_state_dict,
+    resolve_weights,
+)
+
+BACKBONES = {"resnet18": tvm.resnet18, "resnet34": tvm.resnet34, "resnet50": tvm.resnet50}
+# torchvision's children of a ResNet, in order; a cut keeps the stem and every stage up to it.
+STEM = ("conv1", "bn1", "relu", "maxpool")
+STAGES = ("layer1", "layer2", "layer3", "layer4")
+
+
+class RegressorConfigError(ValueError):
+    """A bad option of :class:`Regressor` (names the option and the accepted values)."""
+
+
+def build_trunk(backbone: str = "resnet50", cut: str = "layer2") -> nn.Sequential:
+    """A torchvision ResNet's stem and stages up to ``cut``, with torchvision's module names.
+
+    Keeping the names (``conv1``, ``layer1.0.conv1`` ...) means a torchvision state dict loads
+    into the trunk key for key, with no renaming to get wrong.
+    """
+    if backbone not in BACKBONES:
+        raise RegressorConfigError(f"Regressor: backbone={backbone!r}; choose one of {sorted(BACKBONES)}")
+    if cut not in STAGES:
+        raise RegressorConfigError(f"Regressor: cut={cut!r}; choose one of {list(STAGES)}")
+    full = BACKBONES[backbone](weights=None)
+    keep = STEM + STAGES[: STAGES.index(cut) + 1]
+    return nn.Sequential(OrderedDict((name, getattr(full, name)) for name in keep))
+
+
+def trunk_channels(trunk: nn.Sequential) -> int:
+    """Channels of the trunk's output: those of its last stage's last block."""
+    last_block = list(trunk.children())[-1][-1]
+    bn = last_block.bn3 if hasattr(last_block, "bn3") else last_block.bn2  # Bottleneck | BasicBlock
+    return bn.num_features
+
+
+class ConvBNReLU(nn.Sequential):
+    """3x3 convolution (no bias: BN follows), batch norm, ReLU."""
+
+    def __init__(self, cin: int, cout: int) -> None:
+        super().__init__(
+            nn.Conv2d(cin, cout, kernel_size=3, padding=1, bias=False),
+            nn.BatchNorm2d(cout),
+            nn.ReLU(inplace=True),
+        )
+
+
+class InstrumentHead(nn.Module):
+    """One instrument's head: four conv layers, global average pooling, three FC layers."""
+
+    def __init__(
+        self,
+        in_channels: int,
+        channels: int,
+        hidden: tuple[int, int],
+        n_out: int,
+        output_range: tuple[float, float] | None,
+    ) -> None:
+        super().__init__()
+        self.convs = nn.Sequential(
+            ConvBNReLU(in_channels, channels), *(ConvBNReLU(channels, channels) for _ in range(3))
+        )
+        self.fc = nn.Sequential(
+            nn.Linear(channels, hidden[0]),
+            nn.ReLU(inplace=True),
+            nn.Linear(hidden[0], hidden[1]),
+            nn.ReLU(inplace=True),
+            nn.Linear(hidden[1], n_out),
+        )
+        self.output_range = output_range
+        with torch.no_grad():
+            # Start at the centre of the normalised joint ranges: 0.5 directly, or sigmoid^-1 of the
+            # point of (lo, hi) that maps to 0.5.
+            if output_range is None:
+                self.fc[-1].bias.fill_(0.5)
+            else:
+                lo, hi = output_range
+                self.fc[-1].bias.fill_(torch.logit(torch.tensor((0.5 - lo) / (hi - lo))).item())
+
+    def forward(self, feat: torch.Tensor) -> torch.Tensor:
+        x = self.convs(feat)  # (B, C, h, w)
+        x = x.mean(dim=(2, 3))  # (B, C) global average pooling
+        x = self.fc(x)  # (B, n_out)
+        if self.output_range is not None:
+            lo, hi = self.output_range
+            x = lo + (hi - lo) * torch.sigmoid(x)
+        return x
+
+
+def _default_names(n: int) -> tuple[str, ...]:
+    return ("left", "right") if n == 2 else tuple(f"instrument{i}" for i in range(n))
+
+
+class Regressor(nn.Module):
+    """psi: image (B, 3, H, W) in [0, 1] -> k_hat normalised (B, I * J).
+
+    Joint order is instrument-major, the order of ``instrument_names`` (default ``left``,
+    ``right``): ``[left_t, left_r, left_b, right_t, right_r, right_b]`` for STRAS.
+
+    Args:
+        backbone: ``'resnet50'`` (paper), ``'resnet18'`` or ``'resnet34'`` (torchvision).
+        cut: last torchvision stage kept (``'layer1'`` ... ``'layer4'``); default ``'layer2'``.
+        weights: ``None`` (random init), ``'imagenet'`` (torch hub cache) or a path to a
+            torchvision state dict of that backbone; resolved by ``resolve_weights``.
+        n_instruments: number of heads.
+        joints_per_instrument: outputs of each head (n / m in the paper).
+        head_channels: width of each head's four convolutions.
+        head_hidden: widths of the two hidden FC layers (an int means both).
+        output_range: ``None`` for a linear output (default), or ``(lo, hi)`` for a sigmoid
+            scaled onto that range of normalised units, e.g. ``(-0.25, 1.25)``.
+        instrument_names: names of the heads (keys of ``self.heads``), in output order.
+    """
+
+    def __init__(
+        self,
+        backbone: str = "resnet50",
+        cut: str = "layer2",
+        weights: str | Path | None = None,
+        n_instruments: int = 2,
+        joints_per_instrument: int = 3,
+        head_channels: int = 128,
+        head_hidden: int | Sequence[int] = (256, 64),
+        output_range: Sequence[float] | None = None,
+        instrument_names: Sequence[str] | None = None,
+    ) -> None:
+        super().__init__()
+        if n_instruments < 1 or joints_per_instrument < 1:
+            raise RegressorConfigError(
+                f"Regressor: n_instruments={n_instruments}, joints_per_instrument={joints_per_instrument}; "
+                "both must be >= 1"
+            )
+        names = tuple(instrument_names) if instrument_names is not None else _default_names(n_instruments)
+        if len(names) != n_instruments or len(set(names)) != n_instruments:
+            raise RegressorConfigError(
+                f"Regressor: instrument_names={names!r} must be {n_instruments} distinct names"
+            )
+        hidden = (head_hidden, head_hidden) if isinstance(head_hidden, int) else tuple(head_hidden)
+        if len(hidden) != 2:
+            raise RegressorConfigError(f"Regressor: head_hidden={head_hidden!r}; give one int or two")
+        rng = None
+        if output_range is not None:
+            rng = (float(output_range[0]), float(output_range[1]))
+            if not (rng[0] < 0.5 < rng[1]):
+                raise RegressorConfigError(
+                    f"Regressor: output_range={rng}; need lo < 0.5 < hi (normalised joint units)"
+                )
+
+        self.backbone, self.cut = backbone, cut
+        self.instrument_names = names
+        self.joints_per_instrument = joints_per_instrument
+        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+
+        self.trunk = build_trunk(backbone, cut)
+        # Where the trunk's weights came from (None: random init), for logs and reports.
+        self.weights_source: str | None = None
+        path = resolve_weights(backbone, weights)  # None, or an existing file (else a clear error)
+        if path is not None:
+            # A full torchvision ResNet file: the trunk takes its front (same key names), every key
+            # of the trunk must be there with the right shape.
+            load_matching(self.trunk, read_state_dict(path), str(path))
+            self.weights_source = str(path)
+
+        c = trunk_channels(self.trunk)
+        self.heads = nn.ModuleDict(
+            (name, InstrumentHead(c, head_channels, hidden, joints_per_instrument, rng)) for name in names
+        )
+
+    @property
+    def n_outputs(self) -> int:
+        return len(self.instrument_names) * self.joints_per_instrument
+
+    def features(self, image: torch.Tensor) -> torch.Tensor:
+        """Trunk features of images in [0, 1]: (B, 3, H, W) -> (B, C, H / s, W / s)."""
+        if image.dim() != 4 or image.shape[1] != 3:
+            raise ValueError(f"Regressor: expected images (B, 3, H, W), got {tuple(image.shape)}")
+        x = (image - self.mean) / self.std  # ImageNet normalisation
+        return self.trunk(x)  # (B, C, h, w); s = 8 for cut layer2
+
+    def forward(self, image: torch.Tensor) -> torch.Tensor:
+        feat = self.features(image)  # (B, C, h, w)
+        outs = [self.heads[name](feat) for name in self.instrument_names]  # I x (B, J)
+        return torch.cat(outs, dim=1)  # (B, I * J)

@@ -1,0 +1,82 @@
+"""The learned physical module rho: shapes, range, gradients, and that it can fit (k, m) pairs."""
+
+import math
+
+import pytest
+import torch
+
+from strasnet.models.physical import PhysicalModule, default_depth
+
+
+def bar_masks(k: torch.Tensor, h: int, w: int) -> torch.Tensor:
+    """Toy renderer: instrument 0 a vertical bar at x ~ k[0], instrument 1 a horizontal one at y ~ k[3]."""
+    xs, ys = torch.arange(w).float(), torch.arange(h).float()
+    left = (torch.abs(xs[None] - k[:, :1] * (w - 1)) < 3).float()[:, None, :].expand(-1, h, -1)
+    right = (torch.abs(ys[None] - k[:, 3:4] * (h - 1)) < 2).float()[:, :, None].expand(-1, -1, w)
+    return torch.stack([left, right], 1)  # (B, 2, H, W)
+
+
+@pytest.mark.parametrize("h,w", [(64, 80), (37, 51), (570, 760)])
+def test_seed_size_and_depth(h, w):
+    net = PhysicalModule(height=h, width=w, base_channels=4, max_channels=16)
+    d = default_depth(h, w)
+    assert net.depth == d and max(net.seed_hw) <= 8
+    assert net.seed_hw == (math.ceil(h / 2**d), math.ceil(w / 2**d))
+    assert net.seed_hw[0] * 2**d >= h and net.seed_hw[1] * 2**d >= w
+
+
+@pytest.mark.parametrize("h,w", [(64, 80), (37, 51)])
+def test_shapes_and_range(h, w):
+    torch.manual_seed(0)
+    net = PhysicalModule(n_joints=6, n_instruments=2, height=h, width=w, base_channels=8)
+    m = net(torch.rand(3, 6))
+    assert m.shape == (3, 2, h, w)
+    assert torch.all(m > 0) and torch.all(m < 1)
+    assert torch.allclose(net.logits(torch.zeros(1, 6)).sigmoid(), net(torch.zeros(1, 6)))
+
+
+def test_every_parameter_gets_a_gradient():
+    torch.manual_seed(1)
+    net = PhysicalModule(height=37, width=51, base_channels=8)
+    k = torch.rand(4, 6)
+    torch.nn.functional.binary_cross_entropy_with_logits(net.logits(k), bar_masks(k, 37, 51)).backward()
+    for name, p in net.named_parameters():
+        assert p.grad is not None and p.grad.abs().sum() > 0, name
+
+
+@pytest.fixture
+def one_thread():
+    """Training loops on the shared 2-core machine run 10-100x faster without intra-op threads."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def test_overfits_four_pairs(one_thread):
+    torch.manual_seed(2)
+    h, w = 32, 40
+    k = torch.tensor([[0.1, 0.5, 0.5, 0.2, 0.5, 0.5], [0.4, 0.1, 0.9, 0.8, 0.3, 0.1],
+                      [0.7, 0.9, 0.2, 0.5, 0.7, 0.6], [0.9, 0.3, 0.6, 0.1, 0.9, 0.9]])  # fmt: skip
+    target = bar_masks(k, h, w)
+    net = PhysicalModule(height=h, width=w, base_channels=8, max_channels=64)
+    opt = torch.optim.Adam(net.parameters(), lr=3e-3)
+    losses = []
+    for _ in range(120):
+        opt.zero_grad()
+        loss = torch.nn.functional.binary_cross_entropy_with_logits(net.logits(k), target)
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    assert losses[-1] < 0.2 * losses[0]
+    net.eval()
+    with torch.no_grad():
+        pred = net(k) > 0.5
+    iou = (pred & target.bool()).sum() / (pred | target.bool()).sum()
+    assert iou > 0.8, (iou, losses[::20])
+
+
+def test_bad_joints_are_refused():
+    net = PhysicalModule(height=16, width=16, base_channels=4)
+    with pytest.raises(ValueError, match="normalised joints"):
+        net(torch.rand(2, 5))

@@ -1,0 +1,158 @@
+"""Every stage trains and tests through the real CLI on a tiny generated dataset (experiment=smoke).
+
+One module-scoped pipeline: physical module, inpainting, both baselines, the bottleneck, then
+`strasnet test`. Each test checks one behaviour of it against an independent reference (an
+untrained network, the checkpoint of a frozen stage, the optimiser step counts).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from strasnet.cli import app
+
+runner = CliRunner()
+pytestmark = pytest.mark.filterwarnings("ignore")
+
+
+def cli(*args: str) -> None:
+    res = runner.invoke(app, list(args), catch_exceptions=False)
+    assert res.exit_code == 0, res.output
+
+
+def fit(run_dir: Path, *overrides: str) -> dict:
+    cli("fit", "experiment=smoke", *overrides, f"hydra.run.dir={run_dir}")
+    return json.loads((run_dir / "fit.json").read_text())
+
+
+def epoch_metric(run_dir: Path, name: str) -> list[float]:
+    """Per-epoch values of a logged metric from the run's CSV log."""
+    with open(run_dir / "csv" / "metrics.csv") as f:
+        return [float(r[name]) for r in csv.DictReader(f) if r.get(name) not in (None, "")]
+
+
+@pytest.fixture(scope="module")
+def pipeline(tmp_path_factory):
+    from strasnet.data.generate import generate_dataset
+
+    base = tmp_path_factory.mktemp("smoke")
+    data = generate_dataset(base / "data", frames=72, seed=3, size=(32, 40), days=1)
+    runs = {}
+    runs["physical"] = (base / "physical", fit(base / "physical", "stage=physical"))
+    runs["inpaint"] = (base / "inpaint", fit(base / "inpaint", "stage=inpaint", f"data.root={data}"))
+    d = ["data=semisynthetic", f"data.root={data}"]
+    runs["bsup_ks"] = (base / "bsup_ks", fit(base / "bsup_ks", "stage=baseline", *d, "tolerance=0"))
+    runs["bsup_soft_ks"] = (base / "bsup_soft_ks", fit(base / "bsup_soft_ks", "stage=baseline", *d))
+    inpaint_ckpt = runs["inpaint"][1]["best_ckpt"]
+    runs["ours"] = (
+        base / "ours",
+        fit(base / "ours", "stage=bottleneck", *d, f"stage.task.inpaint_ckpt={inpaint_ckpt}"),
+    )
+    return {"data": data, "base": base, "runs": runs}
+
+
+def test_physical_module_learns_and_beats_an_untrained_network(pipeline):
+    from strasnet.tasks.physical import PhysicalModuleTask
+    from strasnet.tasks.registry import load_from_checkpoint
+
+    run_dir, summary = pipeline["runs"]["physical"]
+    loss = epoch_metric(run_dir, "train/loss_epoch")
+    assert loss[-1] < loss[0]
+    out = pipeline["base"] / "physical_test"
+    cli("test", "experiment=smoke", "stage=physical", f"ckpt={summary['best_ckpt']}", f"hydra.run.dir={out}")
+    trained = json.loads((out / "results.json").read_text())["iou"]
+    # The same test, same pairs, with the network as it was before training (same seed).
+    task = load_from_checkpoint(PhysicalModuleTask, summary["best_ckpt"])
+    torch.manual_seed(0)
+    fresh = PhysicalModuleTask(**task.hparams)
+    out0 = pipeline["base"] / "physical_test_untrained"
+    ckpt0 = out0 / "untrained.ckpt"
+    out0.mkdir()
+    torch.save({"hyper_parameters": dict(task.hparams), "state_dict": fresh.state_dict()}, ckpt0)
+    cli("test", "experiment=smoke", "stage=physical", f"ckpt={ckpt0}", f"hydra.run.dir={out0}")
+    untrained = json.loads((out0 / "results.json").read_text())["iou"]
+    assert trained > untrained + 0.1, (trained, untrained)
+
+
+def test_checkpoints_load_with_weights_only(pipeline):
+    for run_dir, summary in pipeline["runs"].values():
+        for key in ("best_ckpt", "last_ckpt"):
+            ckpt = torch.load(summary[key], map_location="cpu", weights_only=True)
+            assert ckpt["state_dict"] and "hyper_parameters" in ckpt
+
+
+def test_inpainting_learns_and_beats_an_untrained_network(pipeline):
+    from strasnet.tasks.inpaint import InpaintTask
+    from strasnet.tasks.registry import load_from_checkpoint
+
+    run_dir, summary = pipeline["runs"]["inpaint"]
+    loss = epoch_metric(run_dir, "train/loss_epoch")
+    assert loss[-1] < loss[0]
+    out = pipeline["base"] / "inpaint_test"
+    data = f"data.root={pipeline['data']}"
+    cli("test", "experiment=smoke", "stage=inpaint", data, f"ckpt={summary['best_ckpt']}", f"hydra.run.dir={out}")
+    res = json.loads((out / "results.json").read_text())["methods"]
+    task = load_from_checkpoint(InpaintTask, summary["best_ckpt"])
+    torch.manual_seed(0)
+    fresh = InpaintTask(**task.hparams)
+    out0 = pipeline["base"] / "inpaint_test_untrained"
+    out0.mkdir()
+    torch.save({"hyper_parameters": dict(task.hparams), "state_dict": fresh.state_dict()}, out0 / "u.ckpt")
+    cli("test", "experiment=smoke", "stage=inpaint", data, f"ckpt={out0 / 'u.ckpt'}", f"hydra.run.dir={out0}")
+    res0 = json.loads((out0 / "results.json").read_text())["methods"]
+    assert res["partial_conv_unet"]["hole_l1"] < res0["partial_conv_unet"]["hole_l1"]
+    assert "opencv_telea" in res
+
+
+@pytest.mark.parametrize("method", ["bsup_ks", "bsup_soft_ks", "ours"])
+def test_regressors_train(pipeline, method):
+    run_dir, summary = pipeline["runs"][method]
+    name = "train/loss_psi_epoch" if method == "ours" else "train/loss_a_epoch"
+    loss = epoch_metric(run_dir, name)
+    assert len(loss) == 3 and loss[-1] < loss[0], loss
+    assert summary["best_ckpt"] and summary["best_score"] is not None
+
+
+def test_bottleneck_alternates_two_optimisers_and_keeps_frozen_stages(pipeline):
+    from strasnet.tasks.bottleneck import BottleneckTask
+    from strasnet.tasks.registry import load_from_checkpoint, read_checkpoint
+
+    run_dir, summary = pipeline["runs"]["ours"]
+    # global_step counts every optimiser step: two per batch, 8 batches per epoch, 3 epochs.
+    assert summary["global_step"] == 2 * 8 * 3
+    ckpt = read_checkpoint(summary["last_ckpt"])
+    opt_states = ckpt["optimizer_states"]
+    assert len(opt_states) == 2
+    assert [int(s["state"][0]["step"]) for s in opt_states] == [8 * 3, 8 * 3]
+    # The backgroundizer inside the bottleneck equals the inpainting checkpoint it loaded.
+    inpaint = read_checkpoint(pipeline["runs"]["inpaint"][1]["best_ckpt"])["state_dict"]
+    state = ckpt["state_dict"]
+    for key, value in inpaint.items():
+        if key.startswith("backgroundizer.inpainter."):
+            assert torch.equal(state["beta." + key.removeprefix("backgroundizer.")], value), key
+    task = load_from_checkpoint(BottleneckTask, summary["last_ckpt"])
+    assert not any(p.requires_grad for p in task.beta.parameters())
+
+
+def test_strasnet_test_writes_every_row(pipeline):
+    out = pipeline["base"] / "evaluate"
+    methods = [f"stage.task.methods.{m}={pipeline['runs'][m][1]['best_ckpt']}" for m in ("bsup_ks", "bsup_soft_ks", "ours")]
+    cli(
+        "test", "experiment=smoke", "stage=evaluate", "data=semisynthetic", f"data.root={pipeline['data']}",
+        *methods, f"hydra.run.dir={out}",
+    )
+    res = json.loads((out / "results.json").read_text())
+    assert list(res["methods"]) == ["raw_ks", "bsup_ks", "bsup_soft_ks", "ours"]
+    for per in res["methods"].values():
+        for inst in ("left", "right"):
+            assert set(per[inst]) == {"t_mae_mm", "r_mae_deg", "b_mae_mm", "iou"}
+    md = (out / "results.md").read_text()
+    assert "BSupSoftK_s" in md and "Table II" in md
+    rows = list(csv.DictReader(open(out / "per_frame.csv")))
+    assert len(rows) == 4 * res["n_frames"]

@@ -10,3 +10,11 @@ job:
 job_logging:
   root:
     level: INFO
+# At the end of a multirun (on the launching machine, after every job returned): the summary of
+# a fit sweep (sweep.json / sweep.md / sweep.png) and of a cross-validation (cv.json / cv.md /
+# cv_iou.png). Each looks at what the jobs wrote and does nothing for other multiruns.
+callbacks:
+  sweep_summary:
+    _target_: strasnet.pipeline.sweep.SweepSummary
+  cv_summary:
+    _target_: strasnet.pipeline.cv.CVSummary

@@ -7,5 +7,9 @@ stage:
   mode: min
   task:
     _target_: strasnet.tasks.evaluate.EvaluationTask
-    methods: {}
+    # method name -> checkpoint; null rows are left out (raw_ks is always there). Other names: +stage.task.methods.NAME=CKPT
+    methods:
+      bsup_ks: null
+      bsup_soft_ks: null
+      ours: null
     iou_renderer: reference   # reference (VTK, the masks' geometry) | analytic

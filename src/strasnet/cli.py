@@ -108,6 +108,37 @@ def test(ctx: typer.Context) -> None:
     _hydra("test", ctx.args)
 
 
+@app.command(context_settings=HYDRA_CONTEXT)
+def cv(ctx: typer.Context) -> None:
+    """Leave-one-day-out cross-validation: `strasnet cv data=invivo data.root=DIR KEY=VALUE ...`.
+
+    A multirun of one fold per day of the dataset (`data.fold=d1,d2,...`, read from frames.csv;
+    give `data.fold=...` to choose), each training inpainting, both baselines and the bottleneck
+    on the other days and testing on its day; then cv.json / cv.md in the multirun folder.
+    `hydra/launcher=slurm` runs the folds as cluster jobs.
+    """
+    from strasnet.pipeline.cv import cv_argv, cv_main
+
+    sys.argv = ["strasnet cv", *cv_argv(ctx.args)]
+    cv_main()
+
+
+@app.command()
+def report(
+    results_dir: Path = typer.Argument(..., help="A test run (results.json), a sweep or a cv multirun folder."),
+    ckpt: Optional[Path] = typer.Option(
+        None, "--ckpt", help="Bottleneck checkpoint for qualitative.png (default: results.json's `ours`)."
+    ),
+    data: Optional[Path] = typer.Option(None, "--data", help="Dataset of the test frames (default: results.json's)."),
+    frames: int = typer.Option(4, "--frames", "-n", min=1, help="Test frames in qualitative.png."),
+) -> None:
+    """Figures next to results: errors.png, iou.png, qualitative.png (sweep.png, cv_iou.png)."""
+    from strasnet.evaluation.figures import write_report
+
+    for path in write_report(results_dir, ckpt=ckpt, data=data, frames=frames):
+        typer.echo(f"wrote {path}")
+
+
 @app.command()
 def demo(
     out: Path = typer.Argument(Path("outputs/demo"), help="Folder for the demo's dataset and results."),

@@ -14,6 +14,7 @@ from typing import Any
 
 import hydra
 import lightning as L
+from lightning.pytorch.callbacks import ModelCheckpoint
 from omegaconf import DictConfig, OmegaConf
 
 from strasnet.paths import CONF_DIR
@@ -48,10 +49,11 @@ def build_task(cfg: DictConfig, datamodule: L.LightningDataModule) -> L.Lightnin
     return hydra.utils.instantiate(cfg.stage.task, _convert_="all", **extra)
 
 
-def build_trainer(cfg: DictConfig) -> L.Trainer:
-    return hydra.utils.instantiate(
-        cfg.trainer, callbacks=build_callbacks(cfg), logger=build_loggers(cfg) or False
-    )
+def build_trainer(cfg: DictConfig, testing: bool = False) -> L.Trainer:
+    callbacks = build_callbacks(cfg)
+    if testing:  # a test run saves no checkpoint
+        callbacks = [c for c in callbacks if not isinstance(c, ModelCheckpoint)]
+    return hydra.utils.instantiate(cfg.trainer, callbacks=callbacks, logger=build_loggers(cfg) or False)
 
 
 def output_dir(cfg: DictConfig) -> Path:
@@ -93,7 +95,7 @@ def run_test(cfg: DictConfig) -> dict:
     datamodule = build_datamodule(cfg)
     task = build_test_task(cfg, datamodule)
     task.results_dir = output_dir(cfg)
-    trainer = build_trainer(cfg)
+    trainer = build_trainer(cfg, testing=True)
     trainer.test(task, datamodule=datamodule)
     results_path = output_dir(cfg) / "results.json"
     return json.loads(results_path.read_text()) if results_path.exists() else {}

@@ -46,7 +46,10 @@ configure_environment()
 # Mesa EGL and torchvision 0.29). Loading it first costs nothing; every stage uses it anyway.
 import torchvision  # noqa: E402, F401
 
-import vtk  # noqa: E402  (must come after the environment is set)
+# Only the modules needed (``import vtk`` would load all of VTK, three times slower); the OpenGL2
+# module registers the OpenGL implementations of the rendering classes.
+import vtkmodules.vtkRenderingOpenGL2  # noqa: E402, F401  (after the environment is set)
+from vtkmodules.vtkRenderingCore import vtkRenderWindow  # noqa: E402
 
 
 def make_render_window():
@@ -58,7 +61,7 @@ def make_render_window():
     errors = []
     for backend in preferred_backends():
         os.environ[ENV] = backend
-        window = vtk.vtkRenderWindow()
+        window = vtkRenderWindow()
         window.SetOffScreenRendering(1)
         if window.GetClassName() == backend and window.SupportsOpenGL():
             return window

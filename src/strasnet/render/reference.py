@@ -6,13 +6,15 @@ the centre line of ``forward_kinematics``, seen by a VTK camera whose projection
 from the intrinsics, so that a 3-D point lands on the pixel ``strasnet.robot.camera.project``
 gives (pixel centres at integer coordinates, as ``cv2.projectPoints``).
 
-One off-screen window is created once and reused for every frame. It holds side-by-side
-viewports, rendered and read back together:
+One off-screen window is created once and reused for every frame (about 1 ms of Python per
+frame besides OpenGL). It holds viewports that are rendered and read back together:
 
-* a shaded pane (both instruments, Phong materials, a light at the camera), ``supersample``
-  times larger than the output and averaged down, so edges are anti-aliased;
-* one flat, unlit pane per instrument, at output size, without anti-aliasing: a pixel is in an
-  instrument's mask iff its centre falls inside that instrument's silhouette.
+* a shaded pane (both instruments, Phong materials from ``appearance.py``, a light at the
+  camera), ``supersample`` times larger than the output and box-filtered down, so edges are
+  anti-aliased and ``alpha`` is the coverage;
+* one flat, unlit pane per instrument, in a column on the right, without anti-aliasing: a pixel
+  is in an instrument's mask iff its centre falls inside that instrument's silhouette (what
+  OpenGL's rasterisation rule gives), so masks are exact at pixel centres.
 
 Masks are silhouettes of each instrument on its own: where the two instruments cross, both masks
 are True (they may overlap). This matches the soft rasteriser and the paper's per-instrument
@@ -25,7 +27,10 @@ image shows.
 With ``distortion=True`` the scene is rendered undistorted on a canvas large enough to hold the
 preimage of every output pixel and remapped with OpenCV so that pixels match
 ``project(..., distortion=True)``; output pixels with no preimage inside the lens model's fold
-radius (see ``distortion.py``) are black and outside every mask.
+radius (see ``distortion.py``) are black and outside every mask. The mask panes are then
+rendered up to 4 times finer than the canvas (at least 512 rows) and read bilinearly at each
+pixel's preimage, thresholded at one half, which puts mask edges within a small fraction of a
+pixel of the exact ones (mean IoU with the exact soft rasteriser 0.99 at 96 x 128).
 """
 
 from __future__ import annotations
@@ -221,9 +226,9 @@ class ReferenceRenderer:
         )
         # Output pixel -> pixel of the canvas rendered s times finer (u_s = s (u + .5) - .5);
         # pixels with no preimage read far outside (black, no mask).
-        self._mask_scale = max(1, min(4, math.ceil(1024 / canvas.height)))
+        self._mask_scale = max(1, min(4, math.ceil(512 / canvas.height)))
         self._maps = {}
-        for scale in {self.supersample, self._mask_scale}:
+        for scale in {1, self._mask_scale}:
             mu = np.where(valid, scale * (us + left + 0.5) - 0.5, -1e4).astype(np.float32)
             mv = np.where(valid, scale * (vs + top + 0.5) - 0.5, -1e4).astype(np.float32)
             self._maps[scale] = (mu, mv)
@@ -326,6 +331,8 @@ class ReferenceRenderer:
         return img[::-1]
 
     def _frame(self, points: np.ndarray, valid: np.ndarray) -> RenderOutput:
+        if self._window is None:
+            raise RuntimeError("ReferenceRenderer: render after close()")
         self._update_geometry(points, valid)
         img = self._read_window()
         (r0, c0, h, w), masks_at = self._panes[0], self._panes[1:]
@@ -345,18 +352,17 @@ class ReferenceRenderer:
     def _distort(self, shaded: np.ndarray, masks: list[np.ndarray]) -> RenderOutput:
         """Canvas (undistorted) panes -> output (distorted) images, by the precomputed maps.
 
-        The shaded pane is resampled bilinearly (at its supersampled scale, so it stays
-        anti-aliased); the mask panes, rendered ``_mask_scale`` times finer than the canvas, by
-        their nearest sample, which is then at most 0.5 / _mask_scale canvas pixels away.
+        The shaded pane is box-filtered down to canvas pixels and resampled bilinearly (so it
+        stays anti-aliased); the mask panes, rendered ``_mask_scale`` times finer than the
+        canvas, are resampled bilinearly and thresholded at one half.
         """
         border = dict(borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-        su, sv = self._maps[self.supersample]
-        ss = self.supersample
-        if ss > 1:  # a box of ss x ss sub-pixels around each sample, as without distortion
-            shaded = cv2.blur(shaded, (ss, ss))
+        if self.supersample > 1:  # box filter to canvas pixels first, as without distortion
+            shaded = cv2.resize(shaded, (self._canvas.width, self._canvas.height), interpolation=cv2.INTER_AREA)
+        su, sv = self._maps[1]
         rgba = cv2.remap(shaded, su, sv, cv2.INTER_LINEAR, **border)
         mu, mv = self._maps[self._mask_scale]
-        warped = np.stack([cv2.remap(m, mu, mv, cv2.INTER_NEAREST, **border) for m in masks])
+        warped = np.stack([cv2.remap(m, mu, mv, cv2.INTER_LINEAR, **border) for m in masks])
         return RenderOutput(
             rgb=np.ascontiguousarray(rgba[..., :3]),
             masks=warped > 127,

@@ -2,21 +2,23 @@
 
 It draws the same solids as the reference renderer: capsules (every centre-line segment swept
 by a ball of radius d / 2 of its section) straight from the 3-D centre lines of
-``forward_kinematics``, with no training. Rather than projecting the capsules and approximating
-their images (a sphere off the optical axis images to an ellipse stretched and shifted
-radially; at the STRAS field of view that moves a tube's edge by pixels), it tests every
-pixel's viewing ray against them in 3-D: a pixel is inside an instrument iff its ray passes
-within r of one of the instrument's segments. For pixel p with ray direction w (through the
-pixel centre) and segment A + s D, s in [0, 1] (clipped at z >= camera.near first),
+``forward_kinematics``, cut by the near plane z = camera.near, with no training. Rather than
+projecting the capsules and approximating their images (a sphere off the optical axis images to
+an ellipse stretched and shifted radially; at the STRAS field of view that moves a tube's edge
+by pixels), it tests every pixel's viewing ray against them in 3-D: a pixel is inside an
+instrument iff the visible part of its ray (depth >= near) passes within r of one of the
+instrument's segments. For pixel p with unit ray direction w (through the pixel centre) and
+segment A + s D, s in [0, 1],
 
-    sd_p = min over segments of (dist(ray_p, segment) - r) * f / z*       [pixels; < 0 inside]
+    sd_p = min over segments of (dist(visible ray_p, segment) - r) * f / z*     [px; < 0 inside]
 
-where dist is the closed-form line-segment distance and z* the depth of the segment's nearest
-point, which turns millimetres at that depth into pixels (the local scale of the distortion
-included when it is on). The soft mask is ``sigmoid(-sharpness * sd)``. Its 0.5 level set is
-the exact silhouette, so ``hard`` (threshold 0.5) does not depend on the sharpness; combining
-segments by their min distance (a max over occupancies) keeps it exact at joints, where
-1 - prod(1 - o) would swell the mask.
+where dist has a closed form (line-segment distance; when the closest approach falls before the
+near plane, the distance from the ray's near-plane point to the segment) and z* is the depth of
+the closest approach, which turns millimetres at that depth into pixels (times the local scale
+of the distortion when it is on). The soft mask is ``sigmoid(-sharpness * sd)``. Its 0.5 level
+set is the exact silhouette, so ``hard`` (threshold 0.5) does not depend on the sharpness;
+combining segments by their min distance (a max over occupancies) keeps it exact at joints,
+where 1 - prod(1 - o) would swell the mask.
 
 Lens distortion costs nothing extra: with ``distortion=True`` the ray of each output pixel is
 the undistorted ray of that distorted pixel, found once by inverting OpenCV's model
@@ -45,12 +47,12 @@ from strasnet.robot.config import Camera, Robot
 from strasnet.robot.kinematics import forward_kinematics
 
 OUTSIDE = 1e4  # signed distance [px] of pixels outside everything (no segment, no ray)
+NEAR_MARGIN_MM = 3.0  # segments shallower than near + r + this get the near-plane branch
 _EPS = 1e-12
 
 
 def pixel_rays(camera: Camera, distortion: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per pixel (row-major): undistorted normalised ray (x, y), pixels per normalised unit, has_ray.
-
 
     Without distortion the ray of pixel (i, j) is ((j - cx) / fx, (i - cy) / fy, 1) and the scale
     sqrt(fx fy). With distortion it is the preimage of the pixel under OpenCV's model, and the
@@ -77,7 +79,8 @@ class SoftRenderer(nn.Module):
 
     sharpness:  slope of the sigmoid per pixel (larger is closer to a binary mask)
     distortion: draw with the camera's lens distortion (matches ``project(..., True)``)
-    chunk:      pixels handled at once in the nearest-segment search (speed / memory)
+    chunk:      elements (B x I x pixels) per step of the nearest-segment search on the CPU;
+                about 2^17 keeps a step's buffers in cache (on a GPU at least 2^24 are taken)
     """
 
     def __init__(
@@ -87,7 +90,7 @@ class SoftRenderer(nn.Module):
         width: int,
         sharpness: float = 2.0,
         distortion: bool = False,
-        chunk: int = 2048,
+        chunk: int = 1 << 17,
     ):
         super().__init__()
         if height < 1 or width < 1:
@@ -114,62 +117,61 @@ class SoftRenderer(nn.Module):
 
     # ----------------------------------------------------------------------- geometry
     def segments(self, k: torch.Tensor):
-        """Centre-line segments clipped at the near plane, for joints k (B, n).
+        """Centre-line segments for joints k (B, n).
 
         Returns start points ``a`` (B, I, M, 3), directions ``d`` (B, I, M, 3) (segment = a + s d,
         s in [0, 1]), radii ``r`` (B, I, M) [mm] and ``valid`` (B, I, M).
         """
         cl = forward_kinematics(k, self.robot)
         seg, radius, valid = cl.segments()  # (B, I, M, 2, 3), (I, M), (B, I, M)
-        near = self.camera.near
-        pa, pb = seg[..., 0, :], seg[..., 1, :]
-        za, zb = pa[..., 2], pb[..., 2]
-        in_a, in_b = za >= near, zb >= near
-        valid = valid & (in_a | in_b)
-        dz = zb - za
-        lam = ((near - za) / torch.where(dz.abs() > _EPS, dz, torch.ones_like(dz))).clamp(0, 1)
-        p_near = pa + lam[..., None] * (pb - pa)
-        pa = torch.where(in_a[..., None], pa, p_near)
-        pb = torch.where(in_b[..., None], pb, p_near)
-        # Segments wholly behind the near plane: park them in front, so nothing divides by ~0.
-        parked = torch.tensor([0.0, 0.0, 1.0], dtype=seg.dtype, device=seg.device) * (near + 1)
-        pa = torch.where(valid[..., None], pa, parked)
-        pb = torch.where(valid[..., None], pb, parked)
-        return pa, pb - pa, radius.to(seg.dtype).expand_as(valid), valid
+        a, b = seg[..., 0, :], seg[..., 1, :]
+        return a, b - a, radius.to(seg.dtype).expand_as(valid), valid
 
     # ----------------------------------------------------------------------- distances
     @staticmethod
-    def _ray_sd(w, scale, a, d, aa, ad, dd, r):
-        """Signed distance [px] of pixel rays (unit directions w) to capsules a + s d of radius r.
+    def _ray_sd(w, lam0, scale, near, a, d, aa, ad, dd, r):
+        """Signed distance [px] of the visible pixel rays to capsules a + s d of radius r.
 
-        w, a, d: tuples (x, y, z) of tensors; aa = a.a, ad = a.d, dd = d.d; everything
-        broadcasts. With P(s) = a + s d, the squared ray distance is |P|^2 - (P . w)^2, a
-        quadratic in s minimised in closed form and clamped to the segment.
+        w: unit ray directions (x, y, z); the visible part of a ray is lam >= lam0 (depth >=
+        near). a, d: tuples (x, y, z); aa = a.a, ad = a.d, dd = d.d; everything broadcasts.
+        With P(s) = a + s d, the squared distance of P(s) to the ray's line is |P|^2 - (P.w)^2, a
+        quadratic in s minimised in closed form and clamped to the segment. When the closest
+        approach falls before the near plane, the constrained minimum (the problem is convex)
+        lies on the near plane: the distance from the ray's point R0 = lam0 w to the segment.
         """
         aw = a[0] * w[0] + a[1] * w[1] + a[2] * w[2]
         dw = d[0] * w[0] + d[1] * w[1] + d[2] * w[2]
         c1 = ad - aw * dw
         c2 = (dd - dw * dw).clamp_min(_EPS)
-        s = (-c1 / c2).clamp(0, 1)  # nearest point of the segment to the ray
-        d2 = (aa - aw * aw) + s * (2 * c1 + s * c2)
+        s = (-c1 / c2).clamp(0, 1)  # nearest point of the segment to the ray's line
+        lam = aw + s * dw  # where on the ray the closest approach is
+        d2_line = (aa - aw * aw) + s * (2 * c1 + s * c2)
+        t = ((lam0 * dw - ad) / dd.clamp_min(_EPS)).clamp(0, 1)  # nearest point to R0
+        d2_near = aa + t * (2 * ad + t * dd) - 2 * lam0 * (aw + t * dw) + lam0 * lam0
+        behind = lam < lam0
+        d2 = torch.where(behind, d2_near, d2_line)
+        depth = torch.where(behind, torch.full_like(lam, near), lam * w[2])
         dist = torch.sqrt(d2.clamp_min(0) + _EPS)
-        depth = a[2] + s * d[2]
         return (dist - r) * scale / depth
 
     @staticmethod
-    def _nearest(w, scale, p, chunk: int) -> torch.Tensor:
+    def _nearest(w, lam0, scale, near, p, near_segments, chunk: int) -> torch.Tensor:
         """Index (B, I, P) of the segment with the least signed distance, for every pixel.
 
-        The same arithmetic as ``_ray_sd``, in place and without autograd, looping over segments
-        on chunks of pixels: the working set stays at (B, I, chunk), in cache, instead of
-        streaming (B, I, M, P) tensors. p: the 10 per-segment (B, I, M) tensors, r = -inf
-        where a segment is not drawn.
+        The arithmetic of ``_ray_sd``, in place and without autograd, looping over segments on
+        chunks of pixels: the working set stays at (B, I, chunk), in cache, instead of streaming
+        (B, I, M, P) tensors. p: the 10 per-segment (B, I, M) tensors, r = -inf where a segment is
+        not drawn. The near-plane branch is evaluated only for segments listed in
+        ``near_segments``: for the others (every point >= near + r + NEAR_MARGIN_MM deep) a ray
+        that comes within r + NEAR_MARGIN_MM of the segment does so in front of the near plane,
+        so only the distances of far-away pixels are affected (underestimated, still above
+        NEAR_MARGIN_MM).
         """
         bsz, n_inst, n_seg = p[0].shape
         n_pix = w[0].numel()
         idx = torch.zeros(bsz, n_inst, n_pix, dtype=torch.long, device=w[0].device)
         for start in range(0, n_pix, chunk):
-            wx, wy, wz, sc = (t[start : start + chunk] for t in (*w, scale))
+            wx, wy, wz, l0, sc = (t[start : start + chunk] for t in (*w, lam0, scale))
             best = torch.full((bsz, n_inst, wx.numel()), math.inf, dtype=wx.dtype, device=wx.device)
             arg = idx[..., start : start + chunk]
             for m in range(n_seg):
@@ -179,9 +181,16 @@ class SoftRenderer(nn.Module):
                 c1 = torch.addcmul(ad, aw, dw, value=-1)
                 c2 = torch.addcmul(dd, dw, dw, value=-1).clamp_min_(_EPS)
                 s = c1.div(c2).neg_().clamp_(0, 1)
+                lam = torch.addcmul(aw, s, dw)
                 d2 = torch.addcmul(aa, aw, aw, value=-1).add_(s * c1.mul_(2).addcmul_(s, c2))
-                depth = torch.addcmul(az, s, dz)
-                sd = d2.clamp_min_(0).add_(_EPS).sqrt_().sub_(r).mul_(sc).div_(depth)
+                depth = lam.mul(wz)
+                if m in near_segments:
+                    t = torch.addcmul(-ad, l0, dw).div_(dd.clamp_min(_EPS)).clamp_(0, 1)
+                    d2n = aa + t * (2 * ad + t * dd) - 2 * l0 * torch.addcmul(aw, t, dw) + l0 * l0
+                    behind = lam < l0
+                    d2 = torch.where(behind, d2n, d2)
+                    depth = depth.masked_fill_(behind, near)
+                sd = d2.clamp_min_(0).add_(_EPS).sqrt_().sub_(r).mul_(sc).div_(depth.clamp_min_(near))
                 arg.masked_fill_(sd < best, m)
                 torch.minimum(sd, best, out=best)
         return idx
@@ -197,7 +206,9 @@ class SoftRenderer(nn.Module):
             k = k.float()
         a, d, r, valid = self.segments(k)
         bsz, n_inst, _ = valid.shape
-        w = tuple(self.rays.to(k.dtype))  # 3 x (P,)
+        w = tuple(self.rays.to(k.dtype))  # 3 x (P,) unit rays
+        near = self.camera.near
+        lam0 = near / w[2]  # (P,) ray length to the near plane
         scale = self.px_scale.to(k.dtype)  # (P,)
         params = [a[..., 0], a[..., 1], a[..., 2], d[..., 0], d[..., 1], d[..., 2]]  # (B, I, M) each
         params += [(a * a).sum(-1), (a * d).sum(-1), (d * d).sum(-1), r]
@@ -206,11 +217,17 @@ class SoftRenderer(nn.Module):
         with torch.no_grad():
             fixed = [t.detach() for t in params]
             fixed[9] = torch.where(valid, fixed[9], torch.full_like(fixed[9], -math.inf))
-            idx = self._nearest(w, scale, fixed, self.chunk)  # (B, I, P)
+            depth = torch.minimum(a[..., 2], a[..., 2] + d[..., 2]).detach() - r  # (B, I, M)
+            shallow = (depth < near + NEAR_MARGIN_MM) & valid
+            near_segments = set(torch.nonzero(shallow.any(dim=(0, 1))).flatten().tolist())
+            # On a GPU, launches cost more than memory traffic: take much larger steps.
+            budget = self.chunk if k.device.type == "cpu" else max(self.chunk, 1 << 24)
+            pixels_per_step = max(1, budget // (bsz * n_inst))
+            idx = self._nearest(w, lam0, scale, near, fixed, near_segments, pixels_per_step)  # (B, I, P)
 
         # 2) the distance to that segment alone, with autograd
         p = [torch.gather(t, 2, idx) for t in params]  # (B, I, P) each
-        sd = self._ray_sd(w, scale, p[0:3], p[3:6], p[6], p[7], p[8], p[9])  # (B, I, P)
+        sd = self._ray_sd(w, lam0, scale, near, p[0:3], p[3:6], p[6], p[7], p[8], p[9])  # (B, I, P)
         inside_view = valid.any(dim=2, keepdim=True) & self.has_ray  # (B, I, P)
         sd = torch.where(inside_view, sd, torch.full_like(sd, OUTSIDE))
         return sd.reshape(bsz, n_inst, self.height, self.width)  # (B, I, H, W)

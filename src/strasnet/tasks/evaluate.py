@@ -104,7 +104,7 @@ class EvaluationTask(L.LightningModule):
                 self.iou[name].update(pred_masks, gt)
                 iou, defined = per_frame_iou(pred_masks, gt > 0.5)
             for i, frame in enumerate(batch["frame"]):
-                row = {"method": name, "frame": frame, "day": batch["day"][i]}
+                row = {"method": name, "frame": int(frame), "day": batch["day"][i]}
                 for j, jn in enumerate(self.robot.joints.names):
                     row[f"abs_err_{jn}"] = float(row_err[i, j]) if row_err is not None else ""
                 for j, inst in enumerate(self.robot.instrument_names):

@@ -12,10 +12,10 @@ from __future__ import annotations
 from typing import Sequence
 
 import torch
-from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
+from torch.optim.swa_utils import AveragedModel
 
 from strasnet.evaluation.metrics import JointMAE, MaskIoU
-from strasnet.losses.soft_mse import soft_mse
+from strasnet.losses.soft_mse import SoftMSELoss
 from strasnet.models.regressor import Regressor
 from strasnet.render.soft import SoftRenderer
 from strasnet.tasks.base import BaseTask
@@ -30,6 +30,18 @@ def build_regressor(spec: dict, robot, weights: bool = True) -> Regressor:
     if not weights:
         spec["weights"] = None
     return Regressor(n_instruments=len(robot.instruments), instrument_names=robot.instrument_names, **spec)
+
+
+def ema_with_warmup(decay: float):
+    """EMA update whose decay grows as min(decay, (1 + n) / (10 + n)) with the n updates so far,
+    so that a short run is not dominated by the initial weights."""
+
+    def update(averaged: torch.Tensor, current: torch.Tensor, num_averaged: torch.Tensor) -> torch.Tensor:
+        n = float(num_averaged)
+        d = min(decay, (1.0 + n) / (10.0 + n))
+        return averaged * d + current * (1.0 - d)
+
+    return update
 
 
 class RegressionTask(BaseTask):
@@ -53,12 +65,13 @@ class RegressionTask(BaseTask):
             raise ValueError(f"stage.task.lr_schedule: expected cosine or constant, got '{lr_schedule}'")
         self.automatic_optimization = False
         self.tolerance = float(tolerance)
+        self.soft_mse = SoftMSELoss(self.tolerance)  # L_a, tolerance in normalised units
         self.lr, self.weight_decay, self.lr_schedule, self.grad_clip = lr, weight_decay, lr_schedule, grad_clip
         self.regressor = build_regressor(regressor or {}, self.robot)
         # An exponential moving average of psi's weights is what validation, test and export
         # use: one epoch's luck weighs little in it (DESIGN: these trainings swing).
         self.ema = (
-            AveragedModel(self.regressor, multi_avg_fn=get_ema_multi_avg_fn(ema_decay), use_buffers=True)
+            AveragedModel(self.regressor, avg_fn=ema_with_warmup(ema_decay), use_buffers=True)
             if ema_decay > 0
             else None
         )
@@ -78,7 +91,7 @@ class RegressionTask(BaseTask):
         return self.robot.joints.denormalise(self.psi(image))
 
     def loss_a(self, k_hat_norm: torch.Tensor, ks_norm: torch.Tensor) -> torch.Tensor:
-        return soft_mse(k_hat_norm, ks_norm, self.tolerance)
+        return self.soft_mse(k_hat_norm, ks_norm)
 
     def guarded_step(self, opt, loss: torch.Tensor, params_owner: torch.nn.Module) -> bool:
         """Backward, clip and step, unless the loss is not finite (then skip and count)."""

@@ -296,12 +296,14 @@ def cv_figure(summary: dict, out: str | Path) -> Path:
             err = summary.get("std", {}).get(m, {}).get(inst, {}).get("iou")
             if err is not None:
                 ax.errorbar(xs[-1], vals[-1], yerr=err, color="black", capsize=3, linewidth=1)
+        ax.axvline(len(days) - 0.5, color="#707070", linewidth=0.8, linestyle=":")
         ax.set_xticks(np.arange(len(groups)), [f"day {d}" for d in days] + ["mean"])
         ax.set_ylim(0, 1)
         ax.set_ylabel("IoU")
         ax.set_title(inst, fontsize=10)
         ax.grid(axis="y", alpha=0.3)
-    axes[0].legend(fontsize=8, loc="upper left")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=max(1, len(labels)), fontsize=9)
     fig.suptitle("Leave-one-day-out cross-validation: IoU on each held-out day (mean: bar +- std over days)",
                  fontsize=11)
     return _save(fig, Path(out))
@@ -332,10 +334,11 @@ def sweep_figure(summary: dict, out: str | Path) -> Path:
         ax2 = ax.twinx()
         ax2.plot(xs, ious, "s--", color="#d0542c", label="mean val/gt IoU (not used to choose)")
         ax2.set_ylabel("mean val/gt IoU", color="#d0542c")
-        ax2.legend(loc="upper right", fontsize=8)
     ax.set_xticks(xs, labels, rotation=20 if len(runs) > 4 else 0, fontsize=8)
-    ax.legend(loc="upper left", fontsize=8)
+    ax.set_xlim(-0.5, len(runs) - 0.5)
     ax.grid(alpha=0.3)
+    handles = [h for a in fig.axes for h in a.get_legend_handles_labels()[0]]
+    fig.legend(handles=handles, loc="outside lower center", ncol=2, fontsize=8)
     fig.suptitle("Sweep: the label-free criterion (star: chosen) and the ground truth beside it", fontsize=11)
     return _save(fig, Path(out))
 

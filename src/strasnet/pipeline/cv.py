@@ -283,18 +283,25 @@ def run_fold(cfg: DictConfig) -> dict:
         base = [*stage_experiment(common, stage), *(data if with_data else frame_free)]
         return [*_without(base, *drop), f"stage={stage}", *extra, *per_stage.get(stage, [])]
 
-    # 1. the frozen stages
-    if spec.get("backgrounds") in (None, "auto"):
-        backgrounds = fold_backgrounds(root, day, out / "backgrounds")
-    else:
-        backgrounds = {"source": str(spec.backgrounds), "folder": str(spec.backgrounds),
-                       "policy": "stage.backgrounds given: every image of the folder"}
-    inpaint = _stage(
-        "fit", stage_args("inpaint", [f"data.images={backgrounds['folder']}", "data.root=null"], False), out / "inpaint"
-    )
-    runs["inpaint"] = _run_record(inpaint, out / "inpaint")
-    bottleneck_extra = [f"stage.task.inpaint_ckpt={inpaint['best_ckpt']}"]
-    if str(cfg.get("physical")) == "learned":
+    methods = list(spec.get("methods") or REGRESSORS)
+    unknown = [m for m in methods if m not in REGRESSORS]
+    if unknown:
+        raise ValueError(f"stage.methods: {unknown} unknown; choose among {list(REGRESSORS)}")
+
+    # 1. the frozen stages (only the bottleneck needs them)
+    backgrounds = None
+    bottleneck_extra: list[str] = []
+    if "ours" in methods:
+        if spec.get("backgrounds") in (None, "auto"):
+            backgrounds = fold_backgrounds(root, day, out / "backgrounds")
+        else:
+            backgrounds = {"source": str(spec.backgrounds), "folder": str(spec.backgrounds),
+                           "policy": "stage.backgrounds given: every image of the folder"}
+        inpaint_args = stage_args("inpaint", [f"data.images={backgrounds['folder']}", "data.root=null"], False)
+        inpaint = _stage("fit", inpaint_args, out / "inpaint")
+        runs["inpaint"] = _run_record(inpaint, out / "inpaint")
+        bottleneck_extra.append(f"stage.task.inpaint_ckpt={inpaint['best_ckpt']}")
+    if "ours" in methods and str(cfg.get("physical")) == "learned":
         physical_ckpt = spec.get("physical_ckpt")
         if not physical_ckpt:
             physical = _stage("fit", stage_args("physical", [], False), out / "physical")
@@ -304,7 +311,7 @@ def run_fold(cfg: DictConfig) -> dict:
 
     # 2. the regressors, on the other days
     extra = {"bsup_ks": ["tolerance=0"], "bsup_soft_ks": [], "ours": bottleneck_extra}
-    for method in spec.get("methods") or REGRESSORS:
+    for method in methods:
         stage = _STAGE_OF[method]
         drop = ("tolerance",) if method == "bsup_ks" else ()
         summary = _stage("fit", stage_args(stage, extra[method], True, drop), out / method)
@@ -312,9 +319,10 @@ def run_fold(cfg: DictConfig) -> dict:
         runs[method] = _run_record(summary, out / method)
 
     # 3. the held-out day
-    methods = [f"stage.task.methods.{m}={runs[m]['best_ckpt']}" for m in REGRESSORS if m in runs]
-    no_ckpt = ["++callbacks.model_checkpoint=null", "++callbacks.last_checkpoint=null"]  # nothing to save in a test
-    results = _stage("test", stage_args("evaluate", [*methods, *no_ckpt], True), out / "test")
+    trained = [f"stage.task.methods.{m}={runs[m]['best_ckpt']}" for m in REGRESSORS if m in runs]
+    # A test saves no checkpoint (and two monitor-less ModelCheckpoints clash in Lightning).
+    no_ckpt = ["++callbacks.model_checkpoint=null", "++callbacks.last_checkpoint=null"]
+    results = _stage("test", stage_args("evaluate", [*trained, *no_ckpt], True), out / "test")
     _check_fold(out / "test", day)
     results["cv"] = {"held_out_day": day, **facts, "dataset": str(root), "runs": runs, "backgrounds": backgrounds}
     (out / "results.json").write_text(json.dumps(results, indent=2))
@@ -368,6 +376,7 @@ def aggregate_cv(multirun_dir: str | Path) -> dict | None:
             "dir": str(job),
             "training_days": res["cv"].get("training_days"),
             "n_test_frames": res["cv"].get("n_test_frames", res.get("n_frames")),
+            "backgrounds": res["cv"].get("backgrounds"),
             "methods": res["methods"],
         }
     days = sorted(per_day, key=lambda d: (0, int(d), "") if d.lstrip("-").isdigit() else (1, 0, d))
@@ -434,11 +443,25 @@ def cv_markdown(summary: dict) -> str:
                   "| " + " | ".join(head) + " |", "| " + " | ".join("---" for _ in head) + " |"]
         for m in methods:
             lines.append("| " + " | ".join([LABELS.get(m, m), *(cell(m, i, None, k, d) for i in instruments for k, _, d in mae)]) + " |")
-    lines += ["", "| fold | training days | test frames | folder |", "| --- | --- | --- | --- |"]
+    lines += ["", "| fold | training days | test frames | backgroundizer images | folder |",
+              "| --- | --- | --- | --- | --- |"]
     for d in days:
         f = summary["folds"][d]
-        lines.append(f"| day {d} | {', '.join(map(str, f['training_days'] or []))} | {f['n_test_frames']} | `{f['dir']}` |")
+        lines.append(f"| day {d} | {', '.join(map(str, f['training_days'] or []))} | {f['n_test_frames']} | "
+                     f"{_backgrounds_text(f.get('backgrounds'), d)} | `{f['dir']}` |")
     return "\n".join(lines) + "\n"
+
+
+def _backgrounds_text(bg: dict | None, day: str) -> str:
+    """What a fold's inpainting network trained on, for the fold table."""
+    if not bg:
+        return "-"
+    if "used" not in bg:
+        return f"all of {bg.get('source')}"
+    text = f"{bg['used']} of days {', '.join(map(str, bg.get('days') or []))}"
+    if bg.get("unattributed"):
+        text += f" ({bg['unattributed']} of unknown day)"
+    return text + f"; {bg.get('excluded_held_out_day', 0)} of day {day} left out"
 
 
 def write_cv_summary(multirun_dir: str | Path) -> dict | None:

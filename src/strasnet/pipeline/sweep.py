@@ -32,6 +32,9 @@ log = logging.getLogger("strasnet")
 SWEEP_JSON, SWEEP_MD = "sweep.json", "sweep.md"
 _BEST_EPOCH = re.compile(r"best-(\d+)")
 GT_PREFIX = "val/gt/"
+RECONSTRUCTION = "val/loss_r"
+_JOINT_ORDER = {"t": 0, "r": 1, "b": 2}
+_UNITS = {"t": "mm", "r": "deg", "b": "mm"}
 
 
 def job_dirs(multirun_dir: str | Path) -> list[Path]:
@@ -88,7 +91,9 @@ def read_run(job: Path) -> dict | None:
     best_ckpt = fit.get("best_ckpt")
     m = _BEST_EPOCH.search(Path(best_ckpt).name) if best_ckpt else None
     best_epoch = int(m.group(1)) if m else None
-    gt = metrics_at_epoch(job / "csv" / "metrics.csv", best_epoch) if best_epoch is not None else None
+    at_best = metrics_at_epoch(job / "csv" / "metrics.csv", best_epoch, "val/") if best_epoch is not None else None
+    gt = {k: v for k, v in (at_best or {}).items() if k.startswith(GT_PREFIX)} or None
+    label_free = {k: v for k, v in (at_best or {}).items() if not k.startswith(GT_PREFIX)}
     gt_source = f"csv/metrics.csv at the best epoch ({best_epoch})" if gt else None
     if gt is None:
         gt = {k: v for k, v in (fit.get("metrics") or {}).items() if k.startswith(GT_PREFIX) and _finite(v) is not None}
@@ -104,6 +109,7 @@ def read_run(job: Path) -> dict | None:
         "best_epoch": best_epoch,
         "best_ckpt": best_ckpt,
         "epochs": fit.get("epochs"),
+        "label_free": label_free,
         "gt": gt,
         "gt_source": gt_source,
         "tolerance": _finite(config.get("tolerance")),
@@ -172,6 +178,10 @@ def summarise_sweep(multirun_dir: str | Path) -> dict | None:
     mode = runs[0]["mode"]
     best = _pick(runs, lambda r: r["criterion"], mode)
     best_gt = _pick(runs, _mean_gt_iou, "max")
+    # val/select holds L_a(t), which shrinks as t grows: across tolerances it leans to large t.
+    # The reconstruction loss (bottleneck) is label-free and does not depend on t.
+    t_swept = any(k.split(".")[-1] == "tolerance" for k in swept)
+    best_rec = _pick(runs, lambda r: (r.get("label_free") or {}).get(RECONSTRUCTION), "min") if t_swept else None
     summary = {
         "multirun_dir": str(root),
         "n_runs": len(runs),
@@ -181,6 +191,7 @@ def summarise_sweep(multirun_dir: str | Path) -> dict | None:
                       "note": "label-free: the value the checkpoint callback selected on (fit.json best_score)"},
         "runs": runs,
         "best": _brief(best),
+        "best_by_reconstruction": _brief(best_rec),
         "best_by_gt_iou": _brief(best_gt),
     }
     if best is not None and best_gt is not None:
@@ -204,12 +215,13 @@ def _fmt(v: Any, digits: int = 4) -> str:
 def sweep_markdown(summary: dict) -> str:
     runs = summary["runs"]
     swept = summary["swept"]
-    gt_keys = sorted({k for r in runs for k in (r["gt"] or {}) if "iou_ks_" not in k},
-                     key=lambda k: (0 if "/iou_" in k else 1, k))
+    gt_keys = list(dict.fromkeys(k for r in runs for k in (r["gt"] or {}) if "iou_ks_" not in k))
+    gt_keys.sort(key=_gt_order)
+    rec = any(RECONSTRUCTION in (r.get("label_free") or {}) for r in runs)
     crit = summary["criterion"]
     monitor = crit["monitor"] if isinstance(crit["monitor"], str) else ", ".join(crit["monitor"])
-    head = ["job", *swept, f"{monitor} ({crit['mode']}, label-free)", "best epoch",
-            *(k.removeprefix(GT_PREFIX) for k in gt_keys)]
+    head = ["job", *swept, f"{monitor} ({crit['mode']}, label-free)", *([RECONSTRUCTION] if rec else []),
+            "best epoch", *(_gt_header(k) for k in gt_keys)]
     lines = [
         "# Sweep summary",
         "",
@@ -225,6 +237,7 @@ def sweep_markdown(summary: dict) -> str:
     best_job = (summary.get("best") or {}).get("job")
     for r in runs:
         cells = [r["job"], *(str(r["swept"].get(k)) for k in swept), _fmt(r["criterion"]),
+                 *([_fmt((r.get("label_free") or {}).get(RECONSTRUCTION))] if rec else []),
                  "" if r["best_epoch"] is None else str(r["best_epoch"]),
                  *(_fmt((r["gt"] or {}).get(k)) for k in gt_keys)]
         if r["job"] == best_job:
@@ -234,6 +247,14 @@ def sweep_markdown(summary: dict) -> str:
     best, best_gt = summary.get("best"), summary.get("best_by_gt_iou")
     if best:
         lines.append(f"Best by the label-free criterion: job {best['job']} ({_swept_text(best)}).")
+    if any(k.split(".")[-1] == "tolerance" for k in swept):
+        note = (f"Caution: {monitor} contains L_a with the run's own t, which falls as t grows, so across "
+                f"tolerances it leans towards large t.")
+        best_rec = summary.get("best_by_reconstruction")
+        if best_rec:
+            note += (f" The reconstruction loss {RECONSTRUCTION}, also label-free, does not depend on t: it "
+                     f"picks job {best_rec['job']} ({_swept_text(best_rec)}).")
+        lines.append(note)
     if best_gt:
         rank = summary.get("best_gt_iou_rank")
         lines.append(
@@ -254,6 +275,21 @@ def sweep_markdown(summary: dict) -> str:
     if sources:
         lines += ["", "Ground-truth columns from: " + "; ".join(sources) + "."]
     return "\n".join(lines) + "\n"
+
+
+def _gt_order(key: str) -> tuple:
+    """IoU columns first, then MAE per instrument in joint order t, r, b."""
+    name = key.removeprefix(GT_PREFIX)
+    if name.startswith("iou_"):
+        return (0, name, 0)
+    inst, _, joint = name.removeprefix("mae_").rpartition("_")
+    return (1, inst, _JOINT_ORDER.get(joint, 9))
+
+
+def _gt_header(key: str) -> str:
+    name = key.removeprefix(GT_PREFIX)
+    unit = _UNITS.get(name.rpartition("_")[2]) if name.startswith("mae_") else None
+    return f"{name} [{unit}]" if unit else name
 
 
 def _swept_text(brief: dict) -> str:

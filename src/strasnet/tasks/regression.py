@@ -37,8 +37,8 @@ def ema_with_warmup(decay: float):
     so that a short run is not dominated by the initial weights."""
 
     def update(averaged: torch.Tensor, current: torch.Tensor, num_averaged: torch.Tensor) -> torch.Tensor:
-        n = float(num_averaged)
-        d = min(decay, (1.0 + n) / (10.0 + n))
+        n = num_averaged.to(averaged.dtype)  # a tensor on the model's device: no host sync
+        d = ((1.0 + n) / (10.0 + n)).clamp(max=decay)
         return averaged * d + current * (1.0 - d)
 
     return update

@@ -27,5 +27,10 @@ test: install
 test-slow: install
 	$(PY) -m pytest -q -m slow
 
+# Inference speed of psi and the renderers (CPU, and CUDA when present): reports/bench-speed.{json,md}.
+.PHONY: bench-speed
+bench-speed: install
+	$(PY) -m strasnet.bench.speed --out reports
+
 clean:
 	rm -rf outputs logs

@@ -103,3 +103,34 @@ def test_run_folders_follow_the_layout():
     assert raw["sweep"]["subdir"] == "${hydra.job.num}"
     assert cfg.task_name == "fit"
     assert _compose(["stage=physical"], config_name="test").task_name == "test"
+
+
+def _strasnet(*args, cwd=None):
+    return subprocess.run(
+        [sys.executable, "-m", "strasnet.cli", *args], capture_output=True, text=True, cwd=cwd, timeout=300
+    )
+
+
+def test_bad_input_is_a_clear_error_with_no_output_left(tmp_path):
+    target = tmp_path / "busy"
+    target.mkdir()
+    (target / "keep.txt").write_text("mine")
+    res = _strasnet("generate", str(target), "--frames", "3", "--size", "16x20")
+    assert res.returncode == 2
+    assert "exists and is not empty" in res.stderr and "Traceback" not in res.stderr
+    assert sorted(p.name for p in target.iterdir()) == ["keep.txt"]
+    res = _strasnet("generate", str(tmp_path / "new"), "--frames", "3", "--backgrounds", str(tmp_path / "none"))
+    assert res.returncode == 2 and str(tmp_path / "none") in res.stderr
+    assert not (tmp_path / "new").exists() and not list(tmp_path.glob(".new*"))
+
+
+def test_generate_then_check_data_through_the_cli(tmp_path):
+    root = tmp_path / "ds"
+    res = _strasnet("generate", str(root), "--frames", "6", "--size", "16x20", "--days", "2", "--seed", "1")
+    assert res.returncode == 0, res.stderr
+    assert (root / "preview.png").stat().st_size > 0
+    ok = _strasnet("check-data", str(root), "--kind", "semisynthetic")
+    assert ok.returncode == 0 and "no problem" in ok.stdout
+    (root / "images" / "000002.png").write_bytes(b"not a png")
+    bad = _strasnet("check-data", str(root))
+    assert bad.returncode == 1 and "images/000002.png" in bad.stdout

@@ -185,3 +185,121 @@ def test_exportable():
     onnx = pytest.importorskip("onnx")
     onnx_prog = torch.onnx.export(net, (x,), dynamo=True)
     onnx.checker.check_model(onnx_prog.model_proto)
+
+
+# -- EfficientNet-Lite0: the offline pretrained trunk ------------------------------------------
+
+
+def _efficientnet_front(image: torch.Tensor, n_blocks: int) -> torch.Tensor:
+    """The packaged EfficientNet-Lite0 (ImageNet weights) run by hand: TF-Lite preprocessing on
+    0..255 values, its stem and its first ``n_blocks`` MBConv blocks, eval mode."""
+    from strasnet.models.pretrained import build_efficientnet_lite0
+
+    ref = build_efficientnet_lite0("imagenet").eval()
+    x = (image * 255.0 - 127.0) / 128.0  # TF-Lite EfficientNet-Lite input: (pixel - 127) / 128
+    x = ref._swish(ref._bn0(ref._conv_stem(x)))  # the package's stem activation (ReLU6 for lite)
+    for block in ref._blocks[:n_blocks]:
+        x = block(x)
+    return x
+
+
+@pytest.mark.parametrize(("cut", "n_blocks", "channels", "stride"), [("block4", 5, 40, 8), ("block10", 11, 112, 16)])
+def test_efficientnet_trunk_equals_packaged_network(cut, n_blocks, channels, stride):
+    """Same input -> same features as the packaged network's own stem + blocks; the heads adapt."""
+    net = Regressor(backbone="efficientnet_lite0", cut=cut, weights="imagenet").eval()
+    x = _images()
+    with torch.no_grad():
+        feat = net.features(x)
+        # The two normalisations round differently in float32 (~1e-7 on the input), which the
+        # ImageNet-trained blocks amplify to ~2e-5 on features of order 1-10; a wrong statistic or
+        # weight would be off by orders of magnitude more.
+        torch.testing.assert_close(feat, _efficientnet_front(x, n_blocks), rtol=1e-4, atol=1e-4)
+    assert feat.shape == (2, channels, H // stride, W // stride)
+    assert net.heads["left"].convs[0][0].in_channels == channels  # trunk_channels drives the heads
+
+
+def test_efficientnet_default_cut_is_stride_8_block4():
+    net = Regressor(backbone="efficientnet_lite0")
+    assert net.cut == "block4" and net.weights_source is None  # weights=None: random init
+    assert len(net.trunk._blocks) == 5
+    assert net.features(_images(1)).shape == (1, 40, H // 8, W // 8)
+    assert Regressor(backbone="resnet18").cut == "layer2"  # ResNets keep their default
+
+
+def test_efficientnet_imagenet_weights_are_the_packaged_file():
+    from strasnet.models.pretrained import efficientnet_lite0_file, read_state_dict
+
+    path = efficientnet_lite0_file()
+    net = Regressor(backbone="efficientnet_lite0", weights="imagenet")
+    assert Path(net.weights_source) == path
+    state = read_state_dict(path)
+    torch.testing.assert_close(net.trunk._conv_stem.weight, state["_conv_stem.weight"])
+    torch.testing.assert_close(net.trunk._blocks[4]._depthwise_conv.weight, state["_blocks.4._depthwise_conv.weight"])
+    torch.testing.assert_close(net.trunk._blocks[3]._bn1.running_var, state["_blocks.3._bn1.running_var"])
+    random = Regressor(backbone="efficientnet_lite0", weights=None)
+    assert not torch.allclose(random.trunk._conv_stem.weight, state["_conv_stem.weight"])
+    # An explicit path to the same file gives the same trunk.
+    by_path = Regressor(backbone="efficientnet_lite0", weights=path)
+    torch.testing.assert_close(by_path.trunk.state_dict(), net.trunk.state_dict())
+
+
+def test_efficientnet_refuses_a_resnet_file(tmp_path: Path):
+    path = tmp_path / "r18.pth"
+    torch.save(tvm.resnet18().state_dict(), path)
+    with pytest.raises(ValueError, match="r18.pth"):
+        Regressor(backbone="efficientnet_lite0", weights=path)
+
+
+@pytest.mark.parametrize(("h", "w"), [(64, 80), (571, 761)])
+def test_efficientnet_output_shapes(h, w):
+    """TF "SAME" padding: every stride-2 stage gives ceil(n / 2), odd sizes included."""
+    net = Regressor(backbone="efficientnet_lite0", head_channels=16, head_hidden=16).eval()
+    x = torch.rand(1, 3, h, w)
+    with torch.no_grad():
+        feat, out = net.features(x), net(x)
+    hs, ws = h, w
+    for _ in range(3):
+        hs, ws = -(-hs // 2), -(-ws // 2)
+    assert feat.shape == (1, 40, hs, ws)
+    assert out.shape == (1, 6) and torch.isfinite(out).all()
+
+
+def test_efficientnet_every_parameter_gets_a_gradient():
+    net = Regressor(backbone="efficientnet_lite0", weights="imagenet", head_channels=32, head_hidden=16).train()
+    out = net(_images())
+    (out**2).sum().backward()
+    for name, p in net.named_parameters():
+        assert p.grad is not None, name
+        assert torch.isfinite(p.grad).all(), name
+        assert p.grad.abs().sum() > 0, name
+
+
+def test_input_normalisation_is_per_backbone():
+    """ResNets: torchvision's ImageNet mean / std; EfficientNet-Lite: TF-Lite's (x - 127) / 128."""
+    tf = tvm.ResNet50_Weights.IMAGENET1K_V1.transforms()
+    x = _images()
+    resnet = Regressor(backbone="resnet18")
+    torch.testing.assert_close(resnet.mean.flatten(), torch.tensor(tf.mean))
+    torch.testing.assert_close(resnet.std.flatten(), torch.tensor(tf.std))
+    eff = Regressor(backbone="efficientnet_lite0").eval()
+    torch.testing.assert_close(eff.mean.flatten(), torch.full((3,), 127.0 / 255.0))
+    torch.testing.assert_close(eff.std.flatten(), torch.full((3,), 128.0 / 255.0))
+    with torch.no_grad():
+        torch.testing.assert_close(eff.features(x), eff.trunk((x * 255.0 - 127.0) / 128.0))
+    for net in (resnet, eff):  # statistics are fixed by the backbone, not learned or saved
+        assert "mean" not in net.state_dict() and "std" not in net.state_dict()
+
+
+def test_efficientnet_bad_cut_names_the_option():
+    with pytest.raises(RegressorConfigError, match="cut"):
+        Regressor(backbone="efficientnet_lite0", cut="layer2")
+    with pytest.raises(RegressorConfigError, match="cut"):
+        Regressor(backbone="resnet18", cut="block4")
+
+
+def test_efficientnet_exportable():
+    net = Regressor(backbone="efficientnet_lite0", head_channels=16, head_hidden=16).eval()
+    x = _images(1)
+    prog = torch.export.export(net, (x,))
+    with torch.no_grad():
+        torch.testing.assert_close(prog.module()(x), net(x))

@@ -152,8 +152,22 @@ def demo(
     run_demo(out, frames=frames, size=_parse_size(size), seed=seed)
 
 
+def _user_errors() -> tuple[type[BaseException], ...]:
+    """Errors that describe bad input (a file, row or option); shown without a traceback."""
+    from strasnet.data.backgrounds import BackgroundError
+    from strasnet.data.format import DatasetError
+    from strasnet.models.pretrained import PretrainedWeightsNotFound
+    from strasnet.robot.config import RobotConfigError
+
+    return (RobotConfigError, DatasetError, BackgroundError, PretrainedWeightsNotFound, FileExistsError, FileNotFoundError)
+
+
 def main() -> None:
-    app()
+    try:
+        app()
+    except _user_errors() as e:
+        typer.echo(f"error: {e}", err=True)
+        raise SystemExit(2)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -723,7 +723,7 @@ class DatasetWriter:
         if self.root.exists() and not self.overwrite:
             if not self.root.is_dir() or any(self.root.iterdir()):
                 raise FileExistsError(
-                    f"{self.root} exists and is not empty; pass overwrite=True to replace it"
+                    f"{self.root} exists and is not empty; pass overwrite=True (strasnet generate --overwrite) to replace it"
                 )
 
     def add_file(self, rel: str, data: bytes) -> str:

@@ -35,6 +35,7 @@ log = logging.getLogger("strasnet")
 DPI = 100
 FIGSIZE = {"errors": (12.0, 7.0), "iou": (10.0, 4.5), "cv": (12.0, 4.5), "sweep": (9.0, 4.5)}
 COLORS = {"raw_ks": "#8c8c8c", "bsup_ks": "#e08a2c", "bsup_soft_ks": "#c9b12b", "ours": "#2f6fb5"}
+PANEL_IN = 3.2
 UNITS = {"t": "mm", "r": "deg", "b": "mm"}
 JOINT_NAMES = {"t": "translation", "r": "rotation", "b": "bending"}
 # Contours of the qualitative panel: source -> (colour, line style).
@@ -44,6 +45,18 @@ CONTOURS = {"k_s": ("#ffd21f", "--"), "predicted": ("#19e3ff", "-"), "ground tru
 def figure_px(kind: str) -> tuple[int, int]:
     """(width, height) in pixels of the figures of fixed size."""
     w, h = FIGSIZE[kind]
+    return round(w * DPI), round(h * DPI)
+
+
+def qualitative_size(n_frames: int, image_size: Sequence[int]) -> tuple[float, float]:
+    """Figure size in inches of qualitative.png: three panels of 3.2 in a row, one row a frame."""
+    h, w = int(image_size[0]), int(image_size[1])
+    return 3 * PANEL_IN, n_frames * PANEL_IN * h / w + 0.9
+
+
+def qualitative_px(n_frames: int, image_size: Sequence[int]) -> tuple[int, int]:
+    """(width, height) in pixels of qualitative.png."""
+    w, h = qualitative_size(n_frames, image_size)
     return round(w * DPI), round(h * DPI)
 
 
@@ -95,6 +108,11 @@ def _methods(rows: list[dict]) -> list[str]:
 def _values(rows: list[dict], method: str, column: str) -> np.ndarray:
     v = [r[column] for r in rows if r["method"] == method and r.get(column) is not None]
     return np.asarray(v, dtype=float)
+
+
+def column_means(rows: list[dict], methods: list[str], column: str) -> dict[str, float]:
+    """Mean of ``column`` per method over the frames that have it (what the boxes are labelled with)."""
+    return {m: float(v.mean()) for m in methods if (v := _values(rows, m, column)).size}
 
 
 def _boxes(ax, rows: list[dict], methods: list[str], column: str, digits: int) -> None:
@@ -244,10 +262,8 @@ def qualitative_panel(
     def rgb(t: torch.Tensor) -> np.ndarray:
         return t.clamp(0, 1).permute(1, 2, 0).cpu().numpy()  # (H, W, 3)
 
-    h, w = task.image_size
     n = len(frames)
-    panel_w = 3.2
-    fig = Figure(figsize=(3 * panel_w, n * panel_w * h / w + 0.9), layout="constrained")
+    fig = Figure(figsize=qualitative_size(n, task.image_size), layout="constrained")
     axes = fig.subplots(n, 3, squeeze=False)
     heads = ("image, silhouettes", "reconstruction  x_hat", "backgroundized  x_b")
     for i, frame in enumerate(frames):
@@ -369,6 +385,9 @@ def write_report(
             path = fn(rows, root / name)
             if path is not None:
                 written.append(path)
+        for given, what in ((ckpt, "checkpoint"), (data, "dataset")):
+            if given is not None and not Path(given).exists():
+                raise FileNotFoundError(f"strasnet report: {what} {given} does not exist")
         ckpt = ckpt or (results.get("sources", {}).get("ours") or {}).get("checkpoint")
         data = data or (results.get("cv") or {}).get("dataset") or where or None
         if ckpt and data and Path(ckpt).is_file() and Path(data).is_dir():

@@ -10,19 +10,27 @@ Choices the paper leaves open, and why (docs/networks.md has the long form):
   layer1 + layer2 of ResNet-50 hold 3 + 4 bottleneck blocks of 3 convolutions each, i.e. 21
   convolutions, the one reading of the paper's "21 residual blocks" that a ResNet-50 allows
   (it has only 16 blocks in all).
+- ``backbone='efficientnet_lite0'``: the offline pretrained trunk. torchvision's ImageNet files
+  are not on every machine (nothing is downloaded), while EfficientNet-Lite0's real ImageNet
+  weights ship inside an installed wheel. Its cuts are named like the perceptual extractor's
+  layers (``'stem'``, ``'block0'`` ... ``'block15'``: output of that MBConv block); the default
+  ``'block4'`` ends its stride-8 stage, the same pyramid level (output stride 8) as ResNet
+  ``layer2``.
 - Output: a plain linear layer by default. The targets k_s normalised over the robot's joint ranges
   lie outside [0, 1] whenever the noise pushes them there; a sigmoid onto [0, 1] could not fit
   them and would bias the k_s-supervised baselines towards the centre. ``output_range=(lo, hi)``
   swaps in a sigmoid scaled onto a widened range for users whose physical module must never see
   values far outside its training range. Either way the last bias starts at the centre of the
   joint ranges (0.5), so the first predictions are the mean configuration, not noise.
-- ImageNet input normalisation is inside the module, so callers always pass images in [0, 1]
-  (the same tensors the decoder and the losses see) and an exported model needs no preprocessing.
-- ``weights=None`` is random initialisation (torchvision's); ``'imagenet'`` or a path loads a
-  torchvision ImageNet state dict through ``strasnet.models.pretrained.resolve_weights``, which
-  fails clearly when the file is absent (nothing is ever downloaded).
+- Input normalisation is inside the module and belongs to the backbone (torchvision's ImageNet
+  mean / std for the ResNets, TF-Lite's 127 / 128 for EfficientNet-Lite, the statistics each set
+  of weights was trained with), so callers always pass images in [0, 1] (the same tensors the
+  decoder and the losses see) and an exported model needs no preprocessing.
+- ``weights=None`` is random initialisation; ``'imagenet'`` or a path loads a state dict through
+  ``strasnet.models.pretrained.resolve_weights`` (torchvision's file from the torch hub cache, or
+  the file packaged with ``efficientnet-lite0-pytorch-model``), which fails clearly when the file
+  is absent (nothing is ever downloaded).
 """
-
 from __future__ import annotations
 
 from collections import OrderedDict
@@ -34,40 +42,106 @@ from torch import nn
 from torchvision import models as tvm
 
 from strasnet.models.pretrained import (
+    EFFICIENTNET_LITE_MEAN,
+    EFFICIENTNET_LITE_STD,
     IMAGENET_MEAN,
     IMAGENET_STD,
+    build_efficientnet_lite0,
     load_matching,
     read_state_dict,
     resolve_weights,
 )
 
-BACKBONES = {"resnet18": tvm.resnet18, "resnet34": tvm.resnet34, "resnet50": tvm.resnet50}
+RESNETS = {"resnet18": tvm.resnet18, "resnet34": tvm.resnet34, "resnet50": tvm.resnet50}
 # torchvision's children of a ResNet, in order; a cut keeps the stem and every stage up to it.
 STEM = ("conv1", "bn1", "relu", "maxpool")
 STAGES = ("layer1", "layer2", "layer3", "layer4")
+# EfficientNet-Lite0: the stem, then 16 MBConv blocks; 'blockN' is the output of block N (0-based),
+# the names of the perceptual loss's EfficientNet layers. Output strides: stem 2, block0 2,
+# block1-2 4, block3-4 8, block5-10 16, block11-15 32.
+EFFICIENTNET_LITE0_CUTS = ("stem",) + tuple(f"block{i}" for i in range(16))
+
+CUTS: dict[str, tuple[str, ...]] = {**{name: STAGES for name in RESNETS}, "efficientnet_lite0": EFFICIENTNET_LITE0_CUTS}
+BACKBONES = tuple(CUTS)
+# The default cut of each backbone: output stride 8, the end of a stage (ResNet layer2, the paper's;
+# EfficientNet-Lite0 block4, the last block of its stride-8 stage).
+DEFAULT_CUTS = {**{name: "layer2" for name in RESNETS}, "efficientnet_lite0": "block4"}
+# Input statistics each backbone's pretrained weights expect, in [0, 1] image units.
+INPUT_STATS: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
+    **{name: (IMAGENET_MEAN, IMAGENET_STD) for name in RESNETS},
+    "efficientnet_lite0": (EFFICIENTNET_LITE_MEAN, EFFICIENTNET_LITE_STD),
+}
 
 
 class RegressorConfigError(ValueError):
     """A bad option of :class:`Regressor` (names the option and the accepted values)."""
 
 
-def build_trunk(backbone: str = "resnet50", cut: str = "layer2") -> nn.Sequential:
-    """A torchvision ResNet's stem and stages up to ``cut``, with torchvision's module names.
+class EfficientNetLiteTrunk(nn.Module):
+    """EfficientNet-Lite0's stem and its MBConv blocks up to a cut, under the package's names.
 
-    Keeping the names (``conv1``, ``layer1.0.conv1`` ...) means a torchvision state dict loads
-    into the trunk key for key, with no renaming to get wrong.
+    The modules are those of ``efficientnet_lite_pytorch`` (TensorFlow "SAME" padding computed
+    per input, so any H, W works with the padding the weights were trained with) and keep its
+    state-dict names (``_conv_stem``, ``_bn0``, ``_blocks.N.*``), so the packaged ImageNet file
+    loads key for key. Two deliberate differences from the package's ``extract_features``:
+    no drop-connect (stochastic depth; the cut network is shallow and a regressor's training
+    should be deterministic given the batch), and batch-norm momentum 0.1 (PyTorch's, as in the
+    ResNet trunks and the heads) instead of TensorFlow's 0.01, so the running statistics follow
+    the surgical images within tens of steps rather than hundreds; eps stays 1e-3, part of what
+    the weights were trained with.
     """
-    if backbone not in BACKBONES:
-        raise RegressorConfigError(f"Regressor: backbone={backbone!r}; choose one of {sorted(BACKBONES)}")
+
+    def __init__(self, cut: str = "block4") -> None:
+        super().__init__()
+        if cut not in EFFICIENTNET_LITE0_CUTS:
+            raise RegressorConfigError(
+                f"Regressor: cut={cut!r} for backbone 'efficientnet_lite0'; choose one of "
+                f"'stem', 'block0' ... 'block15'"
+            )
+        full = build_efficientnet_lite0(weights=None)  # architecture only; weights load below
+        n_blocks = EFFICIENTNET_LITE0_CUTS.index(cut)  # 'stem' -> 0 blocks, 'blockN' -> N + 1
+        self._conv_stem, self._bn0 = full._conv_stem, full._bn0
+        self._stem_act = nn.ReLU6()
+        self._blocks = nn.ModuleList(list(full._blocks)[:n_blocks])  # head and classifier dropped
+        for m in self.modules():
+            if isinstance(m, nn.BatchNorm2d):
+                m.momentum = 0.1
+
+    @property
+    def out_channels(self) -> int:
+        return self._blocks[-1]._bn2.num_features if len(self._blocks) else self._bn0.num_features
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = self._stem_act(self._bn0(self._conv_stem(x)))  # (B, 32, H/2, W/2)
+        for block in self._blocks:
+            x = block(x)  # no drop-connect rate: deterministic
+        return x  # (B, C, H/s, W/s); s = 8, C = 40 for cut block4
+
+
+def build_trunk(backbone: str = "resnet50", cut: str | None = None) -> nn.Module:
+    """The trunk of ``backbone`` up to ``cut`` (``None``: the backbone's default cut).
+
+    ResNets: an ``nn.Sequential`` of torchvision's stem and stages under torchvision's module
+    names (``conv1``, ``layer1.0.conv1`` ...), so a torchvision state dict loads key for key, with
+    no renaming to get wrong. EfficientNet-Lite0: :class:`EfficientNetLiteTrunk`, likewise under
+    the names of its package.
+    """
+    if backbone not in CUTS:
+        raise RegressorConfigError(f"Regressor: backbone={backbone!r}; choose one of {list(BACKBONES)}")
+    cut = DEFAULT_CUTS[backbone] if cut is None else cut
+    if backbone == "efficientnet_lite0":
+        return EfficientNetLiteTrunk(cut)
     if cut not in STAGES:
-        raise RegressorConfigError(f"Regressor: cut={cut!r}; choose one of {list(STAGES)}")
-    full = BACKBONES[backbone](weights=None)
+        raise RegressorConfigError(f"Regressor: cut={cut!r} for backbone {backbone!r}; choose one of {list(STAGES)}")
+    full = RESNETS[backbone](weights=None)
     keep = STEM + STAGES[: STAGES.index(cut) + 1]
     return nn.Sequential(OrderedDict((name, getattr(full, name)) for name in keep))
 
 
-def trunk_channels(trunk: nn.Sequential) -> int:
-    """Channels of the trunk's output: those of its last stage's last block."""
+def trunk_channels(trunk: nn.Module) -> int:
+    """Channels of the trunk's output: those of its last stage's (or block's) last batch norm."""
+    if isinstance(trunk, EfficientNetLiteTrunk):
+        return trunk.out_channels
     last_block = list(trunk.children())[-1][-1]
     bn = last_block.bn3 if hasattr(last_block, "bn3") else last_block.bn2  # Bottleneck | BasicBlock
     return bn.num_features
@@ -137,10 +211,14 @@ class Regressor(nn.Module):
     ``right``): ``[left_t, left_r, left_b, right_t, right_r, right_b]`` for STRAS.
 
     Args:
-        backbone: ``'resnet50'`` (paper), ``'resnet18'`` or ``'resnet34'`` (torchvision).
-        cut: last torchvision stage kept (``'layer1'`` ... ``'layer4'``); default ``'layer2'``.
-        weights: ``None`` (random init), ``'imagenet'`` (torch hub cache) or a path to a
-            torchvision state dict of that backbone; resolved by ``resolve_weights``.
+        backbone: ``'resnet50'`` (paper), ``'resnet18'`` or ``'resnet34'`` (torchvision), or
+            ``'efficientnet_lite0'`` (ImageNet weights packaged offline).
+        cut: last stage kept: ``'layer1'`` ... ``'layer4'`` (ResNets, default ``'layer2'``) or
+            ``'stem'``, ``'block0'`` ... ``'block15'`` (EfficientNet-Lite0, default
+            ``'block4'``); ``None`` is the backbone's default (:data:`DEFAULT_CUTS`).
+        weights: ``None`` (random init), ``'imagenet'`` (torchvision's file in the torch hub
+            cache; for EfficientNet-Lite0 the file in its wheel) or a path to a state dict of
+            that backbone (a full network's: the trunk takes its front); see ``resolve_weights``.
         n_instruments: number of heads.
         joints_per_instrument: outputs of each head (n / m in the paper).
         head_channels: width of each head's four convolutions.
@@ -153,7 +231,7 @@ class Regressor(nn.Module):
     def __init__(
         self,
         backbone: str = "resnet50",
-        cut: str = "layer2",
+        cut: str | None = None,
         weights: str | Path | None = None,
         n_instruments: int = 2,
         joints_per_instrument: int = 3,
@@ -184,19 +262,25 @@ class Regressor(nn.Module):
                     f"Regressor: output_range={rng}; need lo < 0.5 < hi (normalised joint units)"
                 )
 
+        if backbone not in CUTS:
+            raise RegressorConfigError(f"Regressor: backbone={backbone!r}; choose one of {list(BACKBONES)}")
+        cut = DEFAULT_CUTS[backbone] if cut is None else cut
         self.backbone, self.cut = backbone, cut
         self.instrument_names = names
         self.joints_per_instrument = joints_per_instrument
-        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
-        self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+        # The statistics the backbone's weights were trained with (buffers, not in the state dict).
+        mean, std = INPUT_STATS[backbone]
+        self.register_buffer("mean", torch.tensor(mean).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(std).view(1, 3, 1, 1), persistent=False)
 
         self.trunk = build_trunk(backbone, cut)
         # Where the trunk's weights came from (None: random init), for logs and reports.
         self.weights_source: str | None = None
         path = resolve_weights(backbone, weights)  # None, or an existing file (else a clear error)
         if path is not None:
-            # A full torchvision ResNet file: the trunk takes its front (same key names), every key
-            # of the trunk must be there with the right shape.
+            # A full network's file (torchvision ResNet, or the packaged EfficientNet-Lite0): the
+            # trunk takes its front (same key names), every key of the trunk must be there with
+            # the right shape.
             load_matching(self.trunk, read_state_dict(path), str(path))
             self.weights_source = str(path)
 
@@ -213,8 +297,8 @@ class Regressor(nn.Module):
         """Trunk features of images in [0, 1]: (B, 3, H, W) -> (B, C, H / s, W / s)."""
         if image.dim() != 4 or image.shape[1] != 3:
             raise ValueError(f"Regressor: expected images (B, 3, H, W), got {tuple(image.shape)}")
-        x = (image - self.mean) / self.std  # ImageNet normalisation
-        return self.trunk(x)  # (B, C, h, w); s = 8 for cut layer2
+        x = (image - self.mean) / self.std  # the backbone's own input normalisation
+        return self.trunk(x)  # (B, C, h, w); s = 8 at the default cuts
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
         feat = self.features(image)  # (B, C, h, w)

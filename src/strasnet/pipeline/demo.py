@@ -18,7 +18,7 @@ from rich.table import Table
 
 from strasnet.pipeline.runner import run_stage
 
-console = Console()
+console = Console(width=150)  # the results table is wide; never fold it
 
 
 def _dataset(out: Path, frames: int, size: tuple[int, int], seed: int) -> Path:
@@ -73,7 +73,9 @@ def run_demo(out: Path, frames: int = 600, size: tuple[int, int] = (64, 80), see
         wall[name] = time.perf_counter() - t
         return summary
 
-    physical = fit("physical", ["stage=physical"])
+    # The learned rho is reported, not used: the bottleneck runs with the exact analytic renderer
+    # (physical=analytic), so the demo gives it a short schedule of its own.
+    physical = fit("physical", ["stage=physical", "data.batch_size=64", "data.train_size=2048", "trainer.max_epochs=6"])
     phys_test = run_stage("test", [*common, "stage=physical", f"ckpt={physical['best_ckpt']}"], runs / "physical_test")
     inpaint = fit("inpaint", ["stage=inpaint", f"data.root={root}"])
     data = ["data=semisynthetic", f"data.root={root}"]

@@ -167,7 +167,10 @@ def summarise_sweep(multirun_dir: str | Path) -> dict | None:
     runs, failed = [], []
     for job in jobs:
         row = read_run(job)
-        (runs.append(row) if row is not None else failed.append(job.name))
+        if row is None:
+            failed.append(job.name)
+        else:
+            runs.append(row)
     if not runs:
         return None
     swept = _swept_keys(runs)
@@ -176,7 +179,8 @@ def summarise_sweep(multirun_dir: str | Path) -> dict | None:
         r["swept"] = {k: ov.get(k) for k in swept}
     monitors = sorted({r["monitor"] for r in runs if r["monitor"]})
     mode = runs[0]["mode"]
-    best = _pick(runs, lambda r: r["criterion"], mode)
+    # Runs chosen by different monitors (a sweep over stages) have no common criterion.
+    best = _pick(runs, lambda r: r["criterion"], mode) if len(monitors) == 1 else None
     best_gt = _pick(runs, _mean_gt_iou, "max")
     # val/select holds L_a(t), which shrinks as t grows: across tolerances it leans to large t.
     # The reconstruction loss (bottleneck) is label-free and does not depend on t.
@@ -196,7 +200,8 @@ def summarise_sweep(multirun_dir: str | Path) -> dict | None:
     }
     if best is not None and best_gt is not None:
         ranked = sorted((r for r in runs if _mean_gt_iou(r) is not None), key=_mean_gt_iou, reverse=True)
-        summary["best_gt_iou_rank"] = 1 + [r["job"] for r in ranked].index(best["job"]) if best in ranked else None
+        jobs_ranked = [r["job"] for r in ranked]
+        summary["best_gt_iou_rank"] = (1 + jobs_ranked.index(best["job"])) if best["job"] in jobs_ranked else None
     return summary
 
 

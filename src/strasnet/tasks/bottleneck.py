@@ -80,7 +80,7 @@ class BottleneckTask(RegressionTask):
         # 1. regressor step
         self.toggle_optimizer(opt_psi)
         k_hat = self.regressor(x)
-        x_hat, _ = self.reconstruct(k_hat, x_b)
+        x_hat, m_hat = self.reconstruct(k_hat, x_b)
         l_a = self.loss_a(k_hat, batch["ks_norm"])
         l_r = self.loss_r(x_hat, x)
         loss_psi = self.hparams.alpha_a * l_a + self.hparams.alpha_r * l_r
@@ -88,10 +88,9 @@ class BottleneckTask(RegressionTask):
             self.update_ema()
         self.untoggle_optimizer(opt_psi)
 
-        # 2. decoder step, on the regressor's (detached) current estimate
+        # 2. decoder step, on the masks of the regressor's estimate (detached: phi only)
         self.toggle_optimizer(opt_phi)
-        x_hat, _ = self.reconstruct(k_hat.detach(), x_b)
-        loss_phi = self.loss_r(x_hat, x)
+        loss_phi = self.loss_r(self.phi(m_hat.detach(), x_b), x)
         self.guarded_step(opt_phi, loss_phi, self.phi)
         self.untoggle_optimizer(opt_phi)
 

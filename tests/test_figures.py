@@ -1,0 +1,133 @@
+"""Figures next to results: sizes, content that follows the data, and the qualitative panel of a
+(untrained) bottleneck checkpoint on dataset frames."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from strasnet.cli import app
+from strasnet.evaluation import figures
+
+JOINTS = ["left_t", "left_r", "left_b", "right_t", "right_r", "right_b"]
+METHODS = ["raw_ks", "bsup_ks", "ours"]
+pytestmark = pytest.mark.filterwarnings("ignore")
+
+
+def write_per_frame(path: Path, n: int = 12, with_k: bool = True, seed: int = 0) -> list[dict]:
+    """A per_frame.csv as EvaluationTask writes it; returns the rows written (numbers)."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for m_i, m in enumerate(METHODS):
+        for f in range(n):
+            row = {"method": m, "frame": 100 + f, "day": 1 + f % 2}
+            for j in JOINTS:
+                row[f"abs_err_{j}"] = float(rng.gamma(2.0, 1.0 + m_i)) if with_k else ""
+            for inst in ("left", "right"):
+                # frame 103's right instrument is empty in both masks: no IoU
+                row[f"iou_{inst}"] = "" if (f == 3 and inst == "right") else float(rng.uniform(0.2 + 0.2 * m_i, 1.0))
+            rows.append(row)
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    return rows
+
+
+def png(path: Path) -> np.ndarray:
+    assert path.is_file() and path.stat().st_size > 0
+    img = cv2.imread(str(path))
+    assert img is not None and img.std() > 5  # drawn, not blank
+    return img
+
+
+def test_error_and_iou_figures(tmp_path):
+    written = write_per_frame(tmp_path / "per_frame.csv")
+    rows = figures.read_per_frame(tmp_path / "per_frame.csv")
+    assert rows[3]["iou_right"] is None and rows[0]["frame"] == 100
+    err = figures.error_boxplots(rows, tmp_path / "errors.png")
+    iou = figures.iou_boxplots(rows, tmp_path / "iou.png")
+    w, h = figures.figure_px("errors")
+    assert png(err).shape == (h, w, 3)
+    w, h = figures.figure_px("iou")
+    assert png(iou).shape == (h, w, 3)
+    # the boxes' labels: per-method means over the frames that have a value
+    means = figures.column_means(rows, METHODS, "iou_right")
+    for m in METHODS:
+        vals = [r["iou_right"] for r in written if r["method"] == m and r["iou_right"] != ""]
+        assert len(vals) == 11 and means[m] == pytest.approx(np.mean(vals))
+
+
+def test_no_error_figure_without_ground_truth_k(tmp_path):
+    write_per_frame(tmp_path / "per_frame.csv", with_k=False)
+    rows = figures.read_per_frame(tmp_path / "per_frame.csv")
+    assert figures.error_boxplots(rows, tmp_path / "errors.png") is None
+    assert not (tmp_path / "errors.png").exists()
+    assert figures.iou_boxplots(rows, tmp_path / "iou.png") is not None
+
+
+def test_frames_are_picked_from_best_to_worst(tmp_path):
+    rows = [{"method": "ours", "frame": f, "day": "1", "iou_left": v, "iou_right": v}
+            for f, v in zip(range(7), [0.5, 0.9, 0.1, 0.7, 0.3, 0.8, 0.2])]
+    rows.append({"method": "raw_ks", "frame": 99, "day": "1", "iou_left": 1.0, "iou_right": 1.0})
+    assert figures.pick_frames(rows, 3) == [1, 0, 2]  # best 0.9, median 0.5, worst 0.1
+    assert figures.pick_frames(rows, 20) == [1, 5, 3, 0, 4, 6, 2]
+    assert figures.frame_notes(rows)[1] == "IoU left 0.90 right 0.90"
+
+
+@pytest.fixture(scope="module")
+def bottleneck_ckpt(tmp_path_factory) -> Path:
+    """An untrained bottleneck (and the inpainting checkpoint it loads), saved as Lightning does."""
+    from strasnet.robot.config import default_robot
+    from strasnet.tasks.bottleneck import BottleneckTask
+    from strasnet.tasks.inpaint import InpaintTask
+
+    tmp_path = tmp_path_factory.mktemp("ckpt")
+    torch.manual_seed(0)
+    robot = default_robot().to_dict()
+    inpaint = InpaintTask(robot, (32, 40), base=8, depth=2, w_perceptual=0.0)
+    torch.save({"hyper_parameters": dict(inpaint.hparams), "state_dict": inpaint.state_dict()}, tmp_path / "i.ckpt")
+    task = BottleneckTask(robot, (32, 40), inpaint_ckpt=str(tmp_path / "i.ckpt"),
+                          regressor={"backbone": "resnet18", "cut": "layer1", "head_channels": 8, "head_hidden": [8, 8]},
+                          decoder_base=4, decoder_depth=2, perceptual_weights=None)
+    torch.save({"hyper_parameters": dict(task.hparams), "state_dict": task.state_dict()}, tmp_path / "b.ckpt")
+    return tmp_path / "b.ckpt"
+
+
+def test_qualitative_panel_of_a_checkpoint(tmp_path, make_dataset, bottleneck_ckpt):
+    root = make_dataset(tmp_path / "d", n=6, size=(32, 40), days=1)
+    out = figures.qualitative_panel(bottleneck_ckpt, root, [4, 1], tmp_path / "q.png", notes={4: "IoU left 0.5"})
+    w, h = figures.qualitative_px(2, (32, 40))
+    assert png(out).shape == (h, w, 3)
+    with pytest.raises(ValueError, match="no frame 77"):
+        figures.qualitative_panel(bottleneck_ckpt, root, [77], tmp_path / "q2.png")
+
+
+def test_report_command_writes_what_the_folder_supports(tmp_path, make_dataset, bottleneck_ckpt):
+    root = make_dataset(tmp_path / "d", n=12, size=(32, 40), days=1)
+    res_dir = tmp_path / "results"
+    res_dir.mkdir()
+    write_per_frame(res_dir / "per_frame.csv", n=12)
+    (res_dir / "results.json").write_text(json.dumps(
+        {"dataset": str(root), "methods": {}, "sources": {"ours": {"checkpoint": str(bottleneck_ckpt)}}}))
+    # per_frame.csv frame ids are 100..111; the dataset's are 0..11: remap to dataset frames
+    text = (res_dir / "per_frame.csv").read_text()
+    for f in range(12):
+        text = text.replace(f",{100 + f},", f",{f},")
+    (res_dir / "per_frame.csv").write_text(text)
+    res = CliRunner().invoke(app, ["report", str(res_dir), "--frames", "2"], catch_exceptions=False)
+    assert res.exit_code == 0, res.output
+    for name in ("errors.png", "iou.png", "qualitative.png"):
+        assert f"wrote {res_dir / name}" in res.output
+    assert png(res_dir / "qualitative.png").shape[:2][::-1] == figures.qualitative_px(2, (32, 40))
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    res = CliRunner().invoke(app, ["report", str(empty)])
+    assert res.exit_code != 0 and "holds no results.json" in str(res.exception)

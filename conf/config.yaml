@@ -13,6 +13,7 @@ defaults:
   - hydra: default
   - experiment: null
   - debug: null
+  - hparams_search: null   # e.g. optuna_tolerance (needs hydra-optuna-sweeper)
 
 task_name: fit
 # Soft-MSE tolerance t of L_a, in normalised joint units ([0, 1] over the robot's ranges).

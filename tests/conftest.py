@@ -7,14 +7,24 @@ noise) and returns the root. ``tiny_dataset`` is one such dataset in ``tmp_path`
 
 from __future__ import annotations
 
-from pathlib import Path
+import os
+
+# One intra-op thread for the whole suite and the CLI subprocesses it starts: on a 2-core machine
+# with anything else running, torch's 2 threads contend and a test runs 10-20x slower (measured:
+# the same smoke fit took 137 s with 2 threads under load and 8.6 s with 1).
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+from pathlib import Path  # noqa: E402
 from typing import Sequence
 
-import numpy as np
-import pytest
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import torch  # noqa: E402
 
-from strasnet.data.format import DatasetWriter, make_meta
-from strasnet.robot.config import Robot, default_robot
+from strasnet.data.format import DatasetWriter, make_meta  # noqa: E402
+from strasnet.robot.config import Robot, default_robot  # noqa: E402
+
+torch.set_num_threads(1)
 
 # Split of the j-th frame of a day: every day with 3 or more frames has train, val and test.
 SPLIT_CYCLE = ("train", "val", "test", "train", "train", "train")

@@ -75,7 +75,7 @@ def test_missing_stage_is_a_clear_error():
 
 
 @pytest.mark.parametrize(
-    "group", sorted(p.name for p in CONF_DIR.iterdir() if p.is_dir() and p.name not in ("hydra", "local"))
+    "group", sorted(p.name for p in CONF_DIR.iterdir() if p.is_dir() and p.name not in ("hydra", "local", "hparams_search"))
 )
 def test_every_option_of_every_group_composes(group):
     for option in sorted((CONF_DIR / group).glob("*.yaml")):

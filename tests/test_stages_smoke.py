@@ -44,7 +44,7 @@ def pipeline(tmp_path_factory):
     base = tmp_path_factory.mktemp("smoke")
     data = generate_dataset(base / "data", frames=72, seed=3, size=(32, 40), days=1)
     runs = {}
-    runs["physical"] = (base / "physical", fit(base / "physical", "stage=physical"))
+    runs["physical"] = (base / "physical", fit(base / "physical", "stage=physical", "trainer.limit_train_batches=40", "stage.task.lr=2e-3"))
     runs["inpaint"] = (base / "inpaint", fit(base / "inpaint", "stage=inpaint", f"data.root={data}"))
     d = ["data=semisynthetic", f"data.root={data}"]
     runs["bsup_ks"] = (base / "bsup_ks", fit(base / "bsup_ks", "stage=baseline", *d, "tolerance=0"))
@@ -124,12 +124,12 @@ def test_bottleneck_alternates_two_optimisers_and_keeps_frozen_stages(pipeline):
     from strasnet.tasks.registry import load_from_checkpoint, read_checkpoint
 
     run_dir, summary = pipeline["runs"]["ours"]
-    # global_step counts every optimiser step: two per batch, 8 batches per epoch, 3 epochs.
-    assert summary["global_step"] == 2 * 8 * 3
+    # global_step counts every optimiser step: two per batch, 6 batches per epoch, 3 epochs.
+    assert summary["global_step"] == 2 * 6 * 3
     ckpt = read_checkpoint(summary["last_ckpt"])
     opt_states = ckpt["optimizer_states"]
     assert len(opt_states) == 2
-    assert [int(s["state"][0]["step"]) for s in opt_states] == [8 * 3, 8 * 3]
+    assert [int(s["state"][0]["step"]) for s in opt_states] == [6 * 3, 6 * 3]
     # The backgroundizer inside the bottleneck equals the inpainting checkpoint it loaded.
     inpaint = read_checkpoint(pipeline["runs"]["inpaint"][1]["best_ckpt"])["state_dict"]
     state = ckpt["state_dict"]

@@ -217,6 +217,6 @@ def test_optuna_search_config():
 
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = compose("config", overrides=["stage=baseline", "+hparams_search=optuna_tolerance"],
+        cfg = compose("config", overrides=["stage=baseline", "hparams_search=optuna_tolerance"],
                       return_hydra_config=True)
     assert cfg.hydra.sweeper._target_.endswith("OptunaSweeper")

@@ -41,7 +41,7 @@ regressor:
   weights: imagenet
 
 # The paper tuned t by a hyper-parameter search and does not give the value: sweep it
-# (`strasnet fit -m ... tolerance=0.02,0.05,0.1` or +hparams_search=optuna_tolerance).
+# (`strasnet fit -m ... tolerance=0.02,0.05,0.1` or hparams_search=optuna_tolerance).
 tolerance: 0.1
 # The paper's rho is the learned physical module (paper_*_physical trains it).
 physical: learned

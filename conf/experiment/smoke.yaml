@@ -10,8 +10,8 @@ trainer:
   max_epochs: 3
   log_every_n_steps: 1
   # few batches per epoch, whatever the stage's data
-  limit_train_batches: 8
-  limit_val_batches: 4
+  limit_train_batches: 6
+  limit_val_batches: 3
 
 data:
   image_size: [32, 40]

@@ -3,7 +3,7 @@
 # Needs the Hydra Optuna sweeper, which the base install leaves out:
 #   pip install hydra-optuna-sweeper        (or: pip install -e '.[cluster]')
 # Then, e.g.:
-#   strasnet fit +hparams_search=optuna_tolerance stage=bottleneck data.root=DIR \
+#   strasnet fit hparams_search=optuna_tolerance stage=bottleneck data.root=DIR \
 #       stage.task.inpaint_ckpt=CKPT [hydra.sweeper.n_trials=20] [hydra/launcher=slurm]
 # Each trial is a fit run in logs/fit/multiruns/<time>/<trial>/; the value Optuna minimises is
 # what `strasnet fit` returns, the label-free val/select of the run's best checkpoint (no labels

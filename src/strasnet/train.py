@@ -82,7 +82,8 @@ def run_fit(cfg: DictConfig) -> dict:
         "epochs": trainer.current_epoch,
         "global_step": trainer.global_step,
     }
-    (output_dir(cfg) / "fit.json").write_text(json.dumps(summary, indent=2))
+    if trainer.is_global_zero:  # one summary per run, not one per DDP process
+        (output_dir(cfg) / "fit.json").write_text(json.dumps(summary, indent=2))
     log.info("fit done: %s", json.dumps({k: summary[k] for k in ("best_ckpt", "best_score")}))
     return summary
 
@@ -117,3 +118,14 @@ def fit_main(cfg: DictConfig) -> float | None:
 @hydra.main(**{**HYDRA_ARGS, "config_name": "test"})
 def test_main(cfg: DictConfig) -> None:
     run_test(cfg)
+
+
+ENTRY_ENV = "STRASNET_ENTRY"
+
+
+if __name__ == "__main__":
+    # Re-entry point of the processes Lightning's DDP launcher starts: it runs sys.argv[0] (this
+    # file) again with the same arguments; which entry point is read from the environment.
+    import os
+
+    {"fit": fit_main, "test": test_main}[os.environ.get(ENTRY_ENV, "fit")]()

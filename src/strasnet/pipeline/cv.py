@@ -60,6 +60,12 @@ _SHARED_DATA_KEYS = ("data.image_size", "data.num_workers")
 # --------------------------------------------------------------------------- the command line
 
 
+def day_order(day: Any) -> tuple:
+    """Sort key of days: numbers by value (2 before 10), then names."""
+    text = str(day)
+    return (0, int(text), "") if text.lstrip("-").isdigit() else (1, 0, text)
+
+
 def _key(override: str) -> str:
     return override.split("=", 1)[0].lstrip("+~")
 
@@ -171,7 +177,7 @@ def fold_backgrounds(root: Path, held_out_day: Any, out: Path) -> dict:
         "used": used,
         "excluded_held_out_day": excluded,
         "unattributed": unattributed,
-        "days": sorted(days, key=str),
+        "days": sorted(days, key=day_order),
     }
 
 
@@ -247,8 +253,8 @@ def data_days(data_cfg: DictConfig) -> dict:
     dm = hydra.utils.instantiate(data_cfg, _convert_="all")
     splits = dm.split_records()
     return {
-        "training_days": sorted({r.day for s in ("train", "val") for r in splits[s]}, key=str),
-        "test_days": sorted({r.day for r in splits["test"]}, key=str),
+        "training_days": sorted({r.day for s in ("train", "val") for r in splits[s]}, key=day_order),
+        "test_days": sorted({r.day for r in splits["test"]}, key=day_order),
         "n_train_frames": len(splits["train"]),
         "n_val_frames": len(splits["val"]),
         "n_test_frames": len(splits["test"]),
@@ -320,9 +326,7 @@ def run_fold(cfg: DictConfig) -> dict:
 
     # 3. the held-out day
     trained = [f"stage.task.methods.{m}={runs[m]['best_ckpt']}" for m in REGRESSORS if m in runs]
-    # A test saves no checkpoint (and two monitor-less ModelCheckpoints clash in Lightning).
-    no_ckpt = ["++callbacks.model_checkpoint=null", "++callbacks.last_checkpoint=null"]
-    results = _stage("test", stage_args("evaluate", [*trained, *no_ckpt], True), out / "test")
+    results = _stage("test", stage_args("evaluate", trained, True), out / "test")
     _check_fold(out / "test", day)
     results["cv"] = {"held_out_day": day, **facts, "dataset": str(root), "runs": runs, "backgrounds": backgrounds}
     (out / "results.json").write_text(json.dumps(results, indent=2))
@@ -379,7 +383,7 @@ def aggregate_cv(multirun_dir: str | Path) -> dict | None:
             "backgrounds": res["cv"].get("backgrounds"),
             "methods": res["methods"],
         }
-    days = sorted(per_day, key=lambda d: (0, int(d), "") if d.lstrip("-").isdigit() else (1, 0, d))
+    days = sorted(per_day, key=day_order)
     values: dict[str, dict[str, dict[str, list[float]]]] = {}
     for d in days:
         for method, per_inst in per_day[d]["methods"].items():

@@ -11,11 +11,14 @@ from typing import Sequence
 
 def run_stage(entry: str, overrides: Sequence[str], run_dir: str | Path) -> dict:
     """`strasnet <entry> <overrides> hydra.run.dir=<run_dir>`; returns fit.json or results.json."""
+    import os
+
     from strasnet import train
 
     run_dir = Path(run_dir).resolve()
     argv = sys.argv
-    sys.argv = [f"strasnet {entry}", *overrides, f"hydra.run.dir={run_dir}"]
+    os.environ[train.ENTRY_ENV] = entry  # for DDP re-entry (see strasnet.train)
+    sys.argv = [train.__file__, *overrides, f"hydra.run.dir={run_dir}"]
     try:
         getattr(train, f"{entry}_main")()
     finally:

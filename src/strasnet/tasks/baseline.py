@@ -28,8 +28,8 @@ class BaselineTask(RegressionTask):
     def validation_step(self, batch: dict, batch_idx: int) -> None:
         k_hat_norm = self.psi(batch["image"])
         loss_a = self.loss_a(k_hat_norm, batch["ks_norm"])
-        self.log("val/loss_a", loss_a)
-        self.log("val/select", loss_a, prog_bar=True)
+        self.log("val/loss_a", loss_a, sync_dist=True)
+        self.log("val/select", loss_a, prog_bar=True, sync_dist=True)
         k_hat = self.robot.joints.denormalise(k_hat_norm)
         self.update_gt_metrics(batch, k_hat)
         if batch_idx == 0:

@@ -107,8 +107,8 @@ class BottleneckTask(RegressionTask):
         x_hat, m_hat = self.reconstruct(k_hat_norm, x_b)
         l_a = self.loss_a(k_hat_norm, batch["ks_norm"])
         l_r = self.loss_r(x_hat, x)
-        self.log_dict({"val/loss_a": l_a, "val/loss_r": l_r})
-        self.log("val/select", self.hparams.alpha_a * l_a + self.hparams.alpha_r * l_r, prog_bar=True)
+        self.log_dict({"val/loss_a": l_a, "val/loss_r": l_r}, sync_dist=True)
+        self.log("val/select", self.hparams.alpha_a * l_a + self.hparams.alpha_r * l_r, prog_bar=True, sync_dist=True)
         k_hat = self.robot.joints.denormalise(k_hat_norm)
         self.update_gt_metrics(batch, k_hat)
         if batch_idx == 0:

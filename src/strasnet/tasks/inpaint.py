@@ -107,7 +107,7 @@ class InpaintTask(BaseTask):
 
     def validation_step(self, batch: dict, batch_idx: int) -> None:
         terms, out, hole = self._step(batch)
-        self.log("val/loss", terms["loss"], prog_bar=True)
+        self.log("val/loss", terms["loss"], prog_bar=True, sync_dist=True)
         composed = self.inpainter.compose(batch["image"], out, hole).clamp(0, 1)
         self._update(self.val_metrics, composed, batch["image"], hole)
         if batch_idx == 0:

@@ -73,7 +73,7 @@ class PhysicalModuleTask(BaseTask):
     def validation_step(self, batch: dict, batch_idx: int) -> None:
         logits = self.net.logits(batch["k_norm"])
         pred = torch.sigmoid(logits)
-        self.log("val/loss", self._loss(logits, batch["masks"]), prog_bar=True)
+        self.log("val/loss", self._loss(logits, batch["masks"]), prog_bar=True, sync_dist=True)
         self.val_iou.update(pred, batch["masks"])
         if batch_idx == 0:
             self.log_image_grid("val/gt_vs_pred", [batch["masks"], pred])

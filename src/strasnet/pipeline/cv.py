@@ -38,11 +38,10 @@ from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 import hydra
-from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
 from strasnet.paths import CONF_DIR
-from strasnet.pipeline.sweep import job_dirs, multirun_dir_of
+from strasnet.pipeline.sweep import MultirunSummary, job_dirs, multirun_dir_of
 
 log = logging.getLogger("strasnet")
 
@@ -479,24 +478,15 @@ def write_cv_summary(multirun_dir: str | Path) -> dict | None:
     return summary
 
 
-class CVSummary(Callback):
-    """Hydra callback: cv.json / cv.md (and cv_iou.png) once every fold of a cv multirun returned."""
+class CVSummary(MultirunSummary):
+    """cv.json / cv.md (and cv_iou.png) once every fold of a cv multirun returned."""
 
-    def __init__(self, figure: bool = True):
-        self.figure = figure
+    what, summary_file = "cross-validation summary", CV_MD
 
-    def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
-        root = multirun_dir_of(config)
-        if root is None or not root.is_dir():
-            return
-        try:
-            summary = write_cv_summary(root)
-            if summary is None:
-                return
-            log.info("cross-validation summary: %s", root / CV_MD)
-            if self.figure:
-                from strasnet.evaluation.figures import cv_figure
+    def write(self, root: Path) -> dict | None:
+        return write_cv_summary(root)
 
-                cv_figure(summary, root / "cv_iou.png")
-        except Exception as e:  # never turn finished folds into a failed command
-            log.warning("cross-validation summary of %s failed: %s", root, e)
+    def draw(self, summary: dict, root: Path) -> None:
+        from strasnet.evaluation.figures import cv_figure
+
+        cv_figure(summary, root / "cv_iou.png")

@@ -324,24 +324,49 @@ def multirun_dir_of(config: DictConfig) -> Path | None:
     return Path(str(value)) if value else None
 
 
-class SweepSummary(Callback):
-    """Hydra callback: sweep.json / sweep.md (and sweep.png) at the end of a fit multirun."""
+class MultirunSummary(Callback):
+    """A Hydra callback that writes a summary of a finished multirun (and its figure).
+
+    Subclasses name the writer (``root -> summary or None`` when the multirun is not theirs),
+    the figure and the file the log points to. A failing summary never fails the finished jobs.
+    """
+
+    what = "multirun summary"
+    summary_file = ""
 
     def __init__(self, figure: bool = True):
         self.figure = figure
+
+    def write(self, root: Path) -> dict | None:
+        raise NotImplementedError
+
+    def draw(self, summary: dict, root: Path) -> None:
+        raise NotImplementedError
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
         root = multirun_dir_of(config)
         if root is None or not root.is_dir():
             return
         try:
-            summary = write_sweep_summary(root)
+            summary = self.write(root)
             if summary is None:
                 return
-            log.info("sweep summary: %s", root / SWEEP_MD)
+            log.info("%s: %s", self.what, root / self.summary_file)
             if self.figure:
-                from strasnet.evaluation.figures import sweep_figure
+                self.draw(summary, root)
+        except Exception as e:  # never turn finished jobs into a failed command
+            log.warning("%s of %s failed: %s", self.what, root, e)
 
-                sweep_figure(summary, root / "sweep.png")
-        except Exception as e:  # a summary must never turn a finished sweep into a failure
-            log.warning("sweep summary of %s failed: %s", root, e)
+
+class SweepSummary(MultirunSummary):
+    """sweep.json / sweep.md (and sweep.png) at the end of a fit multirun."""
+
+    what, summary_file = "sweep summary", SWEEP_MD
+
+    def write(self, root: Path) -> dict | None:
+        return write_sweep_summary(root)
+
+    def draw(self, summary: dict, root: Path) -> None:
+        from strasnet.evaluation.figures import sweep_figure
+
+        sweep_figure(summary, root / "sweep.png")

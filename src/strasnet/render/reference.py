@@ -416,16 +416,5 @@ class ReferenceRenderer:
 
 
 def _scaled(camera: Camera, s: int) -> Camera:
-    """The camera of an image ``s`` times larger (pixel centres at integers: u' = s (u + .5) - .5)."""
-    if s == 1:
-        return camera
-    return Camera(
-        width=camera.width * s,
-        height=camera.height * s,
-        fx=camera.fx * s,
-        fy=camera.fy * s,
-        cx=(camera.cx + 0.5) * s - 0.5,
-        cy=(camera.cy + 0.5) * s - 0.5,
-        dist=camera.dist,
-        near=camera.near,
-    )
+    """The camera of an image ``s`` times larger (``Camera.resized``: u' = s (u + .5) - .5)."""
+    return camera if s == 1 else camera.resized(camera.height * s, camera.width * s)

@@ -15,9 +15,14 @@ stage:
     decoder_base: 16
     decoder_depth: 3
     lr: 5.0e-4                     # psi
-    lr_decoder: 1.0e-5             # phi
+    # phi. The paper: 1e-5 over ~56k steps. CPU runs are ~100x shorter; on the demo data the
+    # label-free val/loss_r after 6 epochs was 32.7 with 1e-4 against 60.7 with 1e-5.
+    lr_decoder: 1.0e-4
     alpha_a: 10.0
-    alpha_r: 0.001
+    # The paper set alpha_a, alpha_r "to balance the magnitude of the two losses" (10, 0.001 with
+    # VGG-16 features). With EfficientNet-Lite0 features L_r starts near 80 and L_a near 0.12 (demo
+    # data), so the same rule gives alpha_r = 10 * 0.12 / 80 = 0.015. The paper configs keep 0.001.
+    alpha_r: 0.015
     perceptual_backbone: efficientnet_lite0   # vgg16 for the paper's loss (needs its weights)
     perceptual_weights: imagenet
     weight_decay: 0.0

@@ -59,6 +59,7 @@ def run_demo(out: Path, frames: int = 600, size: tuple[int, int] = (64, 80), see
     out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     runs = out / "runs"
+    shutil.rmtree(runs, ignore_errors=True)  # every stage is trained afresh; no stale checkpoints
     wall: dict[str, float] = {}
     t0 = time.perf_counter()
     root = _dataset(out, frames, size, seed)

@@ -76,7 +76,7 @@ def run_demo(out: Path, frames: int = 600, size: tuple[int, int] = (64, 80), see
 
     # The learned rho is reported, not used: the bottleneck runs with the exact analytic renderer
     # (physical=analytic), so the demo gives it a short schedule of its own.
-    physical = fit("physical", ["stage=physical", "data.batch_size=64", "data.train_size=2048", "trainer.max_epochs=6"])
+    physical = fit("physical", ["stage=physical", "data.train_size=4096", "trainer.max_epochs=6"])
     phys_test = run_stage("test", [*common, "stage=physical", f"ckpt={physical['best_ckpt']}"], runs / "physical_test")
     inpaint = fit("inpaint", ["stage=inpaint", f"data.root={root}"])
     data = ["data=semisynthetic", f"data.root={root}"]

@@ -45,7 +45,7 @@ def test_report_structure(result, tmp_path):
         assert r["device"] == "cpu" and r["batch"] == 2
         _positive(r, ("parameters_M", "latency_ms", "latency_min_ms", "latency_runs", "frames_per_s",
                       "batch_ms", "batch_runs", "throughput_images_per_s"))
-        assert r["latency_min_ms"] <= r["latency_ms"]
+        assert r["latency_min_ms"] <= r["latency_ms"] and "load_1min" in r
         assert r["frames_per_s"] == pytest.approx(1e3 / r["latency_ms"])
         assert r["throughput_images_per_s"] == pytest.approx(2e3 / r["batch_ms"])
     assert result["regressors"][1]["cut"] == "block4"  # from conf/regressor/efficientnet_lite0.yaml

@@ -95,6 +95,11 @@ def opengl_renderer() -> str:
         window.Finalize()
 
 
+def load_average() -> float | None:
+    """The 1-minute load average: above the core count, the other jobs slowed this measurement."""
+    return os.getloadavg()[0] if hasattr(os, "getloadavg") else None
+
+
 def machine_info(devices: Sequence[str]) -> dict[str, Any]:
     return {
         "cpu": cpu_model(),
@@ -175,6 +180,7 @@ def bench_regressor(
         net = Regressor(n_instruments=len(robot.instruments), instrument_names=robot.instrument_names, **spec)
     except TypeError as err:
         raise ValueError(f"bench-speed: conf/regressor/{name}.yaml: {err}") from err
+    load = load_average()
     net = net.eval().to(device)
     n_params = sum(p.numel() for p in net.parameters())
     h, w = size
@@ -203,6 +209,7 @@ def bench_regressor(
         "batch_ms": thr["median_ms"],
         "batch_runs": thr["runs"],
         "throughput_images_per_s": batch * 1e3 / thr["median_ms"],
+        "load_1min": load,
     }
 
 
@@ -220,6 +227,7 @@ def bench_soft_renderer(
     from strasnet.render.soft import SoftRenderer
 
     h, w = size
+    load = load_average()
     b = soft_batch(device, size, batch)
     renderer = SoftRenderer(robot, h, w).to(device)
     g = torch.Generator().manual_seed(0)
@@ -243,6 +251,7 @@ def bench_soft_renderer(
         "forward_backward_ms": fb["median_ms"],
         "forward_backward_runs": fb["runs"],
         "forward_ms_per_frame": fwd["median_ms"] / b,
+        "load_1min": load,
     }
 
 
@@ -252,6 +261,7 @@ def bench_reference_renderer(robot: Robot, size: tuple[int, int], **timing: Any)
     from strasnet.render.reference import ReferenceRenderer
 
     h, w = size
+    load = load_average()
     ss = default_supersample(h)
     rng = np.random.default_rng(0)
     ks = itertools.cycle(robot.joints.denormalise(rng.uniform(size=(64, robot.n_joints))))  # (n,) each
@@ -264,6 +274,7 @@ def bench_reference_renderer(robot: Robot, size: tuple[int, int], **timing: Any)
         "ms_per_frame": t["median_ms"],
         "frames_per_s": 1e3 / t["median_ms"],
         "frames": t["runs"],
+        "load_1min": load,
     }
 
 
@@ -344,6 +355,11 @@ def _size(row: dict[str, Any]) -> str:
     return f"{row['height']} x {row['width']}"
 
 
+def _load(row: dict[str, Any]) -> str:
+    load = row.get("load_1min")
+    return "-" if load is None else f"{load:.1f}"
+
+
 def to_markdown(result: dict[str, Any]) -> str:
     """The report: the machine, then one table per part (only those that were run)."""
     m, s = result["machine"], result["settings"]
@@ -363,7 +379,10 @@ def to_markdown(result: dict[str, Any]) -> str:
         lines.append(f"- OpenGL (reference renderer): {m['opengl']}")
     if load:
         end = f", at the end {load_end[0]:.2f}" if load_end else ""
-        lines.append(f"- load average (1 min) at the start {load[0]:.2f}{end} (a shared machine is slower than an idle one)")
+        lines.append(
+            f"- load average (1 min) at the start {load[0]:.2f}{end}; the tables' `load` column is the "
+            "1-minute load when each row started: rows above the core count were slowed by other jobs"
+        )
     lines += [
         f"- timing: warm-up >= 1 call and {s['warmup_s']} s, then the median of up to {s['runs']} calls "
         f"within {s['budget_s']} s (at least one); {s['dtype']}",
@@ -378,14 +397,14 @@ def to_markdown(result: dict[str, Any]) -> str:
             "(ResNet-50 cut after layer2 and two heads). Random weights (the time does not depend on them).",
             "",
             f"| regressor | trunk | parameters | device | size | latency ms (batch 1) | frames / s | "
-            f"ms / batch of {batch} | images / s (batch {batch}) |",
-            "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+            f"ms / batch of {batch} | images / s (batch {batch}) | load |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
         ]
         for r in result["regressors"]:
             lines.append(
                 f"| {r['name']} | {r['backbone']} / {r['cut'] or 'default'} | {r['parameters_M']:.2f} M | {r['device']} "
                 f"| {_size(r)} | {r['latency_ms']:.1f} (n={r['latency_runs']}) | {r['frames_per_s']:.1f} "
-                f"| {r['batch_ms']:.0f} (n={r['batch_runs']}) | {r['throughput_images_per_s']:.1f} |"
+                f"| {r['batch_ms']:.0f} (n={r['batch_runs']}) | {r['throughput_images_per_s']:.1f} | {_load(r)} |"
             )
         lines.append("")
     if result["soft_renderer"]:
@@ -394,25 +413,25 @@ def to_markdown(result: dict[str, Any]) -> str:
             "",
             f"On the CPU a batch holds at most {s['cpu_soft_pixels']} pixels (16 frames of 96 x 128).",
             "",
-            "| device | size | batch | forward ms / batch | forward + backward ms / batch | forward ms / frame |",
-            "| --- | --- | --- | --- | --- | --- |",
+            "| device | size | batch | forward ms / batch | forward + backward ms / batch | forward ms / frame | load |",
+            "| --- | --- | --- | --- | --- | --- | --- |",
         ]
         for r in result["soft_renderer"]:
             lines.append(
                 f"| {r['device']} | {_size(r)} | {r['batch']} | {r['forward_ms']:.1f} (n={r['forward_runs']}) "
-                f"| {r['forward_backward_ms']:.1f} (n={r['forward_backward_runs']}) | {r['forward_ms_per_frame']:.1f} |"
+                f"| {r['forward_backward_ms']:.1f} (n={r['forward_backward_runs']}) | {r['forward_ms_per_frame']:.1f} | {_load(r)} |"
             )
         lines.append("")
     if result["reference_renderer"]:
         lines += [
             "## Reference renderer (VTK off-screen; shaded image and masks read back, one frame per call)",
             "",
-            "| size | supersample | ms / frame | frames / s | frames timed |",
-            "| --- | --- | --- | --- | --- |",
+            "| size | supersample | ms / frame | frames / s | frames timed | load |",
+            "| --- | --- | --- | --- | --- | --- |",
         ]
         for r in result["reference_renderer"]:
             lines.append(
-                f"| {_size(r)} | {r['supersample']} | {r['ms_per_frame']:.1f} | {r['frames_per_s']:.1f} | {r['frames']} |"
+                f"| {_size(r)} | {r['supersample']} | {r['ms_per_frame']:.1f} | {r['frames_per_s']:.1f} | {r['frames']} | {_load(r)} |"
             )
         lines.append("")
     return "\n".join(lines)

@@ -9,12 +9,10 @@ import pytest
 import torch
 
 from strasnet.bench.speed import (
-    CPU_SOFT_PIXELS,
     main,
     parse_size,
     regressor_spec,
     run_benchmark,
-    soft_batch,
     time_calls,
     to_markdown,
     write_reports,
@@ -80,8 +78,6 @@ def test_options_are_checked():
     with pytest.raises(ValueError, match="parts"):
         run_benchmark(parts=["gpu-magic"], devices=["cpu"], **TINY)
     assert regressor_spec("resnet50")["weights"] is None  # no weights file needed to time it
-    assert soft_batch("cpu", (570, 760), 16) == 1 and soft_batch("cpu", (64, 80), 16) == 16
-    assert soft_batch("cpu", (96, 128), 32) == CPU_SOFT_PIXELS // (96 * 128)
 
 
 def test_main_writes_both_files(tmp_path, capsys):

@@ -9,10 +9,9 @@
   The regressors are the configs of ``conf/regressor/`` (the paper's ResNet-50 cut after layer2,
   ResNet-18, EfficientNet-Lite0), built with random weights: the arithmetic does not depend on
   them, and no weights file is needed.
-- the analytic soft renderer (``render/soft.py``): time per batch of random joints, forward alone
-  (evaluation: hard masks, IoU) and forward + backward to k (training: the bottleneck needs
-  d m / d k). On the CPU a batch is capped at :data:`CPU_SOFT_PIXELS` pixels (16 frames of
-  96 x 128): a batch of 16 at 570 x 760 takes most of a minute on two cores.
+- the analytic soft renderer (``render/soft.py``): time per batch of 16 random joint vectors,
+  forward alone (evaluation: hard masks, IoU) and forward + backward to k (training: the
+  bottleneck needs d m / d k).
 - the reference renderer (``render/reference.py``, VTK off-screen, the dataset generator's):
   frames per second with the generator's supersampling for the size, shaded image and masks read
   back to numpy, one frame per call as the generator renders them.
@@ -22,7 +21,7 @@ Timing (:func:`time_calls`): a warm-up of at least one call, continued up to ``w
 calls, stopping early once ``budget_s`` seconds have been spent (at least one call): the median is
 what is reported, robust to the spikes other people's jobs cause on a shared machine, and the
 number of calls behind it is reported too. On CUDA every call is bracketed by
-``torch.cuda.synchronize``. A full CPU run takes about four minutes on two cores.
+``torch.cuda.synchronize``. A full CPU run takes about two minutes on two idle cores.
 """
 
 from __future__ import annotations
@@ -52,7 +51,6 @@ SIZES: tuple[tuple[int, int], ...] = ((570, 760), (96, 128), (64, 80))  # (heigh
 REGRESSORS = ("resnet50", "resnet18", "efficientnet_lite0")  # conf/regressor/<name>.yaml
 PARTS = ("regressors", "soft", "reference")
 BATCH = 16
-CPU_SOFT_PIXELS = 16 * 96 * 128  # most pixels in one soft-renderer batch on the CPU
 PAPER_MS = 30.0  # paper, section IV: about 30 ms per image on one V100
 SCHEMA = 1
 
@@ -213,13 +211,6 @@ def bench_regressor(
     }
 
 
-def soft_batch(device: str, size: tuple[int, int], batch: int) -> int:
-    """The soft renderer's batch: ``batch``, capped at :data:`CPU_SOFT_PIXELS` pixels on the CPU."""
-    if torch.device(device).type != "cpu":
-        return batch
-    return max(1, min(batch, CPU_SOFT_PIXELS // (size[0] * size[1])))
-
-
 def bench_soft_renderer(
     robot: Robot, size: tuple[int, int], device: str, batch: int = BATCH, **timing: Any
 ) -> dict[str, Any]:
@@ -228,7 +219,7 @@ def bench_soft_renderer(
 
     h, w = size
     load = load_average()
-    b = soft_batch(device, size, batch)
+    b = batch
     renderer = SoftRenderer(robot, h, w).to(device)
     g = torch.Generator().manual_seed(0)
     k = robot.joints.denormalise(torch.rand(b, robot.n_joints, generator=g)).to(device)  # (b, n) physical
@@ -319,7 +310,6 @@ def run_benchmark(
             "sizes": [list(s) for s in sizes],
             "dtype": "float32",
             "cudnn_benchmark": bool(torch.backends.cudnn.benchmark),
-            "cpu_soft_pixels": CPU_SOFT_PIXELS,
         },
         "paper_ms_per_image": PAPER_MS,
         "regressors": [],
@@ -381,7 +371,8 @@ def to_markdown(result: dict[str, Any]) -> str:
         end = f", at the end {load_end[0]:.2f}" if load_end else ""
         lines.append(
             f"- load average (1 min) at the start {load[0]:.2f}{end}; the tables' `load` column is the "
-            "1-minute load when each row started: rows above the core count were slowed by other jobs"
+            "1-minute load when each row started, this benchmark's own threads included (about the thread "
+            "count once it runs): a value well above the core count means other jobs shared the cores"
         )
     lines += [
         f"- timing: warm-up >= 1 call and {s['warmup_s']} s, then the median of up to {s['runs']} calls "
@@ -410,8 +401,6 @@ def to_markdown(result: dict[str, Any]) -> str:
     if result["soft_renderer"]:
         lines += [
             "## Analytic soft renderer (random joints)",
-            "",
-            f"On the CPU a batch holds at most {s['cpu_soft_pixels']} pixels (16 frames of 96 x 128).",
             "",
             "| device | size | batch | forward ms / batch | forward + backward ms / batch | forward ms / frame | load |",
             "| --- | --- | --- | --- | --- | --- | --- |",

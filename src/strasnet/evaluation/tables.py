@@ -6,6 +6,16 @@ LABELS = {"raw_ks": "raw k_s", "bsup_ks": "BSupK_s", "bsup_soft_ks": "BSupSoftK_
 COLUMNS = (("t_mae_mm", "t [mm]", 2), ("r_mae_deg", "r [deg]", 2), ("b_mae_mm", "b [mm]", 2), ("iou", "IoU", 3))
 
 
+def md_row(cells) -> str:
+    """One Markdown table row."""
+    return "| " + " | ".join(str(c) for c in cells) + " |"
+
+
+def md_head(head) -> list[str]:
+    """A Markdown table's header row and its separator."""
+    return [md_row(head), md_row("---" for _ in head)]
+
+
 def _cell(entry: dict, key: str, digits: int) -> str:
     v = entry.get(key)
     return "" if v is None else f"{v:.{digits}f}"
@@ -26,10 +36,9 @@ def results_markdown(results: dict, title: str | None = None) -> str:
         f"MAE in physical units (lower is better), IoU of the re-projected masks rendered by the "
         f"{results.get('iou_renderer', 'reference')} renderer (higher is better).",
         "",
-        "| " + " | ".join(head) + " |",
-        "| " + " | ".join("---" for _ in head) + " |",
+        *md_head(head),
     ]
     for m, per_inst in methods.items():
         cells = [_cell(per_inst[i], key, d) for i in instruments for key, _, d in present]
-        lines.append("| " + " | ".join([LABELS.get(m, m)] + cells) + " |")
+        lines.append(md_row([LABELS.get(m, m)] + cells))
     return "\n".join(lines) + "\n"

@@ -409,7 +409,7 @@ def aggregate_cv(multirun_dir: str | Path) -> dict | None:
 
 
 def cv_markdown(summary: dict) -> str:
-    from strasnet.evaluation.tables import COLUMNS, LABELS
+    from strasnet.evaluation.tables import COLUMNS, LABELS, md_head
 
     days = summary["days"]
     mean = summary["mean"]
@@ -425,8 +425,7 @@ def cv_markdown(summary: dict) -> str:
         f"per-day values. IoU of the re-projected masks ({summary.get('iou_renderer') or 'reference'} "
         f"renderer), higher is better.",
         "",
-        "| " + " | ".join(head) + " |",
-        "| " + " | ".join("---" for _ in head) + " |",
+        *md_head(head),
     ]
 
     def cell(m: str, inst: str, d: str | None, key: str, digits: int) -> str:
@@ -443,7 +442,7 @@ def cv_markdown(summary: dict) -> str:
     if mae:
         head = ["method"] + [f"{inst} {label}" for inst in instruments for _, label, _ in mae]
         lines += ["", "Mean absolute joint errors, mean over the days (the data has ground-truth k):", "",
-                  "| " + " | ".join(head) + " |", "| " + " | ".join("---" for _ in head) + " |"]
+                  *md_head(head)]
         for m in methods:
             lines.append("| " + " | ".join([LABELS.get(m, m), *(cell(m, i, None, k, d) for i in instruments for k, _, d in mae)]) + " |")
     lines += ["", "| fold | training days | test frames | backgroundizer images | folder |",

@@ -27,6 +27,8 @@ import yaml
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
+from strasnet.evaluation.tables import md_head
+
 log = logging.getLogger("strasnet")
 
 SWEEP_JSON, SWEEP_MD = "sweep.json", "sweep.md"
@@ -236,8 +238,7 @@ def sweep_markdown(summary: dict) -> str:
         f"metrics of that same epoch (MAE in mm / deg, IoU), shown for judging the criterion, never used "
         f"to choose. Bold: the best run by the criterion.",
         "",
-        "| " + " | ".join(head) + " |",
-        "| " + " | ".join("---" for _ in head) + " |",
+        *md_head(head),
     ]
     best_job = (summary.get("best") or {}).get("job")
     for r in runs:

@@ -10,22 +10,17 @@ from __future__ import annotations
 import json
 import logging
 from pathlib import Path
-from typing import Any
 
 import hydra
 import lightning as L
 from lightning.pytorch.callbacks import ModelCheckpoint
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from strasnet.paths import CONF_DIR
 
 log = logging.getLogger("strasnet")
 
 HYDRA_ARGS = dict(version_base="1.3", config_path=str(CONF_DIR), config_name="config")
-
-
-def _plain(cfg: Any) -> Any:
-    return OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else cfg
 
 
 def build_callbacks(cfg: DictConfig) -> list:

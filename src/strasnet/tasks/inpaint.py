@@ -9,7 +9,7 @@ no training, with OpenCV's Telea inpainting of the same holes.
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from typing import Sequence
 
 import cv2
 import numpy as np

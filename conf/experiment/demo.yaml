@@ -15,3 +15,10 @@ data:
 
 physical: analytic
 tolerance: 0.1
+
+# Read by the protocol runner (strasnet.pipeline.protocol), not by `strasnet fit`: the dataset
+# size, and the overrides of the two frozen stages' runs.
+protocol:
+  frames: 600
+  physical: [data.train_size=4096, trainer.max_epochs=6]
+  inpaint: []

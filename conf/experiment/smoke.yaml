@@ -23,3 +23,9 @@ tolerance: 0.1
 regressor:
   head_channels: 16
   head_hidden: [32, 16]
+
+# The whole protocol in about a minute (tests of strasnet.pipeline.protocol / bench.accuracy).
+protocol:
+  frames: 48
+  physical: [data.train_size=64, data.val_size=16, data.test_size=16]
+  inpaint: []

@@ -146,14 +146,14 @@ def report(
 @app.command()
 def demo(
     out: Path = typer.Argument(Path("outputs/demo"), help="Folder for the demo's dataset and results."),
-    frames: int = typer.Option(600, "--frames", "-n", min=8, help="Frames of the demo dataset."),
-    size: str = typer.Option("64x80", "--size", help="Image size HxW."),
+    frames: Optional[int] = typer.Option(None, "--frames", "-n", min=8, help="Frames of the demo dataset (default: experiment=demo's protocol.frames, 600)."),
+    size: Optional[str] = typer.Option(None, "--size", help="Image size HxW (default: the demo's 64x80)."),
     seed: int = typer.Option(0, "--seed"),
 ) -> None:
     """The main job on the embedded default: dataset, every stage, the Table II-style result."""
     from strasnet.pipeline.demo import run_demo
 
-    run_demo(out, frames=frames, size=_parse_size(size), seed=seed)
+    run_demo(out, frames=frames, size=_parse_size(size) if size else None, seed=seed)
 
 
 def _user_errors() -> tuple[type[BaseException], ...]:

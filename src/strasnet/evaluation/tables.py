@@ -21,24 +21,31 @@ def _cell(entry: dict, key: str, digits: int) -> str:
     return "" if v is None else f"{v:.{digits}f}"
 
 
-def results_markdown(results: dict, title: str | None = None) -> str:
-    """One row per method; per instrument the columns present in the results."""
+def results_table(results: dict) -> list[str]:
+    """The Markdown rows of the table: one row per method; per instrument the columns present."""
     methods = results["methods"]
     instruments = list(next(iter(methods.values())).keys())
     present = [c for c in COLUMNS if any(c[0] in methods[m][i] for m in methods for i in instruments)]
-    table = "Table II" if any(c[0] != "iou" for c in present) else "Table III"
     head = ["method"] + [f"{inst} {label}" for inst in instruments for _, label, _ in present]
+    lines = md_head(head)
+    for m, per_inst in methods.items():
+        cells = [_cell(per_inst[i], key, d) for i in instruments for key, _, d in present]
+        lines.append(md_row([LABELS.get(m, m)] + cells))
+    return lines
+
+
+def results_markdown(results: dict, title: str | None = None) -> str:
+    """A titled Markdown page: what was evaluated, then :func:`results_table`."""
+    methods = results["methods"]
+    has_k = any(k != "iou" for per in methods.values() for entry in per.values() for k in entry)
     lines = [
-        f"# {title or 'Results'} ({table} layout)",
+        f"# {title or 'Results'} ({'Table II' if has_k else 'Table III'} layout)",
         "",
         f"Dataset: {results.get('dataset') or '-'}, split {results.get('split', 'test')}, "
         f"{results.get('n_frames', '?')} frames at {results['image_size'][0]} x {results['image_size'][1]}; "
         f"MAE in physical units (lower is better), IoU of the re-projected masks rendered by the "
         f"{results.get('iou_renderer', 'reference')} renderer (higher is better).",
         "",
-        *md_head(head),
+        *results_table(results),
     ]
-    for m, per_inst in methods.items():
-        cells = [_cell(per_inst[i], key, d) for i in instruments for key, _, d in present]
-        lines.append(md_row([LABELS.get(m, m)] + cells))
     return "\n".join(lines) + "\n"

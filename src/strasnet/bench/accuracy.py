@@ -1,0 +1,287 @@
+"""The semi-synthetic accuracy benchmark (`make bench-accuracy`): Table II on a fixed-seed dataset.
+
+``python -m strasnet.bench.accuracy --seeds 0 1 --parallel`` runs the protocol of
+:mod:`strasnet.pipeline.protocol` with ``experiment=bench_cpu`` once per seed (the seed sets the
+dataset, the initialisations and the batch order), each seed in ``WORK/seed<n>/``, then writes
+``reports/bench-accuracy.json`` and ``.md`` from every seed folder there:
+
+- ``results``: the mean over seeds, in the layout of ``results.json``;
+- ``per_seed``: each seed's ``results.json`` (also its epochs, label-free best epochs, wall times);
+- ``physical_iou``: the learned rho's IoU on its test pairs (mean, and per seed);
+- ``wall_s``: seconds per stage and ``total`` for one seed (the slowest seed's figures);
+- ``bar``: the targets of the benchmark and whether each was reached (see :data:`BAR`).
+
+``--parallel`` runs the seeds side by side, one process and ``cpu_count // seeds`` torch threads
+each (the wall times are then those of a seed sharing the machine); ``--report-only`` rewrites the
+report from the seed folders. Nothing here looks at test labels before the final evaluation of
+each seed: checkpoints are chosen by each stage's label-free validation monitor, epochs and t are
+fixed by the experiment config.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from strasnet.evaluation.tables import COLUMNS, LABELS, md_head, md_row, results_table
+
+EXPERIMENT = "bench_cpu"
+# The paper's Table II, semi-synthetic (t mm, r deg, b mm, IoU).
+PAPER = {
+    "raw_ks": {"left": (6.40, 16.40, 0.87, 0.244), "right": (3.21, 13.07, 0.77, 0.422)},
+    "bsup_ks": {"left": (4.00, 10.30, 0.73, 0.646), "right": (1.85, 7.05, 0.49, 0.646)},
+    "bsup_soft_ks": {"left": (4.27, 11.00, 0.62, 0.355), "right": (2.13, 6.97, 0.50, 0.620)},
+    "ours": {"left": (1.75, 6.02, 0.47, 0.738), "right": (1.17, 3.61, 0.30, 0.854)},
+}
+# The targets: ours better than raw k_s on every joint of both instruments by at least the
+# paper's left-instrument ratios, better than both baselines on every joint, IoU above the paper's.
+BAR = {"ratio": {"t_mae_mm": 3.6, "r_mae_deg": 2.7, "b_mae_mm": 1.8}, "iou": {"left": 0.738, "right": 0.854}}
+PACKAGES = ("torch", "torchvision", "lightning", "torchmetrics", "hydra-core", "opencv-python-headless", "vtk", "pyvista", "numpy")
+
+
+# --------------------------------------------------------------------------- running
+def run_seed(work: Path, seed: int, experiment: str = EXPERIMENT) -> dict:
+    from strasnet.pipeline.protocol import run_protocol
+
+    return run_protocol(work / f"seed{seed}", experiment, seed=seed)
+
+
+def run_parallel(work: Path, seeds: Sequence[int], experiment: str, threads: int) -> None:
+    """One child process per seed, ``threads`` torch threads each; waits for all, fails if any did."""
+    env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
+    procs = {}
+    for seed in seeds:
+        (work / f"seed{seed}").mkdir(parents=True, exist_ok=True)
+        log = open(work / f"seed{seed}" / "bench.log", "w")
+        cmd = [sys.executable, "-m", "strasnet.bench.accuracy", "--seeds", str(seed), "--work", str(work),
+               "--experiment", experiment, "--threads", str(threads), "--no-report"]
+        procs[seed] = (subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env), log)
+        print(f"seed {seed}: pid {procs[seed][0].pid}, log {log.name}", flush=True)
+    failed = []
+    for seed, (proc, log) in procs.items():
+        if proc.wait() != 0:
+            failed.append(seed)
+        log.close()
+    if failed:
+        raise SystemExit(f"bench-accuracy: seed(s) {failed} failed; see {work}/seed<n>/bench.log")
+
+
+# --------------------------------------------------------------------------- the report
+def collect(work: Path, experiment: str = EXPERIMENT) -> dict[int, dict]:
+    """Every finished seed of ``experiment`` under ``work`` (``seed<n>/results.json``)."""
+    found = {}
+    for path in sorted(work.glob("seed*/results.json")):
+        res = json.loads(path.read_text())
+        if res.get("experiment") == experiment:
+            found[int(res["seed"])] = res
+    return dict(sorted(found.items()))
+
+
+def mean_results(per_seed: dict[int, dict]) -> dict:
+    """The mean over seeds of every metric, in the layout of ``results.json``."""
+    runs = list(per_seed.values())
+    first = runs[0]
+    methods = {}
+    for m, per_inst in first["methods"].items():
+        methods[m] = {
+            inst: {k: sum(r["methods"][m][inst][k] for r in runs) / len(runs) for k in metrics}
+            for inst, metrics in per_inst.items()
+        }
+    keep = ("split", "image_size", "iou_renderer", "n_frames")
+    return {**{k: first[k] for k in keep if k in first}, "seeds": list(per_seed), "methods": methods}
+
+
+def check_bar(results: dict) -> list[dict]:
+    """Each target of :data:`BAR` on the mean results: what was needed, what was measured, met?"""
+    methods, rows = results["methods"], []
+    ours, raw = methods["ours"], methods["raw_ks"]
+    for inst in ours:
+        for key, ratio in BAR["ratio"].items():
+            need = raw[inst][key] / ratio
+            rows.append({"target": f"{inst} {key}: raw k_s / {ratio}", "need": f"<= {need:.2f}",
+                         "got": round(ours[inst][key], 3), "met": ours[inst][key] <= need})
+            for base in ("bsup_ks", "bsup_soft_ks"):
+                b = methods[base][inst][key]
+                rows.append({"target": f"{inst} {key}: below {LABELS[base]}", "need": f"< {b:.2f}",
+                             "got": round(ours[inst][key], 3), "met": ours[inst][key] < b})
+        need = BAR["iou"][inst]
+        rows.append({"target": f"{inst} IoU above the paper's", "need": f"> {need:.3f}",
+                     "got": round(ours[inst]["iou"], 3), "met": ours[inst]["iou"] > need})
+    return rows
+
+
+def versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {"python": platform.python_version()}
+    for name in PACKAGES:
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+def build_report(per_seed: dict[int, dict], experiment: str = EXPERIMENT) -> dict:
+    from strasnet.bench.speed import cpu_model
+    from strasnet.pipeline.protocol import protocol_settings
+
+    results = mean_results(per_seed)
+    slowest = max(per_seed.values(), key=lambda r: r["wall_s"]["total"])
+    iou = {s: r["physical_module"]["iou"] for s, r in per_seed.items()}
+    return {
+        "schema": 1,
+        "experiment": experiment,
+        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "command": "make bench-accuracy",
+        "protocol": protocol_settings(experiment),
+        "seeds": list(per_seed),
+        "results": results,
+        "per_seed": {str(s): r for s, r in per_seed.items()},
+        "physical_iou": {"mean": sum(iou.values()) / len(iou), "per_seed": {str(s): v for s, v in iou.items()}},
+        "wall_s": slowest["wall_s"],
+        "bar": check_bar(results),
+        "machine": {"cpu": cpu_model(), "cpu_count": os.cpu_count(), "torch_threads_per_seed": slowest.get("torch_threads"),
+                    "platform": platform.platform()},
+        "versions": versions(),
+    }
+
+
+def to_markdown(report: dict) -> str:
+    res, per_seed = report["results"], report["per_seed"]
+    seeds = report["seeds"]
+    first = per_seed[str(seeds[0])]
+    proto = report["protocol"]
+    n = len(seeds)
+    lines = [
+        "# Semi-synthetic accuracy benchmark (Table II)",
+        "",
+        f"`{report['command']}` (experiment `{report['experiment']}`), {report['created']}; seeds {seeds}. "
+        f"Each seed generates its own dataset of {proto['frames']} frames at {res['image_size'][0]} x "
+        f"{res['image_size'][1]} (80/10/10 train/val/test), trains every stage and evaluates once on "
+        f"its {res.get('n_frames', '?')} test frames.",
+        "MAE in physical units (lower is better); IoU of the re-projected masks, rendered by the "
+        "reference renderer (higher is better).",
+        "",
+        f"## Mean over {n} seed(s)",
+        "",
+        *results_table(res),
+    ]
+    for s in seeds:
+        lines += ["", f"Seed {s}:", "", *results_table(per_seed[str(s)])]
+    lines += ["", "The paper's Table II (570 x 760, 20400 training frames, ResNet-50, 100 epochs):", ""]
+    head = ["method"] + [f"{i} {label}" for i in ("left", "right") for _, label, _ in COLUMNS]
+    lines += md_head(head)
+    for m, per in PAPER.items():
+        lines.append(md_row([LABELS[m], *(f"{v:.{d}f}" for i in ("left", "right") for v, (_, _, d) in zip(per[i], COLUMNS))]))
+    met = sum(r["met"] for r in report["bar"])
+    lines += ["", f"## The bar: {met} of {len(report['bar'])} targets met (on the mean over seeds)", ""]
+    lines += md_head(["target", "needed", "measured", "met"])
+    lines += [md_row([r["target"], r["need"], r["got"], "yes" if r["met"] else "**no**"]) for r in report["bar"]]
+    phys = report["physical_iou"]
+    lines += [
+        "",
+        "## Stages",
+        "",
+        f"- Physical module: the bottleneck uses the analytic renderer (`physical=analytic`); the learned "
+        f"rho is trained with `{' '.join(proto['physical'])}` and reaches IoU {phys['mean']:.3f} on its "
+        f"test pairs (per seed: {', '.join(f'{v:.3f}' for v in phys['per_seed'].values())}).",
+        f"- Epochs run / label-free best epoch (0-based), seed {seeds[0]}: "
+        + ", ".join(f"{k} {first['epochs'][k]}/{first['best_epochs'][k]}" for k in first["epochs"]),
+        "",
+        "Wall time [s] per stage (`total` includes the dataset and the final test):",
+        "",
+    ]
+    stages = list(first["wall_s"])
+    lines += md_head(["seed", *stages])
+    lines += [md_row([s, *(f"{per_seed[str(s)]['wall_s'].get(k, float('nan')):.0f}" for k in stages)]) for s in seeds]
+    mach, ver = report["machine"], report["versions"]
+    lines += [
+        "",
+        f"Machine: {mach['cpu']}, {mach['cpu_count']} cores, {mach['torch_threads_per_seed']} torch "
+        f"thread(s) per seed; {mach['platform']}.",
+        "",
+        "Versions: " + ", ".join(f"{k} {v}" for k, v in ver.items()) + ".",
+        "",
+        "## Why this budget",
+        "",
+        WHY,
+    ]
+    return "\n".join(lines) + "\n"
+
+
+WHY = """\
+One seed must finish within 60 minutes on a 2-core CPU; the two seeds run side by side, one core
+each, so each figure above is a seed sharing the machine with the other.
+- Image size 64 x 80: one bottleneck step (psi, rho, phi, the perceptual loss, both optimiser
+  steps) costs about 0.75 s at batch 16 on one core; 96 x 128 costs about 2.4 times as much.
+- 3000 frames (2400 for training): distinct images rather than more passes over few.
+- psi is EfficientNet-Lite0 with its offline ImageNet weights, the stand-in for the paper's
+  ImageNet ResNet-50, for all three regressors; 10 epochs each (1500 steps at batch 16), the
+  checkpoint chosen by the label-free `val/select` of each run.
+- t = 0.1 (normalised), the nominal tolerance; the bottleneck's alpha_r = 0.015 and decoder
+  learning rate 1e-4 are the CPU defaults of conf/stage/bottleneck.yaml (both chosen label-free).
+- The paper trains on 20400 frames at 570 x 760 for 100 epochs on a GPU: about 7000 times the
+  pixels times training samples of this benchmark."""
+
+
+def write_report(report: dict, out_dir: Path) -> tuple[Path, Path]:
+    """Write ``bench-accuracy.json`` and ``.md`` atomically (temp file, then rename)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = out_dir / "bench-accuracy.json", out_dir / "bench-accuracy.md"
+    for path, text in zip(paths, (json.dumps(report, indent=2), to_markdown(report))):
+        tmp = path.with_suffix(path.suffix + ".tmp")
+        tmp.write_text(text)
+        tmp.replace(path)
+    return paths
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m strasnet.bench.accuracy", description=__doc__.split("\n")[0])
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    p.add_argument("--experiment", default=EXPERIMENT)
+    p.add_argument("--work", type=Path, default=Path("outputs/bench-accuracy"), help="seed folders")
+    p.add_argument("--out", type=Path, default=Path("reports"), help="where the report goes")
+    p.add_argument("--parallel", action="store_true", help="run the seeds side by side")
+    p.add_argument("--threads", type=int, default=None, help="torch threads per seed")
+    p.add_argument("--no-report", action="store_true", help="run, write no report")
+    p.add_argument("--report-only", action="store_true", help="rewrite the report from the seed folders")
+    args = p.parse_args(argv)
+    work = args.work.resolve()
+    threads = args.threads
+    if not args.report_only:
+        t0 = time.perf_counter()
+        if args.parallel and len(args.seeds) > 1:
+            threads = threads or max(1, (os.cpu_count() or 1) // len(args.seeds))
+            run_parallel(work, args.seeds, args.experiment, threads)
+        else:
+            if threads:
+                import torch
+
+                torch.set_num_threads(threads)
+            for seed in args.seeds:
+                run_seed(work, seed, args.experiment)
+        print(f"bench-accuracy: seeds {args.seeds} in {time.perf_counter() - t0:.0f} s", flush=True)
+    if args.no_report:
+        return 0
+    per_seed = collect(work, args.experiment)
+    if not per_seed:
+        raise SystemExit(f"bench-accuracy: no finished seed of experiment={args.experiment} under {work}")
+    report = build_report(per_seed, args.experiment)
+    json_path, md_path = write_report(report, args.out)
+    print(md_path.read_text())
+    print(f"wrote {json_path} and {md_path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

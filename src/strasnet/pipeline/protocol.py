@@ -1,0 +1,126 @@
+"""The semi-synthetic protocol of the paper's Table II, one seed, end to end.
+
+dataset -> physical module (learned rho, reported) -> inpainting (beta) -> BSupK_s, BSupSoftK_s,
+ours -> one evaluation of all of them on the test split. Shared by `make demo` (experiment=demo)
+and `make bench-accuracy` (experiment=bench_cpu): the experiment config holds the model sizes and
+epochs, and its ``protocol`` block the dataset size and the schedules of the two frozen stages.
+
+Every stage runs through the same entry points as `strasnet fit` / `strasnet test`; run folders
+sit under ``OUT/runs``. Every checkpoint is chosen by the stage's label-free monitor on the
+validation split; the test split is read once, by the final evaluation.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from pathlib import Path
+
+import torch
+from rich.console import Console
+
+from strasnet.pipeline.runner import run_stage
+
+console = Console(width=150)  # the results table is wide; never fold it
+
+
+def protocol_settings(experiment: str) -> dict:
+    """The ``protocol`` block of ``conf/experiment/<experiment>.yaml`` (frames, size, schedules)."""
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from strasnet.paths import CONF_DIR
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        cfg = compose("config", overrides=[f"experiment={experiment}", "stage=physical"])
+    if "protocol" not in cfg:
+        raise ValueError(f"experiment={experiment} has no `protocol` block (frames, physical, inpaint)")
+    settings = OmegaConf.to_container(cfg.protocol, resolve=True)
+    settings["image_size"] = list(cfg.data.image_size)
+    return settings
+
+
+def make_dataset(out: Path, frames: int, size: tuple[int, int], seed: int) -> Path:
+    """Generate (or reuse, when it validates) the semi-synthetic dataset under ``out/data``."""
+    from strasnet.data.generate import generate_dataset
+    from strasnet.data.preview import write_preview
+    from strasnet.data.validate import check_data_report, validate_dataset
+
+    root = out / "data"
+    if root.exists() and not validate_dataset(root) and _matches(root, frames, size, seed):
+        console.print(f"[green]reusing the valid dataset in {root}")
+    else:
+        generate_dataset(root, frames=frames, seed=seed, size=size, days=1, overwrite=True)
+    if check_data_report(root, kind="semisynthetic")[0]:
+        raise SystemExit(f"the generated dataset {root} does not validate")
+    write_preview(root, root / "preview.png")
+    return root
+
+
+def _matches(root: Path, frames: int, size: tuple[int, int], seed: int) -> bool:
+    import yaml
+
+    source = (yaml.safe_load((root / "meta.yaml").read_text()) or {}).get("source", {})
+    return source.get("frames") == frames and list(source.get("size", [])) == list(size) and source.get("seed") == seed
+
+
+def run_protocol(out: Path, experiment: str, seed: int = 0, frames: int | None = None, size: tuple[int, int] | None = None) -> dict:
+    """Run every stage for one seed; writes ``out/results.{json,md}`` and returns the results."""
+    settings = protocol_settings(experiment)
+    frames = frames or settings["frames"]
+    size = tuple(size or settings["image_size"])
+    out = Path(out).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    runs = out / "runs"
+    shutil.rmtree(runs, ignore_errors=True)  # every stage is trained afresh; no stale checkpoints
+    wall: dict[str, float] = {}
+    t0 = time.perf_counter()
+    root = make_dataset(out, frames, size, seed)
+    wall["dataset"] = time.perf_counter() - t0
+
+    common = [f"experiment={experiment}", f"data.image_size=[{size[0]},{size[1]}]", f"seed={seed}"]
+
+    def stage(key: str, entry: str, overrides: list[str]) -> dict:
+        t = time.perf_counter()
+        console.rule(f"[bold]{entry} {key} (seed {seed})")
+        summary = run_stage(entry, [*common, *overrides], runs / key)
+        wall[key] = time.perf_counter() - t
+        return summary
+
+    # The learned rho is trained and reported; the bottleneck runs with the exact analytic
+    # renderer (physical=analytic), so rho gets a short schedule of its own.
+    physical = stage("physical", "fit", ["stage=physical", *settings["physical"]])
+    phys_test = run_stage("test", [*common, "stage=physical", f"ckpt={physical['best_ckpt']}"], runs / "physical_test")
+    inpaint = stage("inpaint", "fit", ["stage=inpaint", f"data.root={root}", *settings["inpaint"]])
+    data = ["data=semisynthetic", f"data.root={root}"]
+    methods = {
+        "bsup_ks": stage("bsup_ks", "fit", ["stage=baseline", *data, "tolerance=0"]),
+        "bsup_soft_ks": stage("bsup_soft_ks", "fit", ["stage=baseline", *data]),
+        "ours": stage("ours", "fit", ["stage=bottleneck", *data, f"stage.task.inpaint_ckpt={inpaint['best_ckpt']}"]),
+    }
+    results = stage(
+        "test", "test",
+        ["stage=evaluate", *data, *(f"stage.task.methods.{m}={s['best_ckpt']}" for m, s in methods.items())],
+    )
+    wall["total"] = time.perf_counter() - t0
+    results["seed"] = seed
+    results["torch_threads"] = torch.get_num_threads()
+    results["experiment"] = experiment
+    results["physical_module"] = {"iou": phys_test.get("iou"), "instruments": phys_test.get("instruments")}
+    results["epochs"] = {k: s.get("epochs") for k, s in {"physical": physical, "inpaint": inpaint, **methods}.items()}
+    results["best_epochs"] = {k: _best_epoch(s) for k, s in {"physical": physical, "inpaint": inpaint, **methods}.items()}
+    results["wall_s"] = {k: round(v, 1) for k, v in wall.items()}
+    (out / "results.json").write_text(json.dumps(results, indent=2))
+    md = (runs / "test" / "results.md").read_text()
+    md += f"\nPhysical module (learned rho) IoU on its test pairs: {phys_test.get('iou', float('nan')):.3f}\n"
+    md += "\nWall time [s]: " + ", ".join(f"{k} {v:.0f}" for k, v in results["wall_s"].items()) + "\n"
+    (out / "results.md").write_text(md)
+    shutil.copy(runs / "test" / "per_frame.csv", out / "per_frame.csv")
+    return results
+
+
+def _best_epoch(summary: dict) -> int | None:
+    """The epoch of the label-free best checkpoint (its file is named best-<epoch>.ckpt)."""
+    name = Path(summary.get("best_ckpt") or "").stem
+    return int(name.split("-")[1]) if name.startswith("best-") and name.split("-")[1].isdigit() else None

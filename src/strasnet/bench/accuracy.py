@@ -24,6 +24,7 @@ import argparse
 import json
 import os
 import platform
+import shutil
 import subprocess
 import sys
 import time
@@ -212,6 +213,10 @@ def to_markdown(report: dict) -> str:
         "",
         "Versions: " + ", ".join(f"{k} {v}" for k, v in ver.items()) + ".",
         "",
+        f"Figures of seed {seeds[0]}'s test split: `bench-accuracy-errors.png` (per-joint errors), "
+        "`bench-accuracy-iou.png`, `bench-accuracy-qualitative.png` (image with k_s, predicted and true "
+        "silhouettes; reconstruction; backgroundized image).",
+        "",
         "## Why this budget",
         "",
         WHY,
@@ -234,9 +239,22 @@ each, so each figure above is a seed sharing the machine with the other.
   pixels times training samples of this benchmark."""
 
 
-def write_report(report: dict, out_dir: Path) -> tuple[Path, Path]:
-    """Write ``bench-accuracy.json`` and ``.md`` atomically (temp file, then rename)."""
+FIGURES = ("errors.png", "iou.png", "qualitative.png")
+
+
+def write_report(report: dict, out_dir: Path, work: Path | None = None) -> tuple[Path, Path]:
+    """Write ``bench-accuracy.json`` and ``.md`` atomically (temp file, then rename), and copy the
+    first seed's figures (made from its test run if missing) as ``bench-accuracy-<figure>``."""
     out_dir.mkdir(parents=True, exist_ok=True)
+    if work is not None:
+        test_dir = work / f"seed{report['seeds'][0]}" / "runs" / "test"
+        if test_dir.is_dir():
+            from strasnet.pipeline.protocol import write_figures
+
+            missing = [f for f in FIGURES if not (test_dir / f).is_file()]
+            made = write_figures(test_dir) if missing else [test_dir / f for f in FIGURES]
+            for figure in made:
+                shutil.copy(figure, out_dir / f"bench-accuracy-{figure.name}")
     paths = out_dir / "bench-accuracy.json", out_dir / "bench-accuracy.md"
     for path, text in zip(paths, (json.dumps(report, indent=2), to_markdown(report))):
         tmp = path.with_suffix(path.suffix + ".tmp")
@@ -277,7 +295,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not per_seed:
         raise SystemExit(f"bench-accuracy: no finished seed of experiment={args.experiment} under {work}")
     report = build_report(per_seed, args.experiment)
-    json_path, md_path = write_report(report, args.out)
+    json_path, md_path = write_report(report, args.out, work)
     print(md_path.read_text())
     print(f"wrote {json_path} and {md_path}")
     return 0

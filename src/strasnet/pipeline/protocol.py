@@ -117,7 +117,16 @@ def run_protocol(out: Path, experiment: str, seed: int = 0, frames: int | None =
     md += "\nWall time [s]: " + ", ".join(f"{k} {v:.0f}" for k, v in results["wall_s"].items()) + "\n"
     (out / "results.md").write_text(md)
     shutil.copy(runs / "test" / "per_frame.csv", out / "per_frame.csv")
+    for figure in write_figures(runs / "test"):
+        shutil.copy(figure, out / figure.name)
     return results
+
+
+def write_figures(test_dir: Path) -> list[Path]:
+    """errors.png, iou.png and qualitative.png of a test run (see `strasnet report`)."""
+    from strasnet.evaluation.figures import write_report
+
+    return write_report(test_dir)
 
 
 def _best_epoch(summary: dict) -> int | None:

@@ -1,0 +1,118 @@
+"""The accuracy benchmark (strasnet.bench.accuracy) and the protocol runner behind it and the demo:
+the mean over seeds and the bar check against hand-computed cases, the protocol blocks of the
+experiment configs, and one whole seed of the protocol on the smoke experiment."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+
+from strasnet.bench import accuracy
+from strasnet.paths import CONF_DIR
+from strasnet.pipeline.protocol import protocol_settings
+
+KEYS = ("t_mae_mm", "r_mae_deg", "b_mae_mm", "iou")
+
+
+def fake_results(seed: int, table: dict[str, tuple], experiment: str = "bench_cpu") -> dict:
+    """A results.json of one seed: ``table[method] = (left t, r, b, IoU, right t, r, b, IoU)``."""
+    methods = {m: {"left": dict(zip(KEYS, v[:4])), "right": dict(zip(KEYS, v[4:]))} for m, v in table.items()}
+    return {"seed": seed, "experiment": experiment, "split": "test", "image_size": [64, 80], "n_frames": 30,
+            "methods": methods, "physical_module": {"iou": 0.8 + seed / 100},
+            "wall_s": {"dataset": 1.0, "ours": 10.0 + seed, "total": 20.0 + seed}, "torch_threads": 1,
+            "epochs": {"ours": 3}, "best_epochs": {"ours": 2}}
+
+
+RAW = (8.0, 20.0, 1.0, 0.3, 4.0, 12.0, 1.0, 0.4)
+BASE = (4.0, 10.0, 0.8, 0.6, 2.0, 7.0, 0.5, 0.6)
+
+
+def test_mean_results_is_the_mean_of_every_metric():
+    a = fake_results(0, {"raw_ks": RAW, "ours": (2.0, 6.0, 0.5, 0.70, 1.0, 4.0, 0.3, 0.80)})
+    b = fake_results(1, {"raw_ks": RAW, "ours": (1.0, 4.0, 0.3, 0.80, 2.0, 2.0, 0.5, 0.90)})
+    mean = accuracy.mean_results({0: a, 1: b})
+    assert mean["seeds"] == [0, 1]
+    assert mean["methods"]["ours"]["left"] == pytest.approx({"t_mae_mm": 1.5, "r_mae_deg": 5.0, "b_mae_mm": 0.4, "iou": 0.75})
+    assert mean["methods"]["ours"]["right"] == pytest.approx({"t_mae_mm": 1.5, "r_mae_deg": 3.0, "b_mae_mm": 0.4, "iou": 0.85})
+    assert mean["methods"]["raw_ks"]["left"]["t_mae_mm"] == 8.0
+
+
+def test_bar_check_by_hand():
+    # left: t 8/3.6 = 2.22 -> 2.0 meets it; r 20/2.7 = 7.41 -> 6.0 meets; b 1/1.8 = 0.556 -> 0.5 meets;
+    # IoU 0.75 > 0.738. right: t 4/3.6 = 1.11 -> 1.5 misses; r 8.0 is above the baselines' 7.0;
+    # IoU 0.80 < 0.854 misses.
+    ours = (2.0, 6.0, 0.5, 0.75, 1.5, 8.0, 0.3, 0.80)
+    res = accuracy.mean_results({0: fake_results(0, {"raw_ks": RAW, "bsup_ks": BASE, "bsup_soft_ks": BASE, "ours": ours})})
+    rows = {r["target"]: r["met"] for r in accuracy.check_bar(res)}
+    assert len(rows) == 2 * (3 * 3 + 1)
+    assert rows["left t_mae_mm: raw k_s / 3.6"] and rows["left r_mae_deg: raw k_s / 2.7"] and rows["left b_mae_mm: raw k_s / 1.8"]
+    assert rows["left IoU above the paper's"]
+    assert not rows["right t_mae_mm: raw k_s / 3.6"] and not rows["right IoU above the paper's"]
+    assert rows["left t_mae_mm: below BSupK_s"] and rows["right t_mae_mm: below BSupSoftK_s"]  # 1.5 < 2.0
+    assert not rows["right r_mae_deg: below BSupK_s"] and not rows["right r_mae_deg: raw k_s / 2.7"]
+    assert rows["right b_mae_mm: below BSupSoftK_s"]
+
+
+def test_report_from_seed_folders(tmp_path):
+    table = {"raw_ks": RAW, "bsup_ks": BASE, "bsup_soft_ks": BASE, "ours": BASE}
+    for seed in (0, 1):
+        (tmp_path / f"seed{seed}").mkdir()
+        (tmp_path / f"seed{seed}" / "results.json").write_text(json.dumps(fake_results(seed, table)))
+    (tmp_path / "seed7").mkdir()  # another experiment's seed is not mixed in
+    (tmp_path / "seed7" / "results.json").write_text(json.dumps(fake_results(7, table, experiment="demo")))
+    assert accuracy.main(["--report-only", "--work", str(tmp_path), "--out", str(tmp_path / "rep")]) == 0
+    report = json.loads((tmp_path / "rep" / "bench-accuracy.json").read_text())
+    assert report["seeds"] == [0, 1] and set(report["per_seed"]) == {"0", "1"}
+    assert report["wall_s"]["total"] == 21.0  # the slowest seed
+    assert report["physical_iou"]["mean"] == pytest.approx(0.805)
+    md = (tmp_path / "rep" / "bench-accuracy.md").read_text()
+    assert "Seed 0:" in md and "Seed 1:" in md and "The bar:" in md and "torch 2." in md
+    assert not list((tmp_path / "rep").glob("*.tmp"))
+
+
+def test_report_only_without_seeds_fails_clearly(tmp_path):
+    with pytest.raises(SystemExit, match="no finished seed"):
+        accuracy.main(["--report-only", "--work", str(tmp_path), "--out", str(tmp_path / "rep")])
+    assert not (tmp_path / "rep").exists() or not list((tmp_path / "rep").iterdir())
+
+
+@pytest.mark.parametrize("experiment", ["smoke", "demo", "bench_cpu"])
+def test_protocol_blocks_compose_with_their_stages(experiment):
+    settings = protocol_settings(experiment)
+    assert settings["frames"] >= 8 and len(settings["image_size"]) == 2
+    for stage in ("physical", "inpaint"):
+        GlobalHydra.instance().clear()
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            cfg = compose("config", overrides=[f"experiment={experiment}", f"stage={stage}", *settings[stage]])
+        assert cfg.stage.name == stage
+
+
+def test_bench_cpu_uses_the_pretrained_trunk_for_every_regressor():
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose("config", overrides=["experiment=bench_cpu", "stage=baseline"])
+    assert cfg.regressor.backbone == "efficientnet_lite0" and cfg.regressor.weights == "imagenet"
+    assert cfg.physical == "analytic" and cfg.tolerance == 0.1
+
+
+def test_one_seed_of_the_protocol_end_to_end(tmp_path):
+    """The smoke experiment through every stage, then the report of that one seed."""
+    out = tmp_path / "rep"
+    assert accuracy.main(["--experiment", "smoke", "--seeds", "3", "--work", str(tmp_path), "--out", str(out)]) == 0
+    seed = json.loads((tmp_path / "seed3" / "results.json").read_text())
+    assert set(seed["methods"]) == {"raw_ks", "bsup_ks", "bsup_soft_ks", "ours"}
+    assert seed["split"] == "test" and seed["seed"] == 3
+    stages = {"dataset", "physical", "inpaint", "bsup_ks", "bsup_soft_ks", "ours", "test", "total"}
+    assert set(seed["wall_s"]) == stages
+    assert seed["wall_s"]["total"] >= sum(v for k, v in seed["wall_s"].items() if k != "total") - 1
+    assert 0.0 <= seed["physical_module"]["iou"] <= 1.0
+    report = json.loads((out / "bench-accuracy.json").read_text())
+    assert report["results"]["methods"] == seed["methods"]  # one seed: the mean is that seed
+    assert report["per_seed"]["3"]["methods"] == seed["methods"]
+    assert {"results", "per_seed", "physical_iou", "wall_s", "bar", "versions"} <= set(report)
+    for figure in ("errors.png", "iou.png", "qualitative.png"):
+        assert (tmp_path / "seed3" / figure).stat().st_size > 1000
+        assert (out / f"bench-accuracy-{figure}").stat().st_size > 1000

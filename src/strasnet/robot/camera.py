@@ -32,7 +32,12 @@ def distort_normalised(xn: torch.Tensor, yn: torch.Tensor, dist) -> tuple[torch.
 def project(points: torch.Tensor, camera: Camera, distortion: bool = False) -> torch.Tensor:
     """Camera-frame points (..., 3) [mm] -> pixel coordinates (..., 2) as (u, v).
 
-    Points must lie in front of the camera; callers clip at ``camera.near`` first.
+    Points must lie in front of the camera; callers clip at ``camera.near`` first. With
+    ``distortion``, the lens polynomial is only a model of the visible disc: beyond its fold
+    radius (:func:`strasnet.render.distortion.fold_radius`, about 55 deg off axis for the STRAS
+    coefficients) the mapping turns back inwards, as ``cv2.projectPoints`` does too; whoever needs
+    to know whether a point is seen compares its undistorted radius with the fold radius, as both
+    renderers do.
     """
     z = points[..., 2]
     xn, yn = points[..., 0] / z, points[..., 1] / z

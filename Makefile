@@ -32,12 +32,12 @@ test-slow: install
 bench-speed: install
 	$(PY) -m strasnet.bench.speed --out reports
 
-# Table II on a fixed-seed semi-synthetic benchmark (experiment=bench_cpu), about an hour on 2
-# cores: seeds 0 and 1 side by side, one core each; `SEED=n` runs that seed alone. The report
+# Table II on a fixed-seed semi-synthetic benchmark (experiment=bench_cpu): seeds 0 and 1 one
+# after the other, under an hour each on 2 cores; `SEED=n` runs that seed alone. The report
 # (reports/bench-accuracy.{json,md}) holds every finished seed under outputs/bench-accuracy.
 .PHONY: bench-accuracy
 bench-accuracy: install
-	$(PY) -m strasnet.bench.accuracy $(if $(SEED),--seeds $(SEED),--seeds 0 1 --parallel) --work outputs/bench-accuracy --out reports
+	$(PY) -m strasnet.bench.accuracy --seeds $(or $(SEED),0 1) --work outputs/bench-accuracy --out reports
 
 clean:
 	rm -rf outputs logs

@@ -1,6 +1,6 @@
 # @package _global_
 # `make bench-accuracy`: the semi-synthetic protocol of Table II within 60 minutes per seed on a
-# 2-core CPU (each seed on one core, two seeds side by side). Why these sizes:
+# 2-core CPU. Why these sizes (reports/bench-accuracy.md says more):
 # - 64 x 80 images: a bottleneck step (psi + rho + phi + the perceptual loss, both optimiser
 #   steps) costs ~0.75 s at batch 16 on one core; 96 x 128 costs ~2.4x and would leave ~4 epochs.
 # - 3000 frames (2400 train / 300 val / 300 test): more distinct images rather than more epochs

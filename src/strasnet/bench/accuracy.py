@@ -11,11 +11,14 @@ dataset, the initialisations and the batch order), each seed in ``WORK/seed<n>/`
 - ``wall_s``: seconds per stage and ``total`` for one seed (the slowest seed's figures);
 - ``bar``: the targets of the benchmark and whether each was reached (see :data:`BAR`).
 
-``--parallel`` runs the seeds side by side, one process and ``cpu_count // seeds`` torch threads
-each (the wall times are then those of a seed sharing the machine); ``--report-only`` rewrites the
-report from the seed folders. Nothing here looks at test labels before the final evaluation of
-each seed: checkpoints are chosen by each stage's label-free validation monitor, epochs and t are
-fixed by the experiment config.
+Seeds run one after the other with torch's default threads (``--threads`` to set them).
+``--parallel`` runs them side by side instead, one process and ``cpu_count // seeds`` threads each;
+on a 2-core machine that saves nothing (the bottleneck's step is memory-bound and took twice as
+long with two seeds side by side). ``--report-only`` rewrites the report from the seed folders.
+
+Nothing here looks at test labels before the final evaluation of each seed: checkpoints are
+chosen by each stage's label-free validation monitor, epochs and t are fixed by the experiment
+config.
 """
 
 from __future__ import annotations
@@ -151,7 +154,7 @@ def build_report(per_seed: dict[int, dict], experiment: str = EXPERIMENT) -> dic
         "physical_iou": {"mean": sum(iou.values()) / len(iou), "per_seed": {str(s): v for s, v in iou.items()}},
         "wall_s": slowest["wall_s"],
         "bar": check_bar(results),
-        "machine": {"cpu": cpu_model(), "cpu_count": os.cpu_count(), "torch_threads_per_seed": slowest.get("torch_threads"),
+        "machine": {"cpu": cpu_model(), "cpu_count": os.cpu_count(), "torch_threads": {str(s): r.get("torch_threads") for s, r in per_seed.items()},
                     "platform": platform.platform()},
         "versions": versions(),
     }
@@ -203,13 +206,13 @@ def to_markdown(report: dict) -> str:
         "",
     ]
     stages = list(first["wall_s"])
-    lines += md_head(["seed", *stages])
-    lines += [md_row([s, *(f"{per_seed[str(s)]['wall_s'].get(k, float('nan')):.0f}" for k in stages)]) for s in seeds]
+    lines += md_head(["seed", "torch threads", *stages])
+    lines += [md_row([s, per_seed[str(s)].get("torch_threads", "?"),
+                      *(f"{per_seed[str(s)]['wall_s'].get(k, float('nan')):.0f}" for k in stages)]) for s in seeds]
     mach, ver = report["machine"], report["versions"]
     lines += [
         "",
-        f"Machine: {mach['cpu']}, {mach['cpu_count']} cores, {mach['torch_threads_per_seed']} torch "
-        f"thread(s) per seed; {mach['platform']}.",
+        f"Machine: {mach['cpu']}, {mach['cpu_count']} cores; {mach['platform']}.",
         "",
         "Versions: " + ", ".join(f"{k} {v}" for k, v in ver.items()) + ".",
         "",

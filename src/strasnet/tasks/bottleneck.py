@@ -7,6 +7,7 @@ rho (physical module) and beta (backgroundizer) are frozen. Per batch, alternati
 each (manual optimisation, two Adam optimisers):
   1. psi on  alpha_a L_a(k_hat, k_s) + alpha_r L_r   (gradient through phi and rho into psi)
   2. phi on  L_r with k_hat detached                 (phi learns to paint instruments on x_b)
+Both gradients come from one forward and one backward (see ``training_step``).
 Label-free selection: ``val/select`` = alpha_a L_a + alpha_r L_r on the validation split.
 """
 
@@ -20,6 +21,23 @@ from strasnet.losses.perceptual import PerceptualLoss
 from strasnet.models.decoder import UUNet
 from strasnet.models.rho import build_rho
 from strasnet.tasks.regression import RegressionTask
+
+
+class _ScaleGrad(torch.autograd.Function):
+    """Identity forward; the backward multiplies the incoming gradient by ``scale``."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, scale: float) -> torch.Tensor:
+        ctx.scale = scale
+        return x.view_as(x)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        return grad * ctx.scale, None
+
+
+def scale_grad(x: torch.Tensor, scale: float) -> torch.Tensor:
+    return _ScaleGrad.apply(x, scale)
 
 
 class BottleneckTask(RegressionTask):
@@ -74,31 +92,45 @@ class BottleneckTask(RegressionTask):
 
     def training_step(self, batch: dict, batch_idx: int) -> None:
         opt_psi, opt_phi = self.optimizers()
-        x = batch["image"]
-        x_b = self.backgroundize(batch)
-
-        # 1. regressor step
-        self.toggle_optimizer(opt_psi)
-        k_hat = self.regressor(x)
-        x_hat, m_hat = self.reconstruct(k_hat, x_b)
-        l_a = self.loss_a(k_hat, batch["ks_norm"])
-        l_r = self.loss_r(x_hat, x)
-        loss_psi = self.hparams.alpha_a * l_a + self.hparams.alpha_r * l_r
-        if self.guarded_step(opt_psi, loss_psi, self.regressor):
+        l_a, l_r, loss_psi, loss_both = self.step_losses(batch)
+        if torch.isfinite(loss_psi):
+            opt_psi.zero_grad(set_to_none=True)
+            opt_phi.zero_grad(set_to_none=True)
+            self.manual_backward(loss_both)
+            for opt in (opt_psi, opt_phi):  # 1. regressor step, 2. decoder step
+                if self.grad_clip:
+                    self.clip_gradients(opt, gradient_clip_val=self.grad_clip, gradient_clip_algorithm="norm")
+                opt.step()
             self.update_ema()
-        self.untoggle_optimizer(opt_psi)
-
-        # 2. decoder step, on the masks of the regressor's estimate (detached: phi only)
-        self.toggle_optimizer(opt_phi)
-        loss_phi = self.loss_r(self.phi(m_hat.detach(), x_b), x)
-        self.guarded_step(opt_phi, loss_phi, self.phi)
-        self.untoggle_optimizer(opt_phi)
+        else:  # skip both steps and count (see RegressionTask.guarded_step)
+            self.skipped_steps += 1
+            self.log("train/skipped_steps", float(self.skipped_steps))
 
         self.log_dict(
-            {"train/loss_a": l_a, "train/loss_r": l_r, "train/loss_psi": loss_psi, "train/loss_phi": loss_phi},
+            {"train/loss_a": l_a, "train/loss_r": l_r, "train/loss_psi": loss_psi, "train/loss_phi": l_r},
             on_step=True, on_epoch=True,
         )
-        self.log("train/loss_r_phi", loss_phi, prog_bar=True)
+        self.log("train/loss_r_phi", l_r, prog_bar=True)
+
+    def step_losses(self, batch: dict) -> tuple[torch.Tensor, ...]:
+        """``(L_a, L_r, loss_psi, loss_both)`` of a training batch.
+
+        Both steps of the alternation come from one forward and one backward: phi's step
+        minimises L_r at psi's masks (detached) with phi as it was before psi's step, which is
+        exactly this forward (psi's step does not change phi). So ``loss_both = alpha_a L_a + L_r``
+        is backpropagated with the gradient that leaves phi towards m_hat scaled by alpha_r: psi
+        receives d loss_psi / d psi and phi d L_r / d phi, as two separate passes would give them
+        (tests/test_bottleneck_step.py), for one decoder forward and backward instead of two.
+        """
+        x = batch["image"]
+        x_b = self.backgroundize(batch)
+        alpha_a, alpha_r = self.hparams.alpha_a, self.hparams.alpha_r
+        k_hat = self.regressor(x)
+        m_hat = self.rho(k_hat)
+        x_hat = self.phi(scale_grad(m_hat, alpha_r), x_b)
+        l_a = self.loss_a(k_hat, batch["ks_norm"])
+        l_r = self.loss_r(x_hat, x)
+        return l_a, l_r, alpha_a * l_a + alpha_r * l_r, alpha_a * l_a + l_r
 
     def validation_step(self, batch: dict, batch_idx: int) -> None:
         x = batch["image"]

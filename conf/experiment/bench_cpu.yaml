@@ -1,13 +1,13 @@
 # @package _global_
 # `make bench-accuracy`: the semi-synthetic protocol of Table II within 60 minutes per seed on a
 # 2-core CPU. Why these sizes (reports/bench-accuracy.md says more):
-# - 64 x 80 images: a bottleneck step (psi + rho + phi + the perceptual loss, both optimiser
-#   steps) costs ~0.75 s at batch 16 on one core; 96 x 128 costs ~2.4x and would leave ~4 epochs.
+# - 64 x 80 images: a bottleneck batch of 16 (psi + rho + phi + the perceptual loss, both
+#   optimiser steps) costs ~0.73 s on two threads; 96 x 128 costs ~2.4x and would leave ~4 epochs.
 # - 3000 frames (2400 train / 300 val / 300 test): more distinct images rather than more epochs
 #   over few; the generator makes them in ~2 min.
 # - psi = EfficientNet-Lite0 with its offline ImageNet weights, the stand-in for the paper's
 #   ImageNet ResNet-50 (which this machine has no weights for); the same trunk for all methods.
-# - 10 epochs for all three regressors (1500 steps), checkpoint by the label-free val/select;
+# - 10 epochs for all three regressors (1500 batches), checkpoint by the label-free val/select;
 #   t = 0.1, the nominal tolerance (a sweep of t does not fit the budget).
 defaults:
   - override /regressor: efficientnet_lite0

@@ -228,14 +228,16 @@ def to_markdown(report: dict) -> str:
 
 
 WHY = """\
-One seed must finish within 60 minutes on a 2-core CPU; the two seeds run side by side, one core
-each, so each figure above is a seed sharing the machine with the other.
-- Image size 64 x 80: one bottleneck step (psi, rho, phi, the perceptual loss, both optimiser
-  steps) costs about 0.75 s at batch 16 on one core; 96 x 128 costs about 2.4 times as much.
+One seed must finish within 60 minutes on this 2-core CPU. Seeds run one after the other, each
+with both cores: two seeds side by side, one core each, ran the bottleneck's steps at half speed
+each (the step is memory-bound), so that saves nothing.
+- Image size 64 x 80: one bottleneck batch of 16 (psi, rho, phi, the perceptual loss, both
+  optimiser steps) costs about 0.73 s on two threads; 96 x 128 costs about 2.4 times as much.
 - 3000 frames (2400 for training): distinct images rather than more passes over few.
 - psi is EfficientNet-Lite0 with its offline ImageNet weights, the stand-in for the paper's
-  ImageNet ResNet-50, for all three regressors; 10 epochs each (1500 steps at batch 16), the
-  checkpoint chosen by the label-free `val/select` of each run.
+  ImageNet ResNet-50 (whose weights this machine does not have), for all three regressors;
+  10 epochs each (150 batches of 16 per epoch), the checkpoint chosen by each run's label-free
+  `val/select` (validation L_a on k_s, plus alpha_r L_r for ours): no ground truth enters a choice.
 - t = 0.1 (normalised), the nominal tolerance; the bottleneck's alpha_r = 0.015 and decoder
   learning rate 1e-4 are the CPU defaults of conf/stage/bottleneck.yaml (both chosen label-free).
 - The paper trains on 20400 frames at 570 x 760 for 100 epochs on a GPU: about 7000 times the

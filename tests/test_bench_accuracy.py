@@ -90,6 +90,10 @@ def test_protocol_blocks_compose_with_their_stages(experiment):
         assert cfg.stage.name == stage
 
 
+def test_bench_cpu_has_one_fixed_dataset():
+    assert protocol_settings("bench_cpu")["data_seed"] == 0
+
+
 def test_bench_cpu_uses_the_pretrained_trunk_for_every_regressor():
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
@@ -104,7 +108,7 @@ def test_one_seed_of_the_protocol_end_to_end(tmp_path):
     assert accuracy.main(["--experiment", "smoke", "--seeds", "3", "--work", str(tmp_path), "--out", str(out)]) == 0
     seed = json.loads((tmp_path / "seed3" / "results.json").read_text())
     assert set(seed["methods"]) == {"raw_ks", "bsup_ks", "bsup_soft_ks", "ours"}
-    assert seed["split"] == "test" and seed["seed"] == 3
+    assert seed["split"] == "test" and seed["seed"] == 3 and seed["data_seed"] == 3  # smoke: no fixed data seed
     stages = {"dataset", "physical", "inpaint", "bsup_ks", "bsup_soft_ks", "ours", "test", "total"}
     assert set(seed["wall_s"]) == stages
     assert seed["wall_s"]["total"] >= sum(v for k, v in seed["wall_s"].items() if k != "total") - 1

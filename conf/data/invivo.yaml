@@ -7,6 +7,6 @@ num_workers: 0
 image_size: [64, 80]
 fold: null              # a day of frames.csv to hold out; null trains on all days
 val_fraction: 0.0
-seed: 0
+seed: ${seed}           # the training seed: shuffle order and the val_fraction split
 pin_memory: false
 check_images: true

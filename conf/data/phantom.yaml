@@ -5,6 +5,6 @@ batch_size: 8
 num_workers: 0
 image_size: [64, 80]
 val_fraction: 0.0
-seed: 0
+seed: ${seed}           # the training seed: shuffle order and the val_fraction split
 pin_memory: false
 check_images: true

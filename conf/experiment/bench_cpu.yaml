@@ -27,6 +27,7 @@ tolerance: 0.1
 
 protocol:
   frames: 3000
+  data_seed: 0    # one fixed benchmark dataset; SEED / --seeds vary the training only
   # learned rho, reported beside the analytic renderer the bottleneck uses
   physical: [data.train_size=4096, trainer.max_epochs=4]
   # 2400 background frames; 4 epochs reach the demo's hole loss

@@ -1,9 +1,10 @@
 """The semi-synthetic accuracy benchmark (`make bench-accuracy`): Table II on a fixed-seed dataset.
 
-``python -m strasnet.bench.accuracy --seeds 0 1 --parallel`` runs the protocol of
-:mod:`strasnet.pipeline.protocol` with ``experiment=bench_cpu`` once per seed (the seed sets the
-dataset, the initialisations and the batch order), each seed in ``WORK/seed<n>/``, then writes
-``reports/bench-accuracy.json`` and ``.md`` from every seed folder there:
+``python -m strasnet.bench.accuracy --seeds 0 1`` runs the protocol of
+:mod:`strasnet.pipeline.protocol` with ``experiment=bench_cpu`` once per training seed (the
+initialisations, the batch order, the physical module's pairs), each seed in ``WORK/seed<n>/``, all
+on one dataset generated once with the experiment's fixed ``protocol.data_seed`` in ``WORK/data``;
+then writes ``reports/bench-accuracy.json`` and ``.md`` from every seed folder there:
 
 - ``results``: the mean over seeds, in the layout of ``results.json``;
 - ``per_seed``: each seed's ``results.json`` (also its epochs, label-free best epochs, wall times);
@@ -56,7 +57,11 @@ PACKAGES = ("torch", "torchvision", "lightning", "torchmetrics", "hydra-core", "
 def run_seed(work: Path, seed: int, experiment: str = EXPERIMENT) -> dict:
     from strasnet.pipeline.protocol import run_protocol
 
-    return run_protocol(work / f"seed{seed}", experiment, seed=seed)
+    from strasnet.pipeline.protocol import protocol_settings
+
+    # A fixed data seed: one dataset in WORK/data for every seed; else each seed's own.
+    shared = protocol_settings(experiment).get("data_seed") is not None
+    return run_protocol(work / f"seed{seed}", experiment, seed=seed, data_dir=work if shared else None)
 
 
 def run_parallel(work: Path, seeds: Sequence[int], experiment: str, threads: int) -> None:
@@ -169,10 +174,11 @@ def to_markdown(report: dict) -> str:
     lines = [
         "# Semi-synthetic accuracy benchmark (Table II)",
         "",
-        f"`{report['command']}` (experiment `{report['experiment']}`), {report['created']}; seeds {seeds}. "
-        f"Each seed generates its own dataset of {proto['frames']} frames at {res['image_size'][0]} x "
-        f"{res['image_size'][1]} (80/10/10 train/val/test), trains every stage and evaluates once on "
-        f"its {res.get('n_frames', '?')} test frames.",
+        f"`{report['command']}` (experiment `{report['experiment']}`), {report['created']}; training "
+        f"seeds {seeds}. One dataset (data seed {first.get('data_seed', proto.get('data_seed'))}) of "
+        f"{proto['frames']} frames at {res['image_size'][0]} x {res['image_size'][1]} (80/10/10 "
+        f"train/val/test); each seed trains every stage and evaluates once on the "
+        f"{res.get('n_frames', '?')} test frames.",
         "MAE in physical units (lower is better); IoU of the re-projected masks, rendered by the "
         "reference renderer (higher is better).",
         "",

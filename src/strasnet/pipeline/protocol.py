@@ -65,18 +65,34 @@ def _matches(root: Path, frames: int, size: tuple[int, int], seed: int) -> bool:
     return source.get("frames") == frames and list(source.get("size", [])) == list(size) and source.get("seed") == seed
 
 
-def run_protocol(out: Path, experiment: str, seed: int = 0, frames: int | None = None, size: tuple[int, int] | None = None) -> dict:
-    """Run every stage for one seed; writes ``out/results.{json,md}`` and returns the results."""
+def run_protocol(
+    out: Path,
+    experiment: str,
+    seed: int = 0,
+    frames: int | None = None,
+    size: tuple[int, int] | None = None,
+    data_dir: Path | None = None,
+) -> dict:
+    """Run every stage for one seed; writes ``out/results.{json,md}`` and returns the results.
+
+    ``seed`` seeds the training (initialisation, batch order, the physical module's pairs). The
+    dataset is generated with the experiment's ``protocol.data_seed`` when it sets one (a fixed
+    benchmark dataset, shared by every training seed), else with ``seed``; it lives in
+    ``data_dir`` (default ``out``)``/data`` and is reused there when it validates and matches.
+    """
     settings = protocol_settings(experiment)
     frames = frames or settings["frames"]
     size = tuple(size or settings["image_size"])
+    data_seed = settings.get("data_seed")
+    data_seed = seed if data_seed is None else int(data_seed)
     out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)
+    (out / "results.json").unlink(missing_ok=True)  # a run that fails leaves no stale result
     runs = out / "runs"
     shutil.rmtree(runs, ignore_errors=True)  # every stage is trained afresh; no stale checkpoints
     wall: dict[str, float] = {}
     t0 = time.perf_counter()
-    root = make_dataset(out, frames, size, seed)
+    root = make_dataset(Path(data_dir or out).resolve(), frames, size, data_seed)
     wall["dataset"] = time.perf_counter() - t0
 
     common = [f"experiment={experiment}", f"data.image_size=[{size[0]},{size[1]}]", f"seed={seed}"]
@@ -105,6 +121,7 @@ def run_protocol(out: Path, experiment: str, seed: int = 0, frames: int | None =
     )
     wall["total"] = time.perf_counter() - t0
     results["seed"] = seed
+    results["data_seed"] = data_seed
     results["torch_threads"] = torch.get_num_threads()
     results["experiment"] = experiment
     results["physical_module"] = {"iou": phys_test.get("iou"), "instruments": phys_test.get("instruments")}

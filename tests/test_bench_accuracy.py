@@ -117,6 +117,21 @@ def test_one_seed_of_the_protocol_end_to_end(tmp_path):
     assert report["results"]["methods"] == seed["methods"]  # one seed: the mean is that seed
     assert report["per_seed"]["3"]["methods"] == seed["methods"]
     assert {"results", "per_seed", "physical_iou", "wall_s", "bar", "versions"} <= set(report)
+    curves = report["validation_curves"]["3"]
+    assert [r["epoch"] for r in curves["ours"]] == [0, 1, 2]  # smoke: 3 epochs
+    best = seed["best_epochs"]["ours"]
+    assert min(curves["ours"], key=lambda r: r["select"])["epoch"] == best  # the checkpoint is the min
+    assert "Validation per epoch" in (out / "bench-accuracy.md").read_text()
     for figure in ("errors.png", "iou.png", "qualitative.png"):
         assert (tmp_path / "seed3" / figure).stat().st_size > 1000
         assert (out / f"bench-accuracy-{figure}").stat().st_size > 1000
+
+
+def test_tip_sensitivity_scales_with_the_image():
+    """Pixels per joint unit double when the image doubles (a pinhole property), and are > 0."""
+    small = accuracy.tip_sensitivity((64, 80), samples=4000)
+    large = accuracy.tip_sensitivity((128, 160), samples=4000)
+    assert set(small) == {"left_t", "left_r", "left_b", "right_t", "right_r", "right_b"}
+    for name, px in small.items():
+        assert px > 0
+        assert large[name] == pytest.approx(2 * px, rel=0.05), name

@@ -50,6 +50,7 @@ PAPER = {
 # The targets: ours better than raw k_s on every joint of both instruments by at least the
 # paper's left-instrument ratios, better than both baselines on every joint, IoU above the paper's.
 BAR = {"ratio": {"t_mae_mm": 3.6, "r_mae_deg": 2.7, "b_mae_mm": 1.8}, "iou": {"left": 0.738, "right": 0.854}}
+KEY_OF = {"t": "t_mae_mm", "r": "r_mae_deg", "b": "b_mae_mm"}
 PACKAGES = ("torch", "torchvision", "lightning", "torchmetrics", "hydra-core", "opencv-python-headless", "vtk", "pyvista", "numpy")
 
 
@@ -128,6 +129,55 @@ def check_bar(results: dict) -> list[dict]:
     return rows
 
 
+def tip_sensitivity(size: Sequence[int], samples: int = 20000, seed: int = 0) -> dict[str, float]:
+    """Median pixels the instrument tip moves per unit of each joint (mm, deg, mm) at ``size``.
+
+    k uniform in the robot's ranges, each joint moved alone by a small step, tips in view only
+    (undistorted projection). What an image of this size can tell about a joint: a joint whose
+    unit moves the tip a fraction of a pixel is read from the image no better than to a few units.
+    """
+    import torch
+
+    from strasnet.robot.camera import project
+    from strasnet.robot.config import default_robot
+    from strasnet.robot.kinematics import tip_positions
+
+    robot = default_robot()
+    cam = robot.camera.resized(int(size[0]), int(size[1]))
+    gen = torch.Generator().manual_seed(seed)
+    k = robot.joints.denormalise(torch.rand(samples, len(robot.joints.names), generator=gen)).float()
+    tip = tip_positions(k, robot)  # (N, I, 3)
+    uv = project(tip, cam)
+    seen = (tip[..., 2] > cam.near) & (uv[..., 0] >= 0) & (uv[..., 0] < cam.width) & (uv[..., 1] >= 0) & (uv[..., 1] < cam.height)
+    per_inst = len(robot.joints.names) // len(robot.instruments)
+    out = {}
+    for j, name in enumerate(robot.joints.names):
+        step = 0.01 * float(robot.joints.span[j])
+        moved = k.clone()
+        moved[:, j] += step
+        i = j // per_inst
+        shift = (project(tip_positions(moved, robot), cam)[:, i] - uv[:, i]).norm(dim=-1) / step
+        out[name] = float(shift[seen[:, i]].median())
+    return out
+
+
+def validation_curves(seed_dir: Path, epochs: int) -> dict[str, list[dict]]:
+    """Per regressor run of one seed, per epoch: the label-free ``val/select`` and, beside it, the
+    validation split's ground-truth mean IoU (left, right); read from the runs' metrics.csv."""
+    from strasnet.pipeline.sweep import metrics_at_epoch
+
+    curves = {}
+    for method in ("bsup_ks", "bsup_soft_ks", "ours"):
+        rows = []
+        for epoch in range(epochs):
+            m = metrics_at_epoch(seed_dir / "runs" / method / "csv" / "metrics.csv", epoch, "val/") or {}
+            if "val/select" in m:
+                rows.append({"epoch": epoch, "select": m["val/select"],
+                             "gt_iou": [m.get("val/gt/iou_left"), m.get("val/gt/iou_right")]})
+        curves[method] = rows
+    return curves
+
+
 def versions() -> dict[str, str]:
     from importlib.metadata import PackageNotFoundError, version
 
@@ -140,7 +190,7 @@ def versions() -> dict[str, str]:
     return out
 
 
-def build_report(per_seed: dict[int, dict], experiment: str = EXPERIMENT) -> dict:
+def build_report(per_seed: dict[int, dict], experiment: str = EXPERIMENT, work: Path | None = None) -> dict:
     from strasnet.bench.speed import cpu_model
     from strasnet.pipeline.protocol import protocol_settings
 
@@ -159,6 +209,11 @@ def build_report(per_seed: dict[int, dict], experiment: str = EXPERIMENT) -> dic
         "physical_iou": {"mean": sum(iou.values()) / len(iou), "per_seed": {str(s): v for s, v in iou.items()}},
         "wall_s": slowest["wall_s"],
         "bar": check_bar(results),
+        "tip_px_per_unit": tip_sensitivity(results["image_size"]),
+        "validation_curves": {
+            str(s): validation_curves(work / f"seed{s}", max((r.get("epochs") or {}).values(), default=0))
+            for s, r in per_seed.items()
+        } if work is not None else {},
         "machine": {"cpu": cpu_model(), "cpu_count": os.cpu_count(), "torch_threads": {str(s): r.get("torch_threads") for s, r in per_seed.items()},
                     "platform": platform.platform()},
         "versions": versions(),
@@ -179,6 +234,7 @@ def to_markdown(report: dict) -> str:
         f"{proto['frames']} frames at {res['image_size'][0]} x {res['image_size'][1]} (80/10/10 "
         f"train/val/test); each seed trains every stage and evaluates once on the "
         f"{res.get('n_frames', '?')} test frames.",
+        "",
         "MAE in physical units (lower is better); IoU of the re-projected masks, rendered by the "
         "reference renderer (higher is better).",
         "",
@@ -208,6 +264,7 @@ def to_markdown(report: dict) -> str:
         f"- Epochs run / label-free best epoch (0-based), seed {seeds[0]}: "
         + ", ".join(f"{k} {first['epochs'][k]}/{first['best_epochs'][k]}" for k in first["epochs"]),
         "",
+        *curves_markdown(report),
         "Wall time [s] per stage (`total` includes the dataset and the final test):",
         "",
     ]
@@ -226,11 +283,47 @@ def to_markdown(report: dict) -> str:
         "`bench-accuracy-iou.png`, `bench-accuracy-qualitative.png` (image with k_s, predicted and true "
         "silhouettes; reconstruction; backgroundized image).",
         "",
+        "## What an image of this size can tell",
+        "",
+        f"Median pixels the tip moves per mm (t, b) or degree (r) of one joint at "
+        f"{res['image_size'][0]} x {res['image_size'][1]} (uniform k, tip in view; raw k_s MAE for scale):",
+        "",
+        *md_head(["joint", "px per unit", "raw k_s MAE", "raw k_s error in px"]),
+        *(md_row([name, f"{px:.2f}", f"{res['methods']['raw_ks'][name.split('_')[0]][KEY_OF[name.split('_')[1]]]:.2f}",
+                  f"{px * res['methods']['raw_ks'][name.split('_')[0]][KEY_OF[name.split('_')[1]]]:.1f}"])
+          for name, px in report["tip_px_per_unit"].items()),
+        "",
         "## Why this budget",
         "",
         WHY,
     ]
     return "\n".join(lines) + "\n"
+
+
+def curves_markdown(report: dict) -> list[str]:
+    """Per epoch of the first seed: each regressor's val/select (bold: the chosen epoch) and the
+    validation ground truth's IoU beside it, to show how the label-free choice fares."""
+    seed = str(report["seeds"][0])
+    curves = report.get("validation_curves", {}).get(seed) or {}
+    if not any(curves.values()):
+        return []
+    best = report["per_seed"][seed].get("best_epochs", {})
+    methods = [m for m in ("bsup_ks", "bsup_soft_ks", "ours") if curves.get(m)]
+    lines = [f"Validation per epoch, seed {seed}: the label-free `val/select` (bold: the chosen checkpoint) "
+             "and, never used for a choice, the validation ground truth's IoU left / right:", ""]
+    lines += md_head(["epoch", *(f"{LABELS[m]} {c}" for m in methods for c in ("select", "IoU L / R"))])
+    for epoch in range(max(len(curves[m]) for m in methods)):
+        cells = [epoch]
+        for m in methods:
+            row = next((r for r in curves[m] if r["epoch"] == epoch), None)
+            if row is None:
+                cells += ["", ""]
+                continue
+            sel = f"{row['select']:.4f}"
+            cells.append(f"**{sel}**" if best.get(m) == epoch else sel)
+            cells.append(" / ".join("-" if v is None else f"{v:.3f}" for v in row["gt_iou"]))
+        lines.append(md_row(cells))
+    return [*lines, ""]
 
 
 WHY = """\
@@ -305,7 +398,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     per_seed = collect(work, args.experiment)
     if not per_seed:
         raise SystemExit(f"bench-accuracy: no finished seed of experiment={args.experiment} under {work}")
-    report = build_report(per_seed, args.experiment)
+    report = build_report(per_seed, args.experiment, work)
     json_path, md_path = write_report(report, args.out, work)
     print(md_path.read_text())
     print(f"wrote {json_path} and {md_path}")

@@ -261,8 +261,9 @@ def to_markdown(report: dict) -> str:
         f"- Physical module: the bottleneck uses the analytic renderer (`physical=analytic`); the learned "
         f"rho is trained with `{' '.join(proto['physical'])}` and reaches IoU {phys['mean']:.3f} on its "
         f"test pairs (per seed: {', '.join(f'{v:.3f}' for v in phys['per_seed'].values())}).",
-        f"- Epochs run / label-free best epoch (0-based), seed {seeds[0]}: "
-        + ", ".join(f"{k} {first['epochs'][k]}/{first['best_epochs'][k]}" for k in first["epochs"]),
+        *(f"- Epochs run / label-free best epoch (0-based), seed {s}: "
+          + ", ".join(f"{k} {r['epochs'][k]}/{r['best_epochs'][k]}" for k in r["epochs"])
+          for s, r in ((s, per_seed[str(s)]) for s in seeds)),
         "",
         *curves_markdown(report),
         "Wall time [s] per stage (`total` includes the dataset and the final test):",

@@ -202,8 +202,9 @@ def test_hydra_configs_instantiate(tmp_path, name, cls):
     from hydra.utils import instantiate
 
     data = OmegaConf.load(CONF / f"{name}.yaml")
-    cfg = OmegaConf.create({"paths": {"data_dir": str(tmp_path)}, "data": data})
+    cfg = OmegaConf.create({"paths": {"data_dir": str(tmp_path)}, "seed": 7, "data": data})
     dm = instantiate(cfg.data)
     assert type(dm) is cls
+    assert dm.seed == 7  # the training seed sets the shuffle order
     assert dm.root.parent == tmp_path and dm.image_size == (64, 80)
     assert dm.num_workers == 0 and dm.batch_size >= 1

@@ -56,9 +56,7 @@ PACKAGES = ("torch", "torchvision", "lightning", "torchmetrics", "hydra-core", "
 
 # --------------------------------------------------------------------------- running
 def run_seed(work: Path, seed: int, experiment: str = EXPERIMENT) -> dict:
-    from strasnet.pipeline.protocol import run_protocol
-
-    from strasnet.pipeline.protocol import protocol_settings
+    from strasnet.pipeline.protocol import protocol_settings, run_protocol
 
     # A fixed data seed: one dataset in WORK/data for every seed; else each seed's own.
     shared = protocol_settings(experiment).get("data_seed") is not None

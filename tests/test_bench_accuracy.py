@@ -135,3 +135,14 @@ def test_tip_sensitivity_scales_with_the_image():
     for name, px in small.items():
         assert px > 0
         assert large[name] == pytest.approx(2 * px, rel=0.05), name
+
+
+def test_protocol_dataset_is_reused_only_when_it_matches(tmp_path):
+    from strasnet.pipeline.protocol import make_dataset
+
+    root = make_dataset(tmp_path, frames=8, size=(32, 40), seed=0)
+    stamp = (root / "frames.csv").stat().st_mtime_ns
+    assert make_dataset(tmp_path, frames=8, size=(32, 40), seed=0) == root
+    assert (root / "frames.csv").stat().st_mtime_ns == stamp  # reused, not written again
+    make_dataset(tmp_path, frames=10, size=(32, 40), seed=0)  # another size of dataset: regenerated
+    assert len((root / "frames.csv").read_text().strip().splitlines()) == 1 + 10

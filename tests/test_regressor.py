@@ -94,8 +94,12 @@ def test_resnet50_trunk_equals_torchvision():
         torch.testing.assert_close(net.features(x), _torchvision_front(ref, x, "layer2"))
 
 
-def test_every_parameter_gets_a_gradient():
-    net = Regressor(backbone="resnet18").train()
+@pytest.mark.parametrize("kwargs", [
+    {"backbone": "resnet18"},
+    {"backbone": "efficientnet_lite0", "weights": "imagenet", "head_channels": 32, "head_hidden": 16},
+], ids=["resnet18", "efficientnet_lite0"])
+def test_every_parameter_gets_a_gradient(kwargs):
+    net = Regressor(**kwargs).train()
     out = net(_images())
     (out**2).sum().backward()
     for name, p in net.named_parameters():
@@ -262,16 +266,6 @@ def test_efficientnet_output_shapes(h, w):
         hs, ws = -(-hs // 2), -(-ws // 2)
     assert feat.shape == (1, 40, hs, ws)
     assert out.shape == (1, 6) and torch.isfinite(out).all()
-
-
-def test_efficientnet_every_parameter_gets_a_gradient():
-    net = Regressor(backbone="efficientnet_lite0", weights="imagenet", head_channels=32, head_hidden=16).train()
-    out = net(_images())
-    (out**2).sum().backward()
-    for name, p in net.named_parameters():
-        assert p.grad is not None, name
-        assert torch.isfinite(p.grad).all(), name
-        assert p.grad.abs().sum() > 0, name
 
 
 def test_input_normalisation_is_per_backbone():

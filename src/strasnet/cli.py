@@ -83,14 +83,9 @@ def check_data(
 
 def _hydra(entry: str, args: list[str]) -> None:
     """Run a Hydra entry point of `strasnet.train` with `args` as its command line."""
-    import os
+    from strasnet.train import invoke
 
-    from strasnet import train
-
-    # argv[0] is a real file: Lightning's DDP launcher starts the other ranks by running it again.
-    os.environ[train.ENTRY_ENV] = entry
-    sys.argv = [train.__file__, *args]
-    getattr(train, f"{entry}_main")()
+    invoke(entry, args)
 
 
 @app.command(context_settings=HYDRA_CONTEXT)

@@ -116,11 +116,25 @@ def test_main(cfg: DictConfig) -> None:
 
 
 ENTRY_ENV = "STRASNET_ENTRY"
+ENTRY_POINTS = {"fit": fit_main, "test": test_main}
+
+
+def invoke(entry: str, args: list[str]) -> None:
+    """Run the Hydra entry point ``entry`` (fit | test) with ``args`` as its command line.
+
+    argv[0] is this file and the entry is kept in the environment: Lightning's DDP launcher starts
+    the other ranks by running sys.argv[0] again with the same arguments (see ``__main__`` below).
+    """
+    import os
+    import sys
+
+    os.environ[ENTRY_ENV] = entry
+    sys.argv = [__file__, *args]
+    ENTRY_POINTS[entry]()
 
 
 if __name__ == "__main__":
-    # Re-entry point of the processes Lightning's DDP launcher starts: it runs sys.argv[0] (this
-    # file) again with the same arguments; which entry point is read from the environment.
+    # Re-entry point of the processes Lightning's DDP launcher starts.
     import os
 
-    {"fit": fit_main, "test": test_main}[os.environ.get(ENTRY_ENV, "fit")]()
+    ENTRY_POINTS[os.environ.get(ENTRY_ENV, "fit")]()

@@ -45,15 +45,16 @@ def make_dataset(out: Path, frames: int, size: tuple[int, int], seed: int) -> Pa
     """Generate (or reuse, when it validates) the semi-synthetic dataset under ``out/data``."""
     from strasnet.data.generate import generate_dataset
     from strasnet.data.preview import write_preview
-    from strasnet.data.validate import check_data_report, validate_dataset
+    from strasnet.data.validate import check_data_report
 
     root = out / "data"
-    if root.exists() and not validate_dataset(root) and _matches(root, frames, size, seed):
+    # Checked once: a matching dataset on disk is reused when it validates, else (re)generated.
+    if _matches(root, frames, size, seed) and not check_data_report(root, kind="semisynthetic")[0]:
         console.print(f"[green]reusing the valid dataset in {root}")
     else:
         generate_dataset(root, frames=frames, seed=seed, size=size, days=1, overwrite=True)
-    if check_data_report(root, kind="semisynthetic")[0]:
-        raise SystemExit(f"the generated dataset {root} does not validate")
+        if check_data_report(root, kind="semisynthetic")[0]:
+            raise SystemExit(f"the generated dataset {root} does not validate")
     write_preview(root, root / "preview.png")
     return root
 
@@ -61,7 +62,13 @@ def make_dataset(out: Path, frames: int, size: tuple[int, int], seed: int) -> Pa
 def _matches(root: Path, frames: int, size: tuple[int, int], seed: int) -> bool:
     import yaml
 
-    source = (yaml.safe_load((root / "meta.yaml").read_text()) or {}).get("source", {})
+    meta = root / "meta.yaml"
+    if not meta.is_file():
+        return False
+    try:
+        source = (yaml.safe_load(meta.read_text()) or {}).get("source", {})
+    except (yaml.YAMLError, AttributeError):
+        return False  # unreadable: not the dataset asked for
     return source.get("frames") == frames and list(source.get("size", [])) == list(size) and source.get("seed") == seed
 
 
@@ -125,8 +132,9 @@ def run_protocol(
     results["torch_threads"] = torch.get_num_threads()
     results["experiment"] = experiment
     results["physical_module"] = {"iou": phys_test.get("iou"), "instruments": phys_test.get("instruments")}
-    results["epochs"] = {k: s.get("epochs") for k, s in {"physical": physical, "inpaint": inpaint, **methods}.items()}
-    results["best_epochs"] = {k: _best_epoch(s) for k, s in {"physical": physical, "inpaint": inpaint, **methods}.items()}
+    fits = {"physical": physical, "inpaint": inpaint, **methods}
+    results["epochs"] = {k: s.get("epochs") for k, s in fits.items()}
+    results["best_epochs"] = {k: _best_epoch(s) for k, s in fits.items()}
     results["wall_s"] = {k: round(v, 1) for k, v in wall.items()}
     (out / "results.json").write_text(json.dumps(results, indent=2))
     md = (runs / "test" / "results.md").read_text()

@@ -11,16 +11,12 @@ from typing import Sequence
 
 def run_stage(entry: str, overrides: Sequence[str], run_dir: str | Path) -> dict:
     """`strasnet <entry> <overrides> hydra.run.dir=<run_dir>`; returns fit.json or results.json."""
-    import os
-
-    from strasnet import train
+    from strasnet.train import invoke
 
     run_dir = Path(run_dir).resolve()
     argv = sys.argv
-    os.environ[train.ENTRY_ENV] = entry  # for DDP re-entry (see strasnet.train)
-    sys.argv = [train.__file__, *overrides, f"hydra.run.dir={run_dir}"]
     try:
-        getattr(train, f"{entry}_main")()
+        invoke(entry, [*overrides, f"hydra.run.dir={run_dir}"])
     finally:
         sys.argv = argv
     out = run_dir / ("fit.json" if entry == "fit" else "results.json")

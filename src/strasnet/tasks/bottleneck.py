@@ -102,9 +102,8 @@ class BottleneckTask(RegressionTask):
                     self.clip_gradients(opt, gradient_clip_val=self.grad_clip, gradient_clip_algorithm="norm")
                 opt.step()
             self.update_ema()
-        else:  # skip both steps and count (see RegressionTask.guarded_step)
-            self.skipped_steps += 1
-            self.log("train/skipped_steps", float(self.skipped_steps))
+        else:  # skip both steps
+            self.count_skipped_step()
 
         self.log_dict(
             {"train/loss_a": l_a, "train/loss_r": l_r, "train/loss_psi": loss_psi, "train/loss_phi": l_r},

@@ -96,8 +96,7 @@ class RegressionTask(BaseTask):
     def guarded_step(self, opt, loss: torch.Tensor, params_owner: torch.nn.Module) -> bool:
         """Backward, clip and step, unless the loss is not finite (then skip and count)."""
         if not torch.isfinite(loss):
-            self.skipped_steps += 1
-            self.log("train/skipped_steps", float(self.skipped_steps))
+            self.count_skipped_step()
             opt.zero_grad(set_to_none=True)
             return False
         opt.zero_grad(set_to_none=True)
@@ -106,6 +105,11 @@ class RegressionTask(BaseTask):
             self.clip_gradients(opt, gradient_clip_val=self.grad_clip, gradient_clip_algorithm="norm")
         opt.step()
         return True
+
+    def count_skipped_step(self) -> None:
+        """A step not taken because its loss was not finite: counted and logged."""
+        self.skipped_steps += 1
+        self.log("train/skipped_steps", float(self.skipped_steps))
 
     def update_ema(self) -> None:
         if self.ema is not None:

@@ -17,6 +17,7 @@ import yaml
 
 JOINTS_PER_INSTRUMENT = ("t", "r", "b")
 JOINT_UNITS = {"t": "mm", "r": "deg", "b": "mm"}
+JOINT_KIND_NAMES = {"t": "translation", "r": "rotation", "b": "bending"}
 
 
 class RobotConfigError(ValueError):
@@ -86,8 +87,31 @@ class JointSpace:
     noise_sigma: np.ndarray  # (n,)
 
     @property
+    def kinds(self) -> tuple[str, ...]:
+        """Kind of every joint: ``t`` (translation), ``r`` (rotation) or ``b`` (bending)."""
+        return tuple(n.rsplit("_", 1)[1] for n in self.names)
+
+    @property
+    def instruments(self) -> tuple[str, ...]:
+        """Instrument name of every joint."""
+        return tuple(n.rsplit("_", 1)[0] for n in self.names)
+
+    @property
     def units(self) -> tuple[str, ...]:
-        return tuple(JOINT_UNITS[n.rsplit("_", 1)[1]] for n in self.names)
+        return tuple(JOINT_UNITS[k] for k in self.kinds)
+
+    @property
+    def kind_names(self) -> tuple[str, ...]:
+        """Long name of every joint's kind (``translation``, ...)."""
+        return tuple(JOINT_KIND_NAMES[k] for k in self.kinds)
+
+    def of_instrument(self, instrument: str) -> list[int]:
+        """Indices of ``instrument``'s joints, in kind order."""
+        return [j for j, inst in enumerate(self.instruments) if inst == instrument]
+
+    def metric_key(self, j: int) -> str:
+        """The results.json key of joint ``j``'s mean absolute error, e.g. ``t_mae_mm``."""
+        return f"{self.kinds[j]}_mae_{self.units[j]}"
 
     @property
     def span(self) -> np.ndarray:

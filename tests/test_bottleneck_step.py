@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from strasnet.robot.config import default_robot
-from strasnet.tasks.bottleneck import BottleneckTask, scale_grad
+from strasnet.models.bottleneck import scale_grad
+from strasnet.tasks.bottleneck import BottleneckTask
 from strasnet.tasks.inpaint import InpaintTask
 
 
@@ -24,24 +25,28 @@ def test_shared_step_gradients_equal_the_two_separate_steps(tmp_path, alpha_r):
     torch.manual_seed(0)
     robot = default_robot().to_dict()
     inpaint = InpaintTask(robot, (32, 40), base=8, depth=2, w_perceptual=0.0)
-    torch.save({"hyper_parameters": dict(inpaint.hparams), "state_dict": inpaint.state_dict()}, tmp_path / "i.ckpt")
+    torch.save({"hyper_parameters": dict(inpaint.hparams), "state_dict": inpaint.state_dict(),
+                "strasnet": inpaint.describe()}, tmp_path / "i.ckpt")
     task = BottleneckTask(robot, (32, 40), inpaint_ckpt=str(tmp_path / "i.ckpt"), alpha_r=alpha_r,
                           regressor={"backbone": "resnet18", "cut": "layer1", "head_channels": 8, "head_hidden": [8, 8]},
                           decoder_base=4, decoder_depth=2)
+    task.setup("fit")  # reads the frozen backgroundizer
     task.train()
     task.double()
     ks_norm = torch.rand(4, 6, dtype=torch.float64)
     batch = {"image": torch.rand(4, 3, 32, 40, dtype=torch.float64), "ks_norm": ks_norm,
              "ks": task.robot.joints.denormalise(ks_norm)}
-    psi, phi = list(task.regressor.parameters()), list(task.phi.parameters())
+    model = task.model
+    psi, phi = list(model.psi.parameters()), list(model.phi.parameters())
 
     # The paper's two steps, each on its own pass: psi through a frozen phi, phi on detached masks.
-    x_b = task.backgroundize(batch)
-    k_hat = task.regressor(batch["image"])
-    x_hat, m_hat = task.reconstruct(k_hat, x_b)
+    x_b = model.backgroundize(batch["image"], batch["ks"])
+    k_hat = model.psi(batch["image"])
+    m_hat = model.rho(k_hat)
+    x_hat = model.phi(m_hat, x_b)
     loss_psi = task.hparams.alpha_a * task.loss_a(k_hat, ks_norm) + alpha_r * task.loss_r(x_hat, batch["image"])
     ref_psi = torch.autograd.grad(loss_psi, psi)
-    ref_phi = torch.autograd.grad(task.loss_r(task.phi(m_hat.detach(), x_b), batch["image"]), phi)
+    ref_phi = torch.autograd.grad(task.loss_r(model.phi(m_hat.detach(), x_b), batch["image"]), phi)
 
     l_a, l_r, shared_loss_psi, loss_both = task.step_losses(batch)
     assert torch.allclose(shared_loss_psi, loss_psi)

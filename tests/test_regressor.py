@@ -60,7 +60,7 @@ def test_heads_are_independent():
     x = _images()
     with torch.no_grad():
         before = net(x)
-        for p in net.heads["left"].parameters():
+        for p in net.heads["instrument0"].parameters():
             p.add_(0.05 * torch.randn_like(p))
         after = net(x)
     assert not torch.allclose(before[:, :3], after[:, :3])
@@ -166,8 +166,8 @@ def test_heads_start_at_the_centre_of_the_ranges(output_range):
 def test_sigmoid_output_stays_in_its_range():
     net = Regressor(backbone="resnet18", output_range=(-0.25, 1.25)).eval()
     with torch.no_grad():
-        net.heads["left"].fc[-1].bias.fill_(50.0)
-        net.heads["right"].fc[-1].bias.fill_(-50.0)
+        net.heads["instrument0"].fc[-1].bias.fill_(50.0)
+        net.heads["instrument1"].fc[-1].bias.fill_(-50.0)
         out = net(_images())
     assert (out[:, :3] <= 1.25).all() and (out[:, :3] > 1.2).all()
     assert (out[:, 3:] >= -0.25).all() and (out[:, 3:] < -0.2).all()
@@ -219,7 +219,7 @@ def test_efficientnet_trunk_equals_packaged_network(cut, n_blocks, channels, str
         # weight would be off by orders of magnitude more.
         torch.testing.assert_close(feat, _efficientnet_front(x, n_blocks), rtol=1e-4, atol=1e-4)
     assert feat.shape == (2, channels, H // stride, W // stride)
-    assert net.heads["left"].convs[0][0].in_channels == channels  # trunk_channels drives the heads
+    assert net.heads["instrument0"].convs[0][0].in_channels == channels  # trunk_channels drives the heads
 
 
 def test_efficientnet_default_cut_is_stride_8_block4():

@@ -59,7 +59,6 @@ def pipeline(tmp_path_factory):
 
 def test_physical_module_learns_and_beats_an_untrained_network(pipeline):
     from strasnet.tasks.physical import PhysicalModuleTask
-    from strasnet.tasks.registry import load_from_checkpoint
 
     run_dir, summary = pipeline["runs"]["physical"]
     loss = epoch_metric(run_dir, "train/loss_epoch")
@@ -68,13 +67,13 @@ def test_physical_module_learns_and_beats_an_untrained_network(pipeline):
     cli("test", "experiment=smoke", "stage=physical", f"ckpt={summary['best_ckpt']}", f"hydra.run.dir={out}")
     trained = json.loads((out / "results.json").read_text())["iou"]
     # The same test, same pairs, with the network as it was before training (same seed).
-    task = load_from_checkpoint(PhysicalModuleTask, summary["best_ckpt"])
+    task = PhysicalModuleTask.load_from_checkpoint(summary["best_ckpt"], weights_only=True)
     torch.manual_seed(0)
     fresh = PhysicalModuleTask(**task.hparams)
     out0 = pipeline["base"] / "physical_test_untrained"
     ckpt0 = out0 / "untrained.ckpt"
     out0.mkdir()
-    torch.save({"hyper_parameters": dict(task.hparams), "state_dict": fresh.state_dict()}, ckpt0)
+    torch.save({"hyper_parameters": dict(task.hparams), "state_dict": fresh.state_dict(), "strasnet": fresh.describe()}, ckpt0)
     cli("test", "experiment=smoke", "stage=physical", f"ckpt={ckpt0}", f"hydra.run.dir={out0}")
     untrained = json.loads((out0 / "results.json").read_text())["iou"]
     assert trained > untrained + 0.1, (trained, untrained)
@@ -89,7 +88,6 @@ def test_checkpoints_load_with_weights_only(pipeline):
 
 def test_inpainting_learns_and_beats_an_untrained_network(pipeline):
     from strasnet.tasks.inpaint import InpaintTask
-    from strasnet.tasks.registry import load_from_checkpoint
 
     run_dir, summary = pipeline["runs"]["inpaint"]
     loss = epoch_metric(run_dir, "train/loss_epoch")
@@ -98,12 +96,13 @@ def test_inpainting_learns_and_beats_an_untrained_network(pipeline):
     data = f"data.root={pipeline['data']}"
     cli("test", "experiment=smoke", "stage=inpaint", data, f"ckpt={summary['best_ckpt']}", f"hydra.run.dir={out}")
     res = json.loads((out / "results.json").read_text())["methods"]
-    task = load_from_checkpoint(InpaintTask, summary["best_ckpt"])
+    task = InpaintTask.load_from_checkpoint(summary["best_ckpt"], weights_only=True)
     torch.manual_seed(0)
     fresh = InpaintTask(**task.hparams)
     out0 = pipeline["base"] / "inpaint_test_untrained"
     out0.mkdir()
-    torch.save({"hyper_parameters": dict(task.hparams), "state_dict": fresh.state_dict()}, out0 / "u.ckpt")
+    torch.save({"hyper_parameters": dict(task.hparams), "state_dict": fresh.state_dict(), "strasnet": fresh.describe()},
+               out0 / "u.ckpt")
     cli("test", "experiment=smoke", "stage=inpaint", data, f"ckpt={out0 / 'u.ckpt'}", f"hydra.run.dir={out0}")
     res0 = json.loads((out0 / "results.json").read_text())["methods"]
     assert res["partial_conv_unet"]["hole_l1"] < res0["partial_conv_unet"]["hole_l1"]
@@ -121,7 +120,7 @@ def test_regressors_train(pipeline, method):
 
 def test_bottleneck_alternates_two_optimisers_and_keeps_frozen_stages(pipeline):
     from strasnet.tasks.bottleneck import BottleneckTask
-    from strasnet.tasks.registry import load_from_checkpoint, read_checkpoint
+    from strasnet.tasks.checkpoint import read_checkpoint
 
     run_dir, summary = pipeline["runs"]["ours"]
     # global_step counts every optimiser step: two per batch, 6 batches per epoch, 3 epochs.
@@ -135,9 +134,9 @@ def test_bottleneck_alternates_two_optimisers_and_keeps_frozen_stages(pipeline):
     state = ckpt["state_dict"]
     for key, value in inpaint.items():
         if key.startswith("backgroundizer.inpainter."):
-            assert torch.equal(state["beta." + key.removeprefix("backgroundizer.")], value), key
-    task = load_from_checkpoint(BottleneckTask, summary["last_ckpt"])
-    assert not any(p.requires_grad for p in task.beta.parameters())
+            assert torch.equal(state["model.beta." + key.removeprefix("backgroundizer.")], value), key
+    task = BottleneckTask.load_from_checkpoint(summary["last_ckpt"], weights_only=True)
+    assert not any(p.requires_grad for p in task.model.beta.parameters())
 
 
 def test_strasnet_test_writes_every_row(pipeline):

@@ -20,7 +20,7 @@
 # stage's own (pairs, backgrounds), which is why they start from this file, not a dataset's.
 # Not in the paper, kept from the project's defaults: the cosine learning-rate schedule and the
 # weight average (EMA) of psi used for validation; stage.task.lr_schedule=constant
-# stage.task.ema_decay=0 gives the paper's text literally.
+# callbacks.ema=null gives the paper's text literally.
 defaults:
   - override /trainer: gpu
   - override /regressor: resnet50

@@ -12,4 +12,9 @@ stage:
     weight_decay: 0.0
     lr_schedule: cosine
     grad_clip: 1.0
-    ema_decay: 0.99
+# The weights validated, tested and exported: an EMA with warm-up (Lightning's WeightAveraging;
+# src/strasnet/tasks/callbacks.py). `callbacks.ema=null` trains without it.
+callbacks:
+  ema:
+    _target_: strasnet.tasks.callbacks.WarmupEMA
+    decay: 0.99

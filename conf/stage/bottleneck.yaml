@@ -9,8 +9,8 @@ stage:
     regressor: ${regressor}
     tolerance: ${tolerance}
     physical: ${physical}          # analytic | learned
-    physical_ckpt: null            # PhysicalModuleTask checkpoint when physical=learned
-    inpaint_ckpt: ???              # InpaintTask checkpoint (the backgroundizer)
+    physical_ckpt: null            # PhysicalModuleTask checkpoint when physical=learned, read when fitting starts
+    inpaint_ckpt: ???              # InpaintTask checkpoint (the backgroundizer), read when fitting starts
     rho_sharpness: null            # soft renderer sharpness (null: the renderer's default)
     decoder_base: 16
     decoder_depth: 3
@@ -28,4 +28,9 @@ stage:
     weight_decay: 0.0
     lr_schedule: cosine            # cosine | constant
     grad_clip: 1.0
-    ema_decay: 0.99                # 0: no weight average for validation / test / export
+# The weights validated, tested and exported: an EMA with warm-up (Lightning's WeightAveraging;
+# src/strasnet/tasks/callbacks.py). `callbacks.ema=null` trains without it.
+callbacks:
+  ema:
+    _target_: strasnet.tasks.callbacks.WarmupEMA
+    decay: 0.99

@@ -86,11 +86,17 @@ class VGG16Features(nn.Module):
             cfg.append(item)
             n_modules += 1 if item == "M" else 2
         self.body = make_layers(cfg)[: last + 1]  # same indices as vgg16().features
-        self.weights_source = resolve_weights("vgg16", weights)
-        if self.weights_source is not None:
-            load_matching(self.body, read_state_dict(self.weights_source), str(self.weights_source), prefix="features.")
+        self.weights_source = None
+        self.load_pretrained(weights)
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+
+    def load_pretrained(self, weights: str | os.PathLike | None) -> None:
+        """torchvision's VGG-16 file (its ``features.*`` keys); ``None``: nothing."""
+        path = resolve_weights("vgg16", weights)
+        if path is not None:
+            load_matching(self.body, read_state_dict(path), str(path), prefix="features.")
+            self.weights_source = path
 
     def forward(self, image: torch.Tensor) -> list[torch.Tensor]:
         x = (image - self.mean) / self.std
@@ -109,13 +115,30 @@ class EfficientNetLite0Features(nn.Module):
     def __init__(self, layers: Sequence[str], weights: str | os.PathLike | None) -> None:
         super().__init__()
         self.layers = _check_layers("efficientnet_lite0", layers, EFFICIENTNET_LITE0_LAYERS)
-        self.weights_source = resolve_weights("efficientnet_lite0", weights)
-        net = build_efficientnet_lite0(self.weights_source)
+        net = build_efficientnet_lite0(None)  # the architecture; weights below
         depth = max(EFFICIENTNET_LITE0_LAYERS.index(name) for name in self.layers)  # 0 = stem
         self.stem = nn.Sequential(net._conv_stem, net._bn0, nn.ReLU6())
         self.blocks = nn.ModuleList(net._blocks[:depth])  # the head and classifier are dropped
         self.register_buffer("mean", torch.tensor(EFFICIENTNET_LITE_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(EFFICIENTNET_LITE_STD).view(1, 3, 1, 1), persistent=False)
+        self.weights_source = None
+        self.load_pretrained(weights)
+
+    def load_pretrained(self, weights: str | os.PathLike | None) -> None:
+        """The package's full-network file, its stem and first blocks under our names; ``None``:
+        nothing. Draws no random numbers."""
+        path = resolve_weights("efficientnet_lite0", weights)
+        if path is None:
+            return
+        rename = (("_conv_stem.", "stem.0."), ("_bn0.", "stem.1."), ("_blocks.", "blocks."))
+        own = self.state_dict()
+        state = {}
+        for key, value in read_state_dict(path).items():
+            for old, new in rename:
+                if key.startswith(old) and new + key[len(old):] in own:
+                    state[new + key[len(old):]] = value
+        load_matching(self, state, str(path))
+        self.weights_source = path
 
     def forward(self, image: torch.Tensor) -> list[torch.Tensor]:
         x = self.stem((image - self.mean) / self.std)  # (B, 32, H/2, W/2)
@@ -136,6 +159,9 @@ class PerceptualLoss(nn.Module):
         weights: ``'imagenet'`` (default), a state dict path, or ``None`` (random, warns).
         layer_weights: weight of each layer's mean squared difference; default ``1 / len(layers)``.
         pixel: ``'l2'`` or ``'l1'``, the distance of ``backbone='none'``.
+        defer_weights: build the network now and load ``weights`` only when
+            :meth:`load_pretrained` is called (a task does when fitting starts, so that its
+            checkpoint, which holds these weights, loads without the file).
     """
 
     def __init__(
@@ -145,6 +171,7 @@ class PerceptualLoss(nn.Module):
         weights: str | os.PathLike | None = "imagenet",
         layer_weights: Sequence[float] | None = None,
         pixel: str = "l2",
+        defer_weights: bool = False,
     ) -> None:
         super().__init__()
         if backbone not in BACKBONES:
@@ -158,7 +185,7 @@ class PerceptualLoss(nn.Module):
         else:
             chosen = tuple(layers) if layers is not None else DEFAULT_LAYERS[backbone]
             make = VGG16Features if backbone == "vgg16" else EfficientNetLite0Features
-            self.extractor = make(chosen, weights)
+            self.extractor = make(chosen, None if defer_weights else weights)
             if weights is None:
                 warnings.warn(
                     f"PerceptualLoss: backbone '{backbone}' with weights=None is a RANDOM network, "
@@ -168,11 +195,17 @@ class PerceptualLoss(nn.Module):
             self.extractor.requires_grad_(False)
             self.extractor.eval()
             self.layers = self.extractor.layers
+        self.weights = weights
         n = len(self.layers)
         lw = [1.0 / n] * n if layer_weights is None else [float(v) for v in layer_weights]
         if len(lw) != n:
             raise ValueError(f"PerceptualLoss: {len(lw)} layer_weights for {n} layers {list(self.layers)}")
         self.layer_weights = tuple(lw)
+
+    def load_pretrained(self) -> None:
+        """Load the feature network's ``weights`` (see ``defer_weights``)."""
+        if self.extractor is not None:
+            self.extractor.load_pretrained(self.weights)
 
     @property
     def weights_source(self) -> str | None:

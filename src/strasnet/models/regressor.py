@@ -33,118 +33,24 @@ Choices the paper leaves open, and why (docs/networks.md has the long form):
 """
 from __future__ import annotations
 
-from collections import OrderedDict
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import torch
 from torch import nn
-from torchvision import models as tvm
 
-from strasnet.models.pretrained import (
-    EFFICIENTNET_LITE_MEAN,
-    EFFICIENTNET_LITE_STD,
-    IMAGENET_MEAN,
-    IMAGENET_STD,
-    build_efficientnet_lite0,
-    load_matching,
-    read_state_dict,
-    resolve_weights,
+from strasnet.models.pretrained import load_matching, read_state_dict, resolve_weights
+from strasnet.models.trunks import (
+    BACKBONES,
+    CUTS,
+    DEFAULT_CUTS,
+    INPUT_STATS,
+    RegressorConfigError,
+    build_trunk,
+    trunk_channels,
 )
-
-RESNETS = {"resnet18": tvm.resnet18, "resnet34": tvm.resnet34, "resnet50": tvm.resnet50}
-# torchvision's children of a ResNet, in order; a cut keeps the stem and every stage up to it.
-STEM = ("conv1", "bn1", "relu", "maxpool")
-STAGES = ("layer1", "layer2", "layer3", "layer4")
-# EfficientNet-Lite0: the stem, then 16 MBConv blocks; 'blockN' is the output of block N (0-based),
-# the names of the perceptual loss's EfficientNet layers. Output strides: stem 2, block0 2,
-# block1-2 4, block3-4 8, block5-10 16, block11-15 32.
-EFFICIENTNET_LITE0_CUTS = ("stem",) + tuple(f"block{i}" for i in range(16))
-
-CUTS: dict[str, tuple[str, ...]] = {**{name: STAGES for name in RESNETS}, "efficientnet_lite0": EFFICIENTNET_LITE0_CUTS}
-BACKBONES = tuple(CUTS)
-# The default cut of each backbone: output stride 8, the end of a stage (ResNet layer2, the paper's;
-# EfficientNet-Lite0 block4, the last block of its stride-8 stage).
-DEFAULT_CUTS = {**{name: "layer2" for name in RESNETS}, "efficientnet_lite0": "block4"}
-# Input statistics each backbone's pretrained weights expect, in [0, 1] image units.
-INPUT_STATS: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
-    **{name: (IMAGENET_MEAN, IMAGENET_STD) for name in RESNETS},
-    "efficientnet_lite0": (EFFICIENTNET_LITE_MEAN, EFFICIENTNET_LITE_STD),
-}
-
-
-class RegressorConfigError(ValueError):
-    """A bad option of :class:`Regressor` (names the option and the accepted values)."""
-
-
-class EfficientNetLiteTrunk(nn.Module):
-    """EfficientNet-Lite0's stem and its MBConv blocks up to a cut, under the package's names.
-
-    The modules are those of ``efficientnet_lite_pytorch`` (TensorFlow "SAME" padding computed
-    per input, so any H, W works with the padding the weights were trained with) and keep its
-    state-dict names (``_conv_stem``, ``_bn0``, ``_blocks.N.*``), so the packaged ImageNet file
-    loads key for key. Two deliberate differences from the package's ``extract_features``:
-    no drop-connect (stochastic depth; the cut network is shallow and a regressor's training
-    should be deterministic given the batch), and batch-norm momentum 0.1 (PyTorch's, as in the
-    ResNet trunks and the heads) instead of TensorFlow's 0.01, so the running statistics follow
-    the surgical images within tens of steps rather than hundreds; eps stays 1e-3, part of what
-    the weights were trained with.
-    """
-
-    def __init__(self, cut: str = "block4") -> None:
-        super().__init__()
-        if cut not in EFFICIENTNET_LITE0_CUTS:
-            raise RegressorConfigError(
-                f"Regressor: cut={cut!r} for backbone 'efficientnet_lite0'; choose one of "
-                f"'stem', 'block0' ... 'block15'"
-            )
-        full = build_efficientnet_lite0(weights=None)  # architecture only; weights load below
-        n_blocks = EFFICIENTNET_LITE0_CUTS.index(cut)  # 'stem' -> 0 blocks, 'blockN' -> N + 1
-        self._conv_stem, self._bn0 = full._conv_stem, full._bn0
-        self._stem_act = nn.ReLU6()
-        self._blocks = nn.ModuleList(list(full._blocks)[:n_blocks])  # head and classifier dropped
-        for m in self.modules():
-            if isinstance(m, nn.BatchNorm2d):
-                m.momentum = 0.1
-
-    @property
-    def out_channels(self) -> int:
-        return self._blocks[-1]._bn2.num_features if len(self._blocks) else self._bn0.num_features
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x = self._stem_act(self._bn0(self._conv_stem(x)))  # (B, 32, H/2, W/2)
-        for block in self._blocks:
-            x = block(x)  # no drop-connect rate: deterministic
-        return x  # (B, C, H/s, W/s); s = 8, C = 40 for cut block4
-
-
-def build_trunk(backbone: str = "resnet50", cut: str | None = None) -> nn.Module:
-    """The trunk of ``backbone`` up to ``cut`` (``None``: the backbone's default cut).
-
-    ResNets: an ``nn.Sequential`` of torchvision's stem and stages under torchvision's module
-    names (``conv1``, ``layer1.0.conv1`` ...), so a torchvision state dict loads key for key, with
-    no renaming to get wrong. EfficientNet-Lite0: :class:`EfficientNetLiteTrunk`, likewise under
-    the names of its package.
-    """
-    if backbone not in CUTS:
-        raise RegressorConfigError(f"Regressor: backbone={backbone!r}; choose one of {list(BACKBONES)}")
-    cut = DEFAULT_CUTS[backbone] if cut is None else cut
-    if backbone == "efficientnet_lite0":
-        return EfficientNetLiteTrunk(cut)
-    if cut not in STAGES:
-        raise RegressorConfigError(f"Regressor: cut={cut!r} for backbone {backbone!r}; choose one of {list(STAGES)}")
-    full = RESNETS[backbone](weights=None)
-    keep = STEM + STAGES[: STAGES.index(cut) + 1]
-    return nn.Sequential(OrderedDict((name, getattr(full, name)) for name in keep))
-
-
-def trunk_channels(trunk: nn.Module) -> int:
-    """Channels of the trunk's output: those of its last stage's (or block's) last batch norm."""
-    if isinstance(trunk, EfficientNetLiteTrunk):
-        return trunk.out_channels
-    last_block = list(trunk.children())[-1][-1]
-    bn = last_block.bn3 if hasattr(last_block, "bn3") else last_block.bn2  # Bottleneck | BasicBlock
-    return bn.num_features
+from strasnet.robot.config import Robot
 
 
 class ConvBNReLU(nn.Sequential):
@@ -200,15 +106,12 @@ class InstrumentHead(nn.Module):
         return x
 
 
-def _default_names(n: int) -> tuple[str, ...]:
-    return ("left", "right") if n == 2 else tuple(f"instrument{i}" for i in range(n))
-
-
 class Regressor(nn.Module):
     """psi: image (B, 3, H, W) in [0, 1] -> k_hat normalised (B, I * J).
 
-    Joint order is instrument-major, the order of ``instrument_names`` (default ``left``,
-    ``right``): ``[left_t, left_r, left_b, right_t, right_r, right_b]`` for STRAS.
+    Joint order is instrument-major, the order of ``instrument_names`` (the robot's instruments;
+    default ``instrument0``, ``instrument1`` ...), each head giving that instrument's joints in the
+    robot's kind order.
 
     Args:
         backbone: ``'resnet50'`` (paper), ``'resnet18'`` or ``'resnet34'`` (torchvision), or
@@ -219,6 +122,8 @@ class Regressor(nn.Module):
         weights: ``None`` (random init), ``'imagenet'`` (torchvision's file in the torch hub
             cache; for EfficientNet-Lite0 the file in its wheel) or a path to a state dict of
             that backbone (a full network's: the trunk takes its front); see ``resolve_weights``.
+            Loaded at construction, or later by :meth:`load_pretrained` (a task loads them when
+            fitting starts, so that a checkpoint rebuilds psi without the file).
         n_instruments: number of heads.
         joints_per_instrument: outputs of each head (n / m in the paper).
         head_channels: width of each head's four convolutions.
@@ -246,7 +151,7 @@ class Regressor(nn.Module):
                 f"Regressor: n_instruments={n_instruments}, joints_per_instrument={joints_per_instrument}; "
                 "both must be >= 1"
             )
-        names = tuple(instrument_names) if instrument_names is not None else _default_names(n_instruments)
+        names = tuple(instrument_names) if instrument_names is not None else tuple(f"instrument{i}" for i in range(n_instruments))
         if len(names) != n_instruments or len(set(names)) != n_instruments:
             raise RegressorConfigError(
                 f"Regressor: instrument_names={names!r} must be {n_instruments} distinct names"
@@ -276,18 +181,22 @@ class Regressor(nn.Module):
         self.trunk = build_trunk(backbone, cut)
         # Where the trunk's weights came from (None: random init), for logs and reports.
         self.weights_source: str | None = None
-        path = resolve_weights(backbone, weights)  # None, or an existing file (else a clear error)
-        if path is not None:
-            # A full network's file (torchvision ResNet, or the packaged EfficientNet-Lite0): the
-            # trunk takes its front (same key names), every key of the trunk must be there with
-            # the right shape.
-            load_matching(self.trunk, read_state_dict(path), str(path))
-            self.weights_source = str(path)
+        self.load_pretrained(weights)
 
         c = trunk_channels(self.trunk)
         self.heads = nn.ModuleDict(
             (name, InstrumentHead(c, head_channels, hidden, joints_per_instrument, rng)) for name in names
         )
+
+    def load_pretrained(self, weights: str | Path | None) -> None:
+        """Load the trunk's pretrained weights (``None``: nothing). A full network's file
+        (torchvision ResNet, or the packaged EfficientNet-Lite0): the trunk takes its front (same
+        key names); every key of the trunk must be there with the right shape. Draws no random
+        numbers, so loading now or later leaves the initialisation of everything else alone."""
+        path = resolve_weights(self.backbone, weights)  # None, or an existing file (else a clear error)
+        if path is not None:
+            load_matching(self.trunk, read_state_dict(path), str(path))
+            self.weights_source = str(path)
 
     @property
     def n_outputs(self) -> int:
@@ -304,3 +213,16 @@ class Regressor(nn.Module):
         feat = self.features(image)  # (B, C, h, w)
         outs = [self.heads[name](feat) for name in self.instrument_names]  # I x (B, J)
         return torch.cat(outs, dim=1)  # (B, I * J)
+
+
+def build_regressor(spec: Mapping[str, Any] | None, robot: Robot, load_weights: bool = True) -> Regressor:
+    """psi for ``robot`` from a ``conf/regressor/*.yaml`` mapping (one head per instrument).
+
+    ``load_weights=False`` builds the architecture only; :meth:`Regressor.load_pretrained` with
+    ``spec["weights"]`` loads them later (a task does when fitting starts)."""
+    spec = dict(spec or {})
+    if "head_hidden" in spec:
+        spec["head_hidden"] = tuple(spec["head_hidden"])
+    if not load_weights:
+        spec["weights"] = None
+    return Regressor(n_instruments=len(robot.instruments), instrument_names=robot.instrument_names, **spec)

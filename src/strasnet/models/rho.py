@@ -3,19 +3,19 @@
 Two interchangeable implementations (config ``physical=analytic|learned``):
 - ``analytic``: the differentiable soft renderer of the exact robot model (no training, no
   imitation error; its ``sharpness`` sets how far from a silhouette's edge gradients reach);
-- ``learned``: the paper's network, a trained ``PhysicalModuleTask`` loaded frozen from its
-  checkpoint.
+- ``learned``: the paper's network (:class:`~strasnet.models.physical.PhysicalModule`), built
+  from the architecture of a trained ``PhysicalModuleTask``; its weights are loaded by the task.
 Both are frozen: the bottleneck trains only psi and phi.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Sequence
+from typing import Any, Mapping, Sequence
 
 import torch
 from torch import nn
 
+from strasnet.models.physical import PhysicalModule
 from strasnet.render.soft import SoftRenderer
 from strasnet.robot.config import Robot
 
@@ -46,24 +46,26 @@ def build_rho(
     kind: str,
     robot: Robot,
     image_size: Sequence[int],
-    ckpt: str | Path | None = None,
     sharpness: float | None = None,
+    architecture: Mapping[str, Any] | None = None,
 ) -> nn.Module:
-    """A frozen rho of the given kind; ``learned`` needs the PhysicalModuleTask checkpoint."""
+    """A frozen rho of the given kind; ``learned`` needs the ``architecture`` of the trained
+    physical module (``base_channels``, ``max_channels``: its task's hyper-parameters)."""
     if kind == "analytic":
-        rho = AnalyticRho(robot, image_size, sharpness)
+        rho: nn.Module = AnalyticRho(robot, image_size, sharpness)
     elif kind == "learned":
-        if not ckpt:
+        if not architecture:
             raise ValueError("physical=learned needs stage.task.physical_ckpt=PATH (a PhysicalModuleTask checkpoint)")
-        from strasnet.tasks.physical import PhysicalModuleTask
-        from strasnet.tasks.registry import load_frozen
-
-        task = load_frozen(PhysicalModuleTask, ckpt)
-        if tuple(task.image_size) != tuple(int(s) for s in image_size):
-            raise ValueError(
-                f"physical module {ckpt} was trained at {task.image_size}, the data is {tuple(image_size)}"
+        rho = LearnedRho(
+            PhysicalModule(
+                n_joints=robot.n_joints,
+                n_instruments=len(robot.instruments),
+                height=int(image_size[0]),
+                width=int(image_size[1]),
+                base_channels=int(architecture["base_channels"]),
+                max_channels=int(architecture["max_channels"]),
             )
-        rho = LearnedRho(task.net)
+        )
     else:
         raise ValueError(f"physical: expected one of {PHYSICAL_KINDS}, got '{kind}'")
     rho.eval()

@@ -6,7 +6,7 @@ gives BSupSoftK_s. Selection is label-free: the validation L_a against k_s.
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from typing import Sequence
 
 import torch
 
@@ -14,15 +14,28 @@ from strasnet.tasks.regression import RegressionTask
 
 
 class BaselineTask(RegressionTask):
-    def __init__(self, robot: dict, image_size: Sequence[int], tolerance: float = 0.0, **kwargs: Any):
+    stage = "baseline"
+
+    def __init__(self, robot: dict, image_size: Sequence[int], tolerance: float = 0.0, **kwargs):
         super().__init__(robot, image_size, tolerance=tolerance, **kwargs)
         self.save_hyperparameters()
+        self.psi = self.build_psi()
+
+    @property
+    def method(self) -> str:
+        return "bsup_ks" if self.tolerance == 0.0 else "bsup_soft_ks"
 
     def training_step(self, batch: dict, batch_idx: int) -> None:
         opt = self.optimizers()
-        loss = self.loss_a(self.regressor(batch["image"]), batch["ks_norm"])
-        if self.guarded_step(opt, loss, self.regressor):
-            self.update_ema()
+        loss = self.loss_a(self.psi(batch["image"]), batch["ks_norm"])
+        if torch.isfinite(loss):
+            opt.zero_grad(set_to_none=True)
+            self.manual_backward(loss)
+            self.clip(opt)
+            opt.step()
+        else:  # skip the step
+            opt.zero_grad(set_to_none=True)
+            self.count_skipped_step()
         self.log("train/loss_a", loss, prog_bar=True, on_step=True, on_epoch=True)
 
     def validation_step(self, batch: dict, batch_idx: int) -> None:
@@ -39,5 +52,5 @@ class BaselineTask(RegressionTask):
             )
 
     def configure_optimizers(self):
-        opt, sched = self.make_optimizer(self.regressor.parameters(), self.lr)
+        opt, sched = self.make_optimizer(self.psi.parameters(), self.lr)
         return opt if sched is None else {"optimizer": opt, "lr_scheduler": sched}

@@ -1,14 +1,17 @@
-"""BottleneckTask: the kinematic bottleneck (paper, sections II and IV-A).
+"""BottleneckTask: training the kinematic bottleneck (paper, sections II and IV-A).
 
-    x --psi--> k_hat --rho--> m_hat --+
-    x, k_s --beta--> x_b -------------+--phi--> x_hat      L_r = || Gamma(x) - Gamma(x_hat) ||^2
-
-rho (physical module) and beta (backgroundizer) are frozen. Per batch, alternating, one step
-each (manual optimisation, two Adam optimisers):
+The network is :class:`~strasnet.models.bottleneck.KinematicBottleneck` (``self.model``): psi,
+rho, beta, phi. rho (physical module) and beta (backgroundizer) are frozen. Per batch, alternating,
+one step each (manual optimisation, two Adam optimisers):
   1. psi on  alpha_a L_a(k_hat, k_s) + alpha_r L_r   (gradient through phi and rho into psi)
   2. phi on  L_r with k_hat detached                 (phi learns to paint instruments on x_b)
-Both gradients come from one forward and one backward (see ``training_step``).
+Both steps come from one forward and one backward (see :meth:`BottleneckTask.step_losses`).
 Label-free selection: ``val/select`` = alpha_a L_a + alpha_r L_r on the validation split.
+
+The frozen parts come from other stages' checkpoints (``inpaint_ckpt``, ``physical_ckpt``), read
+when fitting starts; their architecture is recorded in this task's hyper-parameters
+(``backgroundizer``, ``physical_module``) and their weights in its checkpoint, which therefore
+loads on its own.
 """
 
 from __future__ import annotations
@@ -18,34 +21,23 @@ from typing import Any, Sequence
 import torch
 
 from strasnet.losses.perceptual import PerceptualLoss
+from strasnet.models.backgroundizer import Backgroundizer
+from strasnet.models.bottleneck import KinematicBottleneck
 from strasnet.models.decoder import UUNet
+from strasnet.models.inpaint import PartialConvUNet
 from strasnet.models.rho import build_rho
+from strasnet.tasks.checkpoint import stage_state, sub_state
 from strasnet.tasks.regression import RegressionTask
 
 
-class _ScaleGrad(torch.autograd.Function):
-    """Identity forward; the backward multiplies the incoming gradient by ``scale``."""
-
-    @staticmethod
-    def forward(ctx, x: torch.Tensor, scale: float) -> torch.Tensor:
-        ctx.scale = scale
-        return x.view_as(x)
-
-    @staticmethod
-    def backward(ctx, grad: torch.Tensor):
-        return grad * ctx.scale, None
-
-
-def scale_grad(x: torch.Tensor, scale: float) -> torch.Tensor:
-    return _ScaleGrad.apply(x, scale)
-
-
 class BottleneckTask(RegressionTask):
+    stage = "bottleneck"
+
     def __init__(
         self,
         robot: dict,
         image_size: Sequence[int],
-        inpaint_ckpt: str,
+        inpaint_ckpt: str | None = None,
         tolerance: float = 0.1,
         physical: str = "analytic",
         physical_ckpt: str | None = None,
@@ -58,38 +50,68 @@ class BottleneckTask(RegressionTask):
         alpha_r: float = 0.001,
         perceptual_backbone: str = "efficientnet_lite0",
         perceptual_weights: str | None = "imagenet",
+        backgroundizer: dict | None = None,
+        physical_module: dict | None = None,
         **kwargs: Any,
     ):
         super().__init__(robot, image_size, tolerance=tolerance, lr=lr, **kwargs)
         self.save_hyperparameters()
-        from strasnet.tasks.inpaint import InpaintTask
-        from strasnet.tasks.registry import load_frozen
+        psi = self.build_psi()
+        rho = self.build_rho(physical_module) if physical == "analytic" or physical_module else None
+        beta = self.build_beta(backgroundizer) if backgroundizer else None
+        phi = UUNet(mask_channels=len(self.robot.instruments), base=decoder_base, depth=decoder_depth)
+        self.model = KinematicBottleneck(psi, rho, beta, phi)
+        self.loss_r = PerceptualLoss(backbone=perceptual_backbone, weights=perceptual_weights, defer_weights=True)
 
-        inpaint = load_frozen(InpaintTask, inpaint_ckpt)
-        if tuple(inpaint.image_size) != self.image_size:
-            raise ValueError(f"inpaint_ckpt {inpaint_ckpt} was trained at {inpaint.image_size}, the data is {self.image_size}")
-        self.beta = inpaint.backgroundizer
-        self.rho = build_rho(physical, self.robot, self.image_size, physical_ckpt, rho_sharpness)
-        self.phi = UUNet(mask_channels=len(self.robot.instruments), base=decoder_base, depth=decoder_depth)
-        self.loss_r = PerceptualLoss(backbone=perceptual_backbone, weights=perceptual_weights)
+    # -- parts -----------------------------------------------------------------------------
+    @property
+    def psi(self):
+        return self.model.psi
+
+    @property
+    def method(self) -> str:
+        return "ours"
+
+    def build_rho(self, architecture: dict | None):
+        hp = self.hparams
+        return build_rho(hp.physical, self.robot, self.image_size, hp.rho_sharpness, architecture)
+
+    def build_beta(self, spec: dict) -> Backgroundizer:
+        """beta (frozen) from its architecture: ``{base, depth, grid, expansion}`` of an InpaintTask."""
+        inpainter = PartialConvUNet(in_channels=3, base=int(spec["base"]), depth=int(spec["depth"]))
+        beta = Backgroundizer(self.robot, self.image_size, inpainter, spec["grid"], spec["expansion"])
+        return beta.eval().requires_grad_(False)
+
+    def setup_fit(self) -> None:
+        """Load what a fit starts from: psi's and Gamma's pretrained weights, and the frozen
+        stages from their checkpoints (once; a resumed fit's checkpoint then restores them)."""
+        super().setup_fit()
+        self.loss_r.load_pretrained()
+        hp = self.hparams
+        if self.model.beta is None:
+            if not hp.inpaint_ckpt:
+                raise ValueError("stage=bottleneck needs stage.task.inpaint_ckpt=PATH (an InpaintTask checkpoint)")
+            inp, state = stage_state(hp.inpaint_ckpt, "InpaintTask", "stage.task.inpaint_ckpt", self.image_size)
+            hp.backgroundizer = {"base": inp["base"], "depth": inp["depth"], "grid": list(inp["grid"]), "expansion": inp["expansion"]}
+            self.model.beta = self.build_beta(hp.backgroundizer).to(self.device)
+            self.model.beta.inpainter.load_state_dict(sub_state(state, "backgroundizer.inpainter."))
+        if self.model.rho is None:  # physical=learned, first fit
+            if not hp.physical_ckpt:
+                raise ValueError("physical=learned needs stage.task.physical_ckpt=PATH (a PhysicalModuleTask checkpoint)")
+            php, state = stage_state(hp.physical_ckpt, "PhysicalModuleTask", "stage.task.physical_ckpt", self.image_size)
+            hp.physical_module = {"base_channels": php["base_channels"], "max_channels": php["max_channels"]}
+            self.model.rho = self.build_rho(hp.physical_module).to(self.device)
+            self.model.rho.net.load_state_dict(sub_state(state, "net."))
 
     def train(self, mode: bool = True):
         super().train(mode)
         # Frozen parts stay in eval mode (BatchNorm statistics must not drift).
-        for frozen in (self.beta, self.rho, self.loss_r):
-            frozen.eval()
+        for frozen in (self.model.beta, self.model.rho, self.loss_r):
+            if frozen is not None:
+                frozen.eval()
         return self
 
-    # -- the autoencoder -------------------------------------------------------------------
-    @torch.no_grad()
-    def backgroundize(self, batch: dict) -> torch.Tensor:
-        x_b, _ = self.beta(batch["image"], batch["ks"])
-        return x_b
-
-    def reconstruct(self, k_hat_norm: torch.Tensor, x_b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        m_hat = self.rho(k_hat_norm)  # (B, I, H, W)
-        return self.phi(m_hat, x_b), m_hat
-
+    # -- steps -------------------------------------------------------------------------------
     def training_step(self, batch: dict, batch_idx: int) -> None:
         opt_psi, opt_phi = self.optimizers()
         l_a, l_r, loss_psi, loss_both = self.step_losses(batch)
@@ -98,13 +120,10 @@ class BottleneckTask(RegressionTask):
             opt_phi.zero_grad(set_to_none=True)
             self.manual_backward(loss_both)
             for opt in (opt_psi, opt_phi):  # 1. regressor step, 2. decoder step
-                if self.grad_clip:
-                    self.clip_gradients(opt, gradient_clip_val=self.grad_clip, gradient_clip_algorithm="norm")
+                self.clip(opt)
                 opt.step()
-            self.update_ema()
         else:  # skip both steps
             self.count_skipped_step()
-
         self.log_dict(
             {"train/loss_a": l_a, "train/loss_r": l_r, "train/loss_psi": loss_psi, "train/loss_phi": l_r},
             on_step=True, on_epoch=True,
@@ -114,41 +133,36 @@ class BottleneckTask(RegressionTask):
     def step_losses(self, batch: dict) -> tuple[torch.Tensor, ...]:
         """``(L_a, L_r, loss_psi, loss_both)`` of a training batch.
 
-        Both steps of the alternation come from one forward and one backward: phi's step
-        minimises L_r at psi's masks (detached) with phi as it was before psi's step, which is
-        exactly this forward (psi's step does not change phi). So ``loss_both = alpha_a L_a + L_r``
-        is backpropagated with the gradient that leaves phi towards m_hat scaled by alpha_r: psi
-        receives d loss_psi / d psi and phi d L_r / d phi, as two separate passes would give them
-        (tests/test_bottleneck_step.py), for one decoder forward and backward instead of two.
+        The two optimiser steps of the paper's alternation, from one forward and one backward:
+        phi's step minimises L_r at psi's masks (detached) with phi as it was before psi's step,
+        which is exactly this forward (psi's step does not change phi). So ``loss_both =
+        alpha_a L_a + L_r`` is backpropagated with the gradient that leaves phi towards m_hat
+        scaled by alpha_r: psi receives d loss_psi / d psi (step 1) and phi d L_r / d phi
+        (step 2), as two separate passes would give them (tests/test_bottleneck_step.py), for one
+        decoder forward and backward instead of two.
         """
         x = batch["image"]
-        x_b = self.backgroundize(batch)
         alpha_a, alpha_r = self.hparams.alpha_a, self.hparams.alpha_r
-        k_hat = self.regressor(x)
-        m_hat = self.rho(k_hat)
-        x_hat = self.phi(scale_grad(m_hat, alpha_r), x_b)
-        l_a = self.loss_a(k_hat, batch["ks_norm"])
-        l_r = self.loss_r(x_hat, x)
+        out = self.model(x, batch["ks"], mask_grad_scale=alpha_r)
+        l_a = self.loss_a(out.k_hat, batch["ks_norm"])
+        l_r = self.loss_r(out.x_hat, x)
         return l_a, l_r, alpha_a * l_a + alpha_r * l_r, alpha_a * l_a + l_r
 
     def validation_step(self, batch: dict, batch_idx: int) -> None:
         x = batch["image"]
-        x_b = self.backgroundize(batch)
-        k_hat_norm = self.psi(x)
-        x_hat, m_hat = self.reconstruct(k_hat_norm, x_b)
-        l_a = self.loss_a(k_hat_norm, batch["ks_norm"])
-        l_r = self.loss_r(x_hat, x)
+        out = self.model(x, batch["ks"])
+        l_a = self.loss_a(out.k_hat, batch["ks_norm"])
+        l_r = self.loss_r(out.x_hat, x)
         self.log_dict({"val/loss_a": l_a, "val/loss_r": l_r}, sync_dist=True)
         self.log("val/select", self.hparams.alpha_a * l_a + self.hparams.alpha_r * l_r, prog_bar=True, sync_dist=True)
-        k_hat = self.robot.joints.denormalise(k_hat_norm)
-        self.update_gt_metrics(batch, k_hat)
+        self.update_gt_metrics(batch, self.robot.joints.denormalise(out.k_hat))
         if batch_idx == 0:
             ks_mask = self.eval_renderer.hard(batch["ks"]).float()
-            self.log_image_grid("val/image_ks_pred_xb_recon", [x, ks_mask, m_hat, x_b, x_hat])
+            self.log_image_grid("val/image_ks_pred_xb_recon", [x, ks_mask, out.m_hat, out.x_b, out.x_hat])
 
     def configure_optimizers(self):
-        opt_psi, s_psi = self.make_optimizer(self.regressor.parameters(), self.lr)
-        opt_phi, s_phi = self.make_optimizer(self.phi.parameters(), self.hparams.lr_decoder)
+        opt_psi, s_psi = self.make_optimizer(self.model.psi.parameters(), self.lr)
+        opt_phi, s_phi = self.make_optimizer(self.model.phi.parameters(), self.hparams.lr_decoder)
         if s_psi is None:
             return [opt_psi, opt_phi]
         return [opt_psi, opt_phi], [s_psi, s_phi]

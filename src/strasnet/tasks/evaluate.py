@@ -11,6 +11,7 @@ layout) and per_frame.csv (one row per frame and method, for figures).
 from __future__ import annotations
 
 import csv
+import json
 from pathlib import Path
 from typing import Sequence
 
@@ -19,27 +20,12 @@ import numpy as np
 import torch
 
 from strasnet.evaluation.metrics import JointMAE, MaskIoU, per_frame_iou
-from strasnet.evaluation.tables import results_markdown
-from strasnet.models.regressor import Regressor
-from strasnet.tasks.regression import build_regressor
+from strasnet.evaluation.tables import LABELS, results_markdown
 from strasnet.render.soft import SoftRenderer
 from strasnet.robot.config import robot_from_dict
-from strasnet.tasks.registry import read_checkpoint
+from strasnet.tasks.checkpoint import CheckpointError, describe, load_regressor, with_article
 
 METHOD_ORDER = ("raw_ks", "bsup_ks", "bsup_soft_ks", "ours")
-
-
-def load_regressor(path: str | Path) -> tuple[Regressor, dict]:
-    """psi from a BottleneckTask / BaselineTask checkpoint (its EMA weights when it kept them)."""
-    ckpt = read_checkpoint(path)
-    hp = ckpt.get("hyper_parameters", {})
-    robot = robot_from_dict(hp["robot"])
-    net = build_regressor(hp.get("regressor") or {}, robot, weights=False)
-    state = ckpt["state_dict"]
-    prefix = "ema.module." if any(k.startswith("ema.module.") for k in state) else "regressor."
-    net.load_state_dict({k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)})
-    net.eval().requires_grad_(False)
-    return net, hp
 
 
 class EvaluationTask(L.LightningModule):
@@ -63,11 +49,18 @@ class EvaluationTask(L.LightningModule):
         for name, path in (methods or {}).items():
             if not path:
                 continue
-            net, hp = load_regressor(path)
-            if tuple(hp.get("image_size", self.image_size)) != self.image_size:
-                raise ValueError(f"method {name}: {path} was trained at {hp['image_size']}, the data is {self.image_size}")
+            net, meta = load_regressor(path)
+            if name in LABELS and name != meta["method"]:  # a known row given another method's file
+                raise CheckpointError(f"{Path(path).name} is {describe(meta)}; stage.task.methods.{name} expects "
+                                      f"{with_article(LABELS[name])} checkpoint")
+            if tuple(meta["image_size"]) != self.image_size:
+                raise CheckpointError(f"method {name}: {path} was trained at {tuple(meta['image_size'])}, the data is {self.image_size}")
+            if list(meta["joints"]) != list(self.robot.joints.names):
+                raise CheckpointError(f"method {name}: {path} regresses joints {meta['joints']}, the data has "
+                                      f"{list(self.robot.joints.names)}")
             self.regressors[name] = net
-            self.method_info[name] = {"checkpoint": str(path), "tolerance": hp.get("tolerance")}
+            self.method_info[name] = {"checkpoint": str(path), "method": meta["method"], "task": meta["task"],
+                                      "tolerance": meta.get("tolerance")}
         names = ["raw_ks", *self.regressors.keys()]
         n, n_inst = self.robot.n_joints, len(self.robot.instruments)
         self.mae = torch.nn.ModuleDict({m: JointMAE(n) for m in names})
@@ -82,6 +75,7 @@ class EvaluationTask(L.LightningModule):
         if self.iou_renderer == "analytic":
             return self.soft.hard(k)
         if self._reference is None:
+            # VTK needs an OpenGL library: imported only when the reference renderer is used.
             from strasnet.render.reference import ReferenceRenderer
 
             self._reference = ReferenceRenderer(self.robot, *self.image_size)
@@ -113,7 +107,7 @@ class EvaluationTask(L.LightningModule):
 
     def on_test_epoch_end(self) -> None:
         methods: dict[str, dict] = {}
-        units = {"t": "mm", "r": "deg", "b": "mm"}
+        joints = self.robot.joints
         for name in self.mae.keys():
             mae = self.mae[name].compute() if self.mae[name].count > 0 else None
             iou = self.iou[name].compute() if self.iou[name].count.sum() > 0 else None
@@ -121,8 +115,8 @@ class EvaluationTask(L.LightningModule):
             for i, inst in enumerate(self.robot.instrument_names):
                 entry: dict[str, float] = {}
                 if mae is not None:
-                    for j, joint in enumerate("trb"):
-                        entry[f"{joint}_mae_{units[joint]}"] = float(mae[3 * i + j])
+                    for j in joints.of_instrument(inst):
+                        entry[joints.metric_key(j)] = float(mae[j])
                 if iou is not None:
                     entry["iou"] = float(iou[i])
                 per_inst[inst] = entry
@@ -138,12 +132,11 @@ class EvaluationTask(L.LightningModule):
             "n_frames": len(self.rows) // max(1, len(methods)),
             "methods": ordered,
             "sources": self.method_info,
+            "joints": {"names": list(joints.names), "kinds": list(joints.kinds), "units": list(joints.units)},
         }
         if self.results_dir is not None and self.trainer.is_global_zero:
             out = Path(self.results_dir)
             out.mkdir(parents=True, exist_ok=True)
-            import json
-
             (out / "results.json").write_text(json.dumps(results, indent=2))
             (out / "results.md").write_text(results_markdown(results))
             with open(out / "per_frame.csv", "w", newline="") as f:

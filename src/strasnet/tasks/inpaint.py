@@ -47,8 +47,7 @@ def _image_metrics(prefix: str) -> MetricCollection:
 
 
 class InpaintTask(BaseTask):
-    monitor = "val/loss"
-    mode = "min"
+    stage = "inpaint"
 
     def __init__(
         self,
@@ -73,7 +72,9 @@ class InpaintTask(BaseTask):
         self.backgroundizer = Backgroundizer(self.robot, self.image_size, inpainter, grid, expansion)
         needs_features = w_perceptual > 0 or w_style > 0
         perceptual = (
-            PerceptualLoss(backbone=perceptual_backbone, weights=perceptual_weights) if needs_features else None
+            PerceptualLoss(backbone=perceptual_backbone, weights=perceptual_weights, defer_weights=True)
+            if needs_features
+            else None
         )
         self.loss_fn = InpaintingLoss(
             perceptual, valid=w_valid, hole=w_hole, perceptual_weight=w_perceptual, style=w_style, tv=w_tv
@@ -81,6 +82,10 @@ class InpaintTask(BaseTask):
         self.val_metrics = _image_metrics("val/")
         self.test_metrics = _image_metrics("test/")
         self.test_telea = _image_metrics("test/telea_")
+
+    def setup_fit(self) -> None:
+        if self.loss_fn.perceptual is not None:
+            self.loss_fn.perceptual.load_pretrained()
 
     @property
     def inpainter(self) -> PartialConvUNet:

@@ -25,8 +25,7 @@ def dice_loss(pred: torch.Tensor, target: torch.Tensor, eps: float = 1.0) -> tor
 
 
 class PhysicalModuleTask(BaseTask):
-    monitor = "val/iou"
-    mode = "max"
+    stage = "physical"
 
     def __init__(
         self,

@@ -1,15 +1,26 @@
-"""How the runner builds and reloads stages: the arguments a task gets from its DataModule,
-and loading a task (or a frozen stage) from a checkpoint with ``weights_only=True``."""
+"""How the runner builds and reloads stages: the arguments a task gets from its DataModule, the
+task classes by name, restoring a task from its checkpoint, and what `strasnet test` runs."""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any
 
-import hydra
 import lightning as L
-import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
+
+from strasnet.tasks.base import BaseTask
+from strasnet.tasks.baseline import BaselineTask
+from strasnet.tasks.bottleneck import BottleneckTask
+from strasnet.tasks.checkpoint import checkpoint_bytes, expect_task, info, read_checkpoint
+from strasnet.tasks.evaluate import EvaluationTask
+from strasnet.tasks.inpaint import InpaintTask
+from strasnet.tasks.physical import PhysicalModuleTask
+
+TASKS: dict[str, type[BaseTask]] = {
+    cls.__name__: cls for cls in (PhysicalModuleTask, InpaintTask, BaselineTask, BottleneckTask)
+}
+TASK_OF_STAGE = {cls.stage: name for name, cls in TASKS.items()}
 
 
 def task_kwargs(cfg: DictConfig, datamodule: L.LightningDataModule) -> dict[str, Any]:
@@ -18,55 +29,25 @@ def task_kwargs(cfg: DictConfig, datamodule: L.LightningDataModule) -> dict[str,
     return {"robot": robot.to_dict(), "image_size": list(datamodule.image_size)}
 
 
-def read_checkpoint(path: str | Path) -> dict:
-    """A Lightning checkpoint as plain tensors and containers (never unpickles code)."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"checkpoint {path}: no such file")
-    try:
-        return torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # corrupted file or one holding arbitrary objects
-        raise ValueError(f"checkpoint {path}: cannot be read with weights_only=True ({e})") from e
-
-
-def load_from_checkpoint(cls: type, path: str | Path, **overrides: Any) -> L.LightningModule:
-    """Rebuild ``cls`` from the hyper-parameters stored in its checkpoint, then load the weights."""
+def load_task(path: str | Path, expected: str | None = None, asked: str = "") -> BaseTask:
+    """The task a checkpoint holds, rebuilt from it alone (Lightning's ``load_from_checkpoint``
+    with ``weights_only=True``; a strasnet 0.1 file is upgraded in memory first). ``expected``: the
+    task class the command asked for (``asked`` names the option), else a one-line error."""
     ckpt = read_checkpoint(path)
-    hparams = dict(ckpt.get("hyper_parameters", {}))
-    hparams.update(overrides)
-    task = cls(**hparams)
-    task.load_state_dict(ckpt["state_dict"])
-    return task
-
-
-def load_task(cfg: DictConfig, path: str | Path) -> L.LightningModule:
-    """The configured stage's class, restored from ``path``."""
-    cls = hydra.utils.get_class(cfg.stage.task._target_)
-    return load_from_checkpoint(cls, path)
-
-
-def load_frozen(cls: type, path: str | Path) -> torch.nn.Module:
-    """A trained stage in eval mode with every parameter frozen (the paper freezes rho and beta)."""
-    task = load_from_checkpoint(cls, path)
+    meta = info(ckpt)
+    if expected is not None:
+        expect_task(meta, expected, path, asked)
+    cls = TASKS[meta["task"]]
+    # Lightning reads the file itself; give it the checked (and, for 0.1 files, upgraded) content.
+    ckpt.setdefault("pytorch-lightning_version", L.__version__)
+    task = cls.load_from_checkpoint(checkpoint_bytes(ckpt), map_location="cpu", weights_only=True)
     task.eval()
-    task.requires_grad_(False)
     return task
-
-
-def regression_method_name(cfg: DictConfig) -> str:
-    """The Table II row a trained regressor fills."""
-    if cfg.stage.name == "bottleneck":
-        return "ours"
-    return "bsup_ks" if float(cfg.stage.task.tolerance) == 0.0 else "bsup_soft_ks"
 
 
 def build_test_task(cfg: DictConfig, datamodule: L.LightningDataModule) -> L.LightningModule:
-    """What `strasnet test` runs: a regressor stage is evaluated beside the raw k_s; the frozen
-    stages test themselves from their checkpoint."""
-    from omegaconf import OmegaConf
-
-    from strasnet.tasks.evaluate import EvaluationTask
-
+    """What `strasnet test` runs: a regressor stage is evaluated beside the raw k_s (its row named
+    by the checkpoint, not the command line); the frozen stages test themselves."""
     name = cfg.stage.name
     common = task_kwargs(cfg, datamodule)
     common["dataset_name"] = str(getattr(datamodule, "root", "") or "")
@@ -76,6 +57,9 @@ def build_test_task(cfg: DictConfig, datamodule: L.LightningDataModule) -> L.Lig
         return EvaluationTask(**common, **spec)
     if not cfg.get("ckpt"):
         raise ValueError(f"strasnet test stage={name} needs ckpt=PATH (a checkpoint of that stage)")
+    expected = TASK_OF_STAGE.get(name)
     if name in ("bottleneck", "baseline"):
-        return EvaluationTask(**common, methods={regression_method_name(cfg): cfg.ckpt})
-    return load_task(cfg, cfg.ckpt)
+        meta = info(read_checkpoint(cfg.ckpt))
+        expect_task(meta, expected, cfg.ckpt, f"stage={name}")
+        return EvaluationTask(**common, methods={meta["method"]: cfg.ckpt})
+    return load_task(cfg.ckpt, expected, f"stage={name}")

@@ -20,8 +20,9 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset
 
-from strasnet.data.backgrounds import Augmentation, BackgroundError, fit_to_size, list_background_images, read_rgb
-from strasnet.data.format import BACKGROUNDS_DIR
+from strasnet.data.backgrounds.augment import Augmentation
+from strasnet.data.backgrounds.files import BackgroundError, fit_to_size, list_background_images, read_rgb
+from strasnet.data.format.schema import BACKGROUNDS_DIR
 from strasnet.robot.config import Robot, robot_from_dict
 
 AUGMENTATIONS = {"none": None, "light": Augmentation(), "heavy": Augmentation.heavy()}

@@ -28,10 +28,16 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from strasnet import __version__
-from strasnet.data.backgrounds import BackgroundSource, endoscope_border
-from strasnet.data.format import BACKGROUNDS_DIR, SPLITS, DatasetWriter, encode_png, make_meta
+from strasnet.data.backgrounds.procedural import endoscope_border
+from strasnet.data.backgrounds.source import BackgroundSource
+from strasnet.data.format.files import encode_png
+from strasnet.data.format.meta import make_meta
+from strasnet.data.format.schema import BACKGROUNDS_DIR, SPLITS
+from strasnet.data.format.writer import DatasetWriter
+from strasnet.render.reference import ReferenceRenderer
 from strasnet.robot.config import Robot, default_robot
 
 GENERATOR_NAME = "strasnet.data.generate"
@@ -159,10 +165,6 @@ def generate_dataset(
     background (pixels the instruments do not touch are the background's). Written through
     :class:`DatasetWriter`, so an error or Ctrl-C leaves no half-written dataset.
     """
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-    from strasnet.render.reference import ReferenceRenderer
-
     robot = robot if robot is not None else default_robot()
     height, width = (int(v) for v in size)
     if frames < 1:

@@ -34,6 +34,7 @@ def sample_uniform(rng: np.random.Generator, robot: Robot, n: int) -> np.ndarray
 
 def render_reference_masks(robot: Robot, image_size: Sequence[int], k: np.ndarray) -> np.ndarray:
     """Masks (N, I, H, W) uint8 {0, 1} of the VTK reference renderer."""
+    # Local: VTK needs an OpenGL library, and the analytic pairs (the default) never load it.
     from strasnet.render.reference import ReferenceRenderer
 
     renderer = ReferenceRenderer(robot, int(image_size[0]), int(image_size[1]))

@@ -13,7 +13,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from strasnet.data.format import Dataset, FrameRecord, read_dataset
+from strasnet.data.format.reader import Dataset, read_dataset
+from strasnet.data.format.schema import FrameRecord
+from strasnet.render.reference import ReferenceRenderer
 
 # Overlay colours (RGB), one per instrument in the robot's order (left, right, then cycling).
 INSTRUMENT_COLOURS = ((60, 230, 60), (40, 200, 255), (255, 220, 40), (230, 80, 230))
@@ -116,8 +118,6 @@ def write_preview(root: str | Path, out_png: str | Path, n: int = 8, seed: int =
     outlined, one colour per instrument (left green, right cyan); each row is labelled with its
     frame, split and day, and the k_s column with the IoU of k_s mask vs ground truth.
     """
-    from strasnet.render.reference import ReferenceRenderer
-
     ds = read_dataset(root)
     if len(ds) == 0:
         raise ValueError(f"{root}: the dataset has no frame to preview")

@@ -15,21 +15,15 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Iterable
 
-import cv2
 import numpy as np
+from rich.console import Console
+from rich.markup import escape
 
-from strasnet.data.format import (
-    FRAMES_FILE,
-    SPLITS,
-    FrameRecord,
-    ParsedRow,
-    RowFacts,
-    Problem,
-    _image_size,
-    decode_png,
-    load_frames,
-    load_meta,
-)
+from strasnet.data.format.files import decode_png
+from strasnet.data.format.meta import load_meta, parse_image_size
+from strasnet.data.format.reader import load_frames
+from strasnet.data.format.rows import ParsedRow, RowFacts
+from strasnet.data.format.schema import FRAMES_FILE, SPLITS, FrameRecord, Problem
 
 __all__ = [
     "KIND_REQUIREMENTS",
@@ -153,7 +147,7 @@ def _inspect(root, check_images, require_k, require_masks, cv_days, workers):
     meta, robot = load_meta(root, problems)
     rows = load_frames(root, meta, robot, problems)
     if check_images:
-        size = _image_size(meta.get("image_size")) if meta else None
+        size = parse_image_size(meta.get("image_size")) if meta else None
         problems += _check_files(rows, size, workers)
     records = [r.record for r in rows if r.record is not None]
     facts = [r.facts for r in rows if r.facts is not None]
@@ -234,9 +228,6 @@ def check_data_report(
     flags. ``text`` is the report as plain text. The CLI exits non-zero when problems is
     non-empty.
     """
-    from rich.console import Console
-    from rich.markup import escape
-
     if kind is not None:
         if kind not in KIND_REQUIREMENTS:
             raise ValueError(f"kind {kind!r}: expected one of {sorted(KIND_REQUIREMENTS)}")

@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from strasnet.grid import cell_index, expand_to_grid, uncertainty_union_mask
+from strasnet.render.grid import cell_index, expand_to_grid, uncertainty_union_mask
 
 
 def test_cell_boundaries_round_half_up():

@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from strasnet.grid import expand_to_grid
+from strasnet.render.grid import expand_to_grid
 from strasnet.models.inpaint import PartialConvUNet
 
 

@@ -17,7 +17,7 @@ from typing import Sequence
 import torch
 from torch import nn
 
-from strasnet.grid import expand_to_grid, uncertainty_union_mask
+from strasnet.render.grid import expand_to_grid, uncertainty_union_mask
 from strasnet.models.inpaint import PartialConvUNet
 from strasnet.render.soft import SoftRenderer
 from strasnet.robot.config import Robot

@@ -1,12 +1,14 @@
-"""Renderers of the robot's instruments: the VTK reference and the differentiable soft rasteriser.
+"""Renderers of the robot's instruments, and the geometry of their masks.
 
-``ReferenceRenderer`` (``reference.py``): shaded RGB, per-instrument masks and coverage, off-screen
-VTK; the dataset generator's renderer. ``SoftRenderer`` (``soft.py``): masks only, analytic, in
-torch, differentiable in the joints; a drop-in physical module. Both draw the same capsules and
-agree to a mean IoU of about 0.998 (tests/test_render_soft.py).
+``ReferenceRenderer`` (``reference.py``, its VTK scene in ``vtk_scene.py``): shaded RGB,
+per-instrument masks and coverage, off-screen VTK; the dataset generator's renderer.
+``SoftRenderer`` (``soft.py``): masks only, analytic, in torch, differentiable in the joints; a
+drop-in physical module. Both draw the same capsules (``tube_mesh.py``) and agree to a mean IoU
+of about 0.998 (tests/test_render_soft.py). ``grid.py`` expands a mask to the grid cells it
+touches (the backgroundizer's holes).
 
-Names are loaded on first use, so that training code using only the soft renderer never imports
-VTK (and never needs an OpenGL library).
+The renderers are loaded on first use (``__getattr__``): VTK is a heavy optional dependency that
+needs an OpenGL library, and training code using only the soft renderer must never import it.
 """
 
 from __future__ import annotations

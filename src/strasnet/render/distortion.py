@@ -6,12 +6,14 @@ The STRAS coefficients (k1 = -0.392, k2 = 0.171, k3 = -0.038) make the radial ma
 fold are not seen by the modelled lens (the polynomial is a fit to the visible disc), and the
 distorted image has no preimage beyond r_d ~ 0.84: its far left/right borders and corners stay
 black, like the vignetted border of real frames. Both renderers use the fold radius to stay on
-the monotone part.
+the monotone part; :func:`distortion_canvas` pads the undistorted canvas the reference renderer
+draws a distorted image on.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -81,3 +83,49 @@ def undistortion_grid(camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarra
     v, u = np.mgrid[0 : camera.height, 0 : camera.width].astype(np.float64)
     xd, yd = (u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy
     return undistort_normalised(xd, yd, camera.dist)
+
+
+@dataclass(frozen=True)
+class Canvas:
+    """An undistorted camera padded to hold the preimage of every pixel of a distorted image.
+
+    camera:     the padded, undistorted camera the scene is rendered with
+    mask_scale: how many times finer than ``camera`` masks are drawn (at least 512 rows, at most 4)
+    maps:       scale (1 and ``mask_scale``) -> (mu, mv), float32 (H, W): for every output pixel,
+                its preimage in the canvas rendered that many times finer (u_s = s (u + .5) - .5,
+                for ``cv2.remap``); pixels with no preimage read far outside (black, no mask)
+    """
+
+    camera: Camera
+    mask_scale: int
+    maps: dict[int, tuple[np.ndarray, np.ndarray]]
+
+
+def distortion_canvas(camera: Camera) -> Canvas:
+    """The :class:`Canvas` of the distorted images of ``camera``."""
+    cam = camera
+    x, y, valid = undistortion_grid(cam)
+    us, vs = cam.fx * x + cam.cx, cam.fy * y + cam.cy
+    if not valid.any():
+        raise ValueError("ReferenceRenderer: no output pixel has a preimage under robot.camera.dist")
+    left = max(0, math.ceil(-us[valid].min() + 1.5))
+    right = max(0, math.ceil(us[valid].max() - (cam.width - 1) + 1.5))
+    top = max(0, math.ceil(-vs[valid].min() + 1.5))
+    bottom = max(0, math.ceil(vs[valid].max() - (cam.height - 1) + 1.5))
+    canvas = Camera(
+        width=cam.width + left + right,
+        height=cam.height + top + bottom,
+        fx=cam.fx,
+        fy=cam.fy,
+        cx=cam.cx + left,
+        cy=cam.cy + top,
+        dist=cam.dist,
+        near=cam.near,
+    )
+    mask_scale = max(1, min(4, math.ceil(512 / canvas.height)))
+    maps = {}
+    for scale in {1, mask_scale}:
+        mu = np.where(valid, scale * (us + left + 0.5) - 0.5, -1e4).astype(np.float32)
+        mv = np.where(valid, scale * (vs + top + 0.5) - 0.5, -1e4).astype(np.float32)
+        maps[scale] = (mu, mv)
+    return Canvas(canvas, mask_scale, maps)

@@ -4,19 +4,20 @@ This is the renderer of the dataset generator (the target the physical module im
 instrument is drawn as capsules (a tube of radius d / 2 per section, closed by hemispheres) along
 the centre line of ``forward_kinematics``, seen by a VTK camera whose projection matrix is built
 from the intrinsics, so that a 3-D point lands on the pixel ``strasnet.robot.camera.project``
-gives (pixel centres at integer coordinates, as ``cv2.projectPoints``).
+gives (pixel centres at integer coordinates, as ``cv2.projectPoints``). The VTK pieces (camera,
+meshes, lights) are in ``vtk_scene.py``.
 
 One off-screen window is created once and reused for every frame (about 1 ms of Python per
 frame besides OpenGL). It holds viewports that are rendered and read back together:
 
-* a shaded pane (both instruments, Phong materials from ``appearance.py``, a light at the
+* a shaded pane (every instrument, Phong materials from ``appearance.py``, a light at the
   camera), ``supersample`` times larger than the output and box-filtered down, so edges are
   anti-aliased and ``alpha`` is the coverage;
 * one flat, unlit pane per instrument, in a column on the right, without anti-aliasing: a pixel
   is in an instrument's mask iff its centre falls inside that instrument's silhouette (what
   OpenGL's rasterisation rule gives), so masks are exact at pixel centres.
 
-Masks are silhouettes of each instrument on its own: where the two instruments cross, both masks
+Masks are silhouettes of each instrument on its own: where two instruments cross, both masks
 are True (they may overlap). This matches the soft rasteriser and the paper's per-instrument
 physical module; the occlusion-aware label of a pixel is the nearer instrument, which the shaded
 image shows.
@@ -26,44 +27,34 @@ image shows.
 
 With ``distortion=True`` the scene is rendered undistorted on a canvas large enough to hold the
 preimage of every output pixel and remapped with OpenCV so that pixels match
-``project(..., distortion=True)``; output pixels with no preimage inside the lens model's fold
-radius (see ``distortion.py``) are black and outside every mask. The mask panes are then
-rendered up to 4 times finer than the canvas (at least 512 rows) and read bilinearly at each
+``project(..., distortion=True)`` (the canvas and the maps: ``distortion.distortion_canvas``);
+output pixels with no preimage inside the lens model's fold radius are black and outside every
+mask. The mask panes are then rendered up to 4 times finer than the canvas (at least 512 rows) and read bilinearly at each
 pixel's preimage, thresholded at one half, which puts mask edges within a small fraction of a
 pixel of the exact ones (mean IoU with the exact soft rasteriser 0.99 at 96 x 128).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 import torch
 
-from strasnet.render import offscreen  # sets VTK's OpenGL back end before VTK is imported
 from strasnet.render.appearance import STRAS_LOOK, Appearance, Material
-from strasnet.render.distortion import undistortion_grid
-from strasnet.render.tube_mesh import (
-    CapsuleTopology,
-    capsule_topology,
-    capsule_vertices,
-    centreline_tangents,
-    transported_frames,
-)
+from strasnet.render.distortion import distortion_canvas
+from strasnet.render.offscreen import make_render_window  # sets VTK's OpenGL back end first
+from strasnet.render.tube_mesh import capsule_topology, capsule_vertices, centreline_tangents, transported_frames
+from strasnet.render.vtk_scene import CapsuleMesh, add_lights, opengl_projection, vtk_camera
 from strasnet.robot.config import Camera, Robot
 from strasnet.robot.kinematics import forward_kinematics
 
-from vtkmodules.util.numpy_support import numpy_to_vtk, numpy_to_vtkIdTypeArray, vtk_to_numpy
-from vtkmodules.vtkCommonCore import vtkPoints, vtkUnsignedCharArray
-from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkPolyData
-from vtkmodules.vtkCommonMath import vtkMatrix4x4
-from vtkmodules.vtkRenderingCore import vtkActor, vtkCamera, vtkLight, vtkPolyDataMapper, vtkRenderer
+from vtkmodules.util.numpy_support import vtk_to_numpy
+from vtkmodules.vtkCommonCore import vtkUnsignedCharArray
+from vtkmodules.vtkRenderingCore import vtkRenderer
 
-import vtkmodules.vtkRenderingOpenGL2  # noqa: F401  (registers the OpenGL implementations)
-
-FAR_MM = 2000.0
+__all__ = ["ReferenceRenderer", "RenderOutput", "opengl_projection"]
 
 
 @dataclass
@@ -78,94 +69,6 @@ class RenderOutput:
     rgb: np.ndarray
     masks: np.ndarray
     alpha: np.ndarray
-
-
-def opengl_projection(camera: Camera, near: float, far: float = FAR_MM) -> np.ndarray:
-    """4 x 4 OpenGL projection from intrinsics, for VTK's eye frame (x right, y up, -z forward).
-
-    Normalised device x spans the pixel edges u = -0.5 .. W - 0.5 (and y the rows, top = +1),
-    so pixel (row i, col j) has its centre at u = j, v = i like ``project``.
-    """
-    w, h = camera.width, camera.height
-    m = np.zeros((4, 4))
-    m[0, 0] = 2 * camera.fx / w
-    m[0, 2] = 1 - 2 * (camera.cx + 0.5) / w
-    m[1, 1] = 2 * camera.fy / h
-    m[1, 2] = 2 * (camera.cy + 0.5) / h - 1
-    m[2, 2] = -(far + near) / (far - near)
-    m[2, 3] = -2 * far * near / (far - near)
-    m[3, 2] = -1
-    return m
-
-
-def _vtk_camera(camera: Camera) -> vtkCamera:
-    """A VTK camera at the origin looking down +z with image-up = -y (OpenCV camera frame)."""
-    cam = vtkCamera()
-    cam.SetPosition(0.0, 0.0, 0.0)
-    cam.SetFocalPoint(0.0, 0.0, 1.0)
-    cam.SetViewUp(0.0, -1.0, 0.0)
-    mat = vtkMatrix4x4()
-    for i, row in enumerate(opengl_projection(camera, camera.near)):
-        for j, value in enumerate(row):
-            mat.SetElement(i, j, float(value))
-    cam.SetExplicitProjectionTransformMatrix(mat)
-    cam.SetUseExplicitProjectionTransformMatrix(True)
-    cam.SetClippingRange(camera.near, FAR_MM)
-    return cam
-
-
-class _Mesh:
-    """A VTK polydata of fixed topology whose points and normals are numpy arrays updated in place."""
-
-    def __init__(self, topo: CapsuleTopology):
-        self.topo = topo
-        self.points = np.zeros((topo.n_vertices, 3), dtype=np.float32)
-        self.normals = np.zeros((topo.n_vertices, 3), dtype=np.float32)
-        self._vtk_points_array = numpy_to_vtk(self.points, deep=False)
-        self._vtk_normals = numpy_to_vtk(self.normals, deep=False)
-        self._vtk_normals.SetName("Normals")
-        pts = vtkPoints()
-        pts.SetData(self._vtk_points_array)
-        cells = vtkCellArray()
-        faces = topo.faces
-        offsets = np.arange(0, 3 * len(faces) + 1, 3, dtype=np.int64)
-        cells.SetData(numpy_to_vtkIdTypeArray(offsets, deep=True), numpy_to_vtkIdTypeArray(faces.ravel(), deep=True))
-        self.poly = vtkPolyData()
-        self.poly.SetPoints(pts)
-        self.poly.SetPolys(cells)
-        self.poly.GetPointData().SetNormals(self._vtk_normals)
-
-    def update(self, points: np.ndarray, normals: np.ndarray) -> None:
-        self.points[:] = points
-        self.normals[:] = normals
-        self._vtk_points_array.Modified()
-        self._vtk_normals.Modified()
-        self.poly.GetPoints().Modified()
-        self.poly.Modified()
-
-    def actor(self, material: Material | None) -> vtkActor:
-        """A new actor drawing this mesh, Phong-shaded with ``material`` or flat white if None."""
-        mapper = vtkPolyDataMapper()
-        mapper.SetInputData(self.poly)
-        mapper.ScalarVisibilityOff()
-        actor = vtkActor()
-        actor.SetMapper(mapper)
-        prop = actor.GetProperty()
-        if material is None:
-            prop.LightingOff()
-            prop.SetColor(1.0, 1.0, 1.0)
-            prop.SetAmbient(1.0)
-            prop.SetDiffuse(0.0)
-            prop.SetSpecular(0.0)
-        else:
-            prop.SetInterpolationToPhong()
-            prop.SetColor(*material.color)
-            prop.SetAmbient(material.ambient)
-            prop.SetDiffuse(material.diffuse)
-            prop.SetSpecular(material.specular)
-            prop.SetSpecularPower(material.specular_power)
-            prop.SetSpecularColor(*material.specular_color)
-        return actor
 
 
 class ReferenceRenderer:
@@ -195,51 +98,21 @@ class ReferenceRenderer:
         self.distortion = bool(distortion)
         self.supersample = int(supersample)
         self.appearance = appearance
-        self._canvas = self._canvas_camera()
+        # With distortion the scene is drawn undistorted on a padded canvas, then remapped.
+        canvas = distortion_canvas(self.camera) if self.distortion else None
+        self._canvas = canvas.camera if canvas else self.camera
+        self._mask_scale = canvas.mask_scale if canvas else 1
+        self._maps = canvas.maps if canvas else {}
         self._build_meshes(sides)
         self._build_window()
 
     # ----------------------------------------------------------------------------- set-up
-    def _canvas_camera(self) -> Camera:
-        """The undistorted camera the scene is rendered with (padded when distortion is on)."""
-        cam = self.camera
-        self._mask_scale = 1
-        if not self.distortion:
-            return cam
-        x, y, valid = undistortion_grid(cam)
-        us, vs = cam.fx * x + cam.cx, cam.fy * y + cam.cy
-        if not valid.any():
-            raise ValueError("ReferenceRenderer: no output pixel has a preimage under robot.camera.dist")
-        left = max(0, math.ceil(-us[valid].min() + 1.5))
-        right = max(0, math.ceil(us[valid].max() - (cam.width - 1) + 1.5))
-        top = max(0, math.ceil(-vs[valid].min() + 1.5))
-        bottom = max(0, math.ceil(vs[valid].max() - (cam.height - 1) + 1.5))
-        canvas = Camera(
-            width=cam.width + left + right,
-            height=cam.height + top + bottom,
-            fx=cam.fx,
-            fy=cam.fy,
-            cx=cam.cx + left,
-            cy=cam.cy + top,
-            dist=cam.dist,
-            near=cam.near,
-        )
-        # Output pixel -> pixel of the canvas rendered s times finer (u_s = s (u + .5) - .5);
-        # pixels with no preimage read far outside (black, no mask).
-        self._mask_scale = max(1, min(4, math.ceil(512 / canvas.height)))
-        self._maps = {}
-        for scale in {1, self._mask_scale}:
-            mu = np.where(valid, scale * (us + left + 0.5) - 0.5, -1e4).astype(np.float32)
-            mv = np.where(valid, scale * (vs + top + 0.5) - 0.5, -1e4).astype(np.float32)
-            self._maps[scale] = (mu, mv)
-        return canvas
-
     def _build_meshes(self, sides: int) -> None:
         """Per instrument: one mesh per material group of sections (same topology every frame)."""
         probe = forward_kinematics(torch.zeros(self.robot.n_joints, dtype=torch.float64), self.robot)
         section = probe.section.numpy()
         self._section = section
-        self._meshes: list[list[tuple[_Mesh, Material, np.ndarray]]] = []
+        self._meshes: list[list[tuple[CapsuleMesh, Material, np.ndarray]]] = []
         for i, inst in enumerate(self.robot.instruments):
             groups: dict[Material, list[int]] = {}
             for j, sec in enumerate(inst.sections):
@@ -248,7 +121,7 @@ class ReferenceRenderer:
             for material, secs in groups.items():
                 topo = capsule_topology(section[i], tuple(secs), sides=sides)
                 radius = np.array([inst.sections[j].diameter / 2 for j in secs])
-                meshes.append((_Mesh(topo), material, radius))
+                meshes.append((CapsuleMesh(topo), material, radius))
             self._meshes.append(meshes)
 
     def _build_window(self) -> None:
@@ -258,7 +131,7 @@ class ReferenceRenderer:
         shaded_cam, mask_cam = _scaled(canvas, ss), _scaled(canvas, ms)
         self._win_w = shaded_cam.width + mask_cam.width
         self._win_h = max(shaded_cam.height, n_inst * mask_cam.height)
-        win = offscreen.make_render_window()
+        win = make_render_window()
         win.SetMultiSamples(0)
         win.SetAlphaBitPlanes(1)
         win.SetSize(self._win_w, self._win_h)
@@ -266,7 +139,7 @@ class ReferenceRenderer:
 
         shaded = self._add_pane(0, 0, shaded_cam)
         shaded.SetBackgroundAlpha(0.0)
-        self._add_lights(shaded)
+        add_lights(shaded, self.appearance.lighting)
         for meshes in self._meshes:
             for mesh, material, _ in meshes:
                 shaded.AddActor(mesh.actor(material))
@@ -286,30 +159,9 @@ class ReferenceRenderer:
         pane.SetViewport(col0 / w, 1 - (row0 + camera.height) / h, (col0 + camera.width) / w, 1 - row0 / h)
         pane.SetBackground(0.0, 0.0, 0.0)
         pane.AutomaticLightCreationOff()
-        pane.SetActiveCamera(_vtk_camera(camera))
+        pane.SetActiveCamera(vtk_camera(camera))
         self._window.AddRenderer(pane)
         return pane
-
-    def _add_lights(self, pane: vtkRenderer) -> None:
-        lighting = self.appearance.lighting
-        light = vtkLight()
-        light.SetPositional(True)
-        light.SetPosition(0.0, 0.0, 0.0)
-        light.SetFocalPoint(0.0, 0.0, 1.0)
-        light.SetConeAngle(90.0)
-        light.SetIntensity(lighting.intensity)
-        light.SetAttenuationValues(*lighting.attenuation)
-        light.SetAmbientColor(*lighting.ambient)
-        pane.AddLight(light)
-        for fill in lighting.fills:
-            extra = vtkLight()
-            extra.SetPositional(False)
-            extra.SetPosition(*(float(c) for c in fill.direction))
-            extra.SetFocalPoint(0.0, 0.0, 0.0)
-            extra.SetColor(*fill.color)
-            extra.SetIntensity(fill.intensity)
-            pane.AddLight(extra)
-        pane.SetAmbient(*lighting.ambient)
 
     # ----------------------------------------------------------------------------- frames
     def _update_geometry(self, points: np.ndarray, valid: np.ndarray) -> None:

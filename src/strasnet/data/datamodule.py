@@ -2,9 +2,9 @@
 
 Every module validates the whole dataset in ``setup`` before anything else, so a broken
 conversion fails with the full list of problems instead of a crash hours into training. Batches
-are dicts (see :class:`strasnet.data.frames.FrameDataset`); images are resized on the fly to ``image_size`` (area
-interpolation for images, nearest for masks, so masks stay binary), and ``.camera`` is the
-robot's camera for that size.
+are dicts (see :class:`strasnet.data.frames.FrameDataset`); images are resized on the fly to
+``image_size`` (area interpolation for images, nearest for masks, so masks stay binary), and
+``.camera`` is the robot's camera for that size.
 
 Splits: ``train`` / ``val`` / ``test`` come from frames.csv. ``val_fraction`` moves a seeded
 fraction of the train frames to validation (for datasets without a val split). ``fold=<day>``

@@ -17,7 +17,7 @@ from strasnet.data.format.reader import Dataset, read_dataset
 from strasnet.data.format.schema import FrameRecord
 from strasnet.render.reference import ReferenceRenderer
 
-# Overlay colours (RGB), one per instrument in the robot's order (left, right, then cycling).
+# Overlay colours (RGB), one per instrument in the robot's order (cycling beyond four).
 INSTRUMENT_COLOURS = ((60, 230, 60), (40, 200, 255), (255, 220, 40), (230, 80, 230))
 _TITLE_H = 22
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
@@ -60,6 +60,15 @@ def overlay_masks(image: np.ndarray, masks: np.ndarray | None, alpha: float = 0.
         contours, _ = cv2.findContours(m.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         cv2.drawContours(out, contours, -1, tuple(int(c) for c in colour), 1, cv2.LINE_8)
     return out
+
+
+def short_names(names) -> list[str]:
+    """The shortest upper-case prefixes that tell the instruments apart (one letter if it can)."""
+    for n in range(1, max(map(len, names), default=1) + 1):
+        short = [nm[:n].upper() for nm in names]
+        if len(set(short)) == len(short):
+            return short
+    return [nm.upper() for nm in names]
 
 
 def _iou(a: np.ndarray, b: np.ndarray) -> float | None:
@@ -105,7 +114,8 @@ def _row(ds: Dataset, rec: FrameRecord, renderer, scale: float, names) -> np.nda
     else:
         _label(cells[1], gt_title, (4, 14))
         ious = [_iou(a, b) for a, b in zip(ks_masks, gt)]
-        text = " ".join(f"{nm[0].upper()} {'-' if v is None else f'{v:.2f}'}" for nm, v in zip(names, ious))
+        shown = ["-" if v is None else f"{v:.2f}" for v in ious]
+        text = " ".join(f"{nm} {v}" for nm, v in zip(short_names(names), shown))
         _label(cells[2], f"IoU {text}", (4, 14))
     return np.hstack(cells)
 
@@ -115,7 +125,7 @@ def write_preview(root: str | Path, out_png: str | Path, n: int = 8, seed: int =
 
     Columns: the image; the ground-truth masks (the stored masks, else rendered from k when
     the dataset has k, else left blank); the masks rendered from k_s. Masks are tinted and
-    outlined, one colour per instrument (left green, right cyan); each row is labelled with its
+    outlined, one colour per instrument (green, cyan, yellow, magenta); each row is labelled with its
     frame, split and day, and the k_s column with the IoU of k_s mask vs ground truth.
     """
     ds = read_dataset(root)

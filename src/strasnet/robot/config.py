@@ -8,12 +8,16 @@ documented in ``docs/robot.md``. Joints are always three per instrument, in the 
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 import yaml
+from omegaconf import DictConfig, ListConfig, OmegaConf
+
+from strasnet.paths import CONF_DIR
 
 JOINTS_PER_INSTRUMENT = ("t", "r", "b")
 JOINT_UNITS = {"t": "mm", "r": "deg", "b": "mm"}
@@ -137,7 +141,7 @@ class Robot:
 
     @property
     def n_joints(self) -> int:
-        return 3 * len(self.instruments)
+        return len(JOINTS_PER_INSTRUMENT) * len(self.instruments)
 
     @property
     def instrument_names(self) -> tuple[str, ...]:
@@ -149,25 +153,19 @@ class Robot:
 
 
 def _like(a: np.ndarray, ref):
-    try:
-        import torch
-
-        if isinstance(ref, torch.Tensor):
-            return torch.as_tensor(a, dtype=ref.dtype, device=ref.device)
-    except ImportError:  # pragma: no cover
-        pass
+    """``a`` as a tensor of ``ref``'s dtype and device when ``ref`` is a torch tensor, else ``a``."""
+    # Looked up, not imported: a tensor exists only once torch is loaded, and reading or checking
+    # a dataset (numpy only) need not load it.
+    torch = sys.modules.get("torch")
+    if torch is not None and isinstance(ref, torch.Tensor):
+        return torch.as_tensor(a, dtype=ref.dtype, device=ref.device)
     return a
 
 
 def _plain(obj):
     """OmegaConf / mapping -> plain dicts and lists."""
-    try:
-        from omegaconf import DictConfig, ListConfig, OmegaConf
-
-        if isinstance(obj, (DictConfig, ListConfig)):
-            return OmegaConf.to_container(obj, resolve=True)
-    except ImportError:  # pragma: no cover
-        pass
+    if isinstance(obj, (DictConfig, ListConfig)):
+        return OmegaConf.to_container(obj, resolve=True)
     if isinstance(obj, Mapping):
         return {str(k): _plain(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
@@ -273,8 +271,6 @@ def load_robot(path: str | Path) -> Robot:
 
 def default_robot_path() -> Path:
     """``conf/robot/stras.yaml`` of the package's configuration folder."""
-    from strasnet.paths import CONF_DIR
-
     return CONF_DIR / "robot" / "stras.yaml"
 
 

@@ -24,6 +24,17 @@ JOINT_UNITS = {"t": "mm", "r": "deg", "b": "mm"}
 JOINT_KIND_NAMES = {"t": "translation", "r": "rotation", "b": "bending"}
 
 
+def joint_name(instrument: str, kind: str) -> str:
+    """The name of ``instrument``'s joint of ``kind``: ``<instrument>_<kind>``."""
+    return f"{instrument}_{kind}"
+
+
+def split_joint_name(name: str) -> tuple[str, str]:
+    """(instrument, kind) of a joint name ``<instrument>_<kind>``; (name, "") without a ``_``."""
+    instrument, sep, kind = name.rpartition("_")
+    return (instrument, kind) if sep else (name, "")
+
+
 class RobotConfigError(ValueError):
     """A robot configuration that cannot describe a robot; the message names the key."""
 
@@ -93,12 +104,12 @@ class JointSpace:
     @property
     def kinds(self) -> tuple[str, ...]:
         """Kind of every joint: ``t`` (translation), ``r`` (rotation) or ``b`` (bending)."""
-        return tuple(n.rsplit("_", 1)[1] for n in self.names)
+        return tuple(split_joint_name(n)[1] for n in self.names)
 
     @property
     def instruments(self) -> tuple[str, ...]:
         """Instrument name of every joint."""
-        return tuple(n.rsplit("_", 1)[0] for n in self.names)
+        return tuple(split_joint_name(n)[0] for n in self.names)
 
     @property
     def units(self) -> tuple[str, ...]:
@@ -239,7 +250,7 @@ def robot_from_dict(cfg: Mapping[str, Any]) -> Robot:
     )
 
     jcfg = _get(cfg, "joints", "robot")
-    names = tuple(f"{inst.name}_{j}" for inst in instruments for j in JOINTS_PER_INSTRUMENT)
+    names = tuple(joint_name(inst.name, j) for inst in instruments for j in JOINTS_PER_INSTRUMENT)
     ranges, sigma = _get(jcfg, "ranges", "robot.joints"), jcfg.get("noise_sigma", {})
     lower, upper, sig = [], [], []
     for n in names:

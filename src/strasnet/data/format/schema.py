@@ -13,7 +13,7 @@ from typing import Sequence
 
 import numpy as np
 
-from strasnet.robot.config import Robot
+from strasnet.robot.config import Robot, split_joint_name
 
 FORMAT_VERSION = 1
 META_FILE = "meta.yaml"
@@ -95,10 +95,10 @@ def frame_columns(robot: Robot, with_k: bool = True, with_masks: bool = True) ->
 
 
 def instruments_of_joints(joint_names: Sequence[str]) -> tuple[str, ...]:
-    """Instrument names from joint names ``<instrument>_<t|r|b>``, in first-seen order."""
+    """Instrument names from joint names ``<instrument>_<kind>``, in first-seen order."""
     seen: list[str] = []
     for n in joint_names:
-        inst = n.rsplit("_", 1)[0]
+        inst = split_joint_name(n)[0]
         if inst not in seen:
             seen.append(inst)
     return tuple(seen)

@@ -8,16 +8,31 @@ documented in ``docs/robot.md``. Joints are always three per instrument, in the 
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 import yaml
+from omegaconf import DictConfig, ListConfig, OmegaConf
+
+from strasnet.paths import CONF_DIR
 
 JOINTS_PER_INSTRUMENT = ("t", "r", "b")
 JOINT_UNITS = {"t": "mm", "r": "deg", "b": "mm"}
 JOINT_KIND_NAMES = {"t": "translation", "r": "rotation", "b": "bending"}
+
+
+def joint_name(instrument: str, kind: str) -> str:
+    """The name of ``instrument``'s joint of ``kind``: ``<instrument>_<kind>``."""
+    return f"{instrument}_{kind}"
+
+
+def split_joint_name(name: str) -> tuple[str, str]:
+    """(instrument, kind) of a joint name ``<instrument>_<kind>``; (name, "") without a ``_``."""
+    instrument, sep, kind = name.rpartition("_")
+    return (instrument, kind) if sep else (name, "")
 
 
 class RobotConfigError(ValueError):
@@ -89,12 +104,12 @@ class JointSpace:
     @property
     def kinds(self) -> tuple[str, ...]:
         """Kind of every joint: ``t`` (translation), ``r`` (rotation) or ``b`` (bending)."""
-        return tuple(n.rsplit("_", 1)[1] for n in self.names)
+        return tuple(split_joint_name(n)[1] for n in self.names)
 
     @property
     def instruments(self) -> tuple[str, ...]:
         """Instrument name of every joint."""
-        return tuple(n.rsplit("_", 1)[0] for n in self.names)
+        return tuple(split_joint_name(n)[0] for n in self.names)
 
     @property
     def units(self) -> tuple[str, ...]:
@@ -137,7 +152,7 @@ class Robot:
 
     @property
     def n_joints(self) -> int:
-        return 3 * len(self.instruments)
+        return len(JOINTS_PER_INSTRUMENT) * len(self.instruments)
 
     @property
     def instrument_names(self) -> tuple[str, ...]:
@@ -149,25 +164,19 @@ class Robot:
 
 
 def _like(a: np.ndarray, ref):
-    try:
-        import torch
-
-        if isinstance(ref, torch.Tensor):
-            return torch.as_tensor(a, dtype=ref.dtype, device=ref.device)
-    except ImportError:  # pragma: no cover
-        pass
+    """``a`` as a tensor of ``ref``'s dtype and device when ``ref`` is a torch tensor, else ``a``."""
+    # Looked up, not imported: a tensor exists only once torch is loaded, and reading or checking
+    # a dataset (numpy only) need not load it.
+    torch = sys.modules.get("torch")
+    if torch is not None and isinstance(ref, torch.Tensor):
+        return torch.as_tensor(a, dtype=ref.dtype, device=ref.device)
     return a
 
 
 def _plain(obj):
     """OmegaConf / mapping -> plain dicts and lists."""
-    try:
-        from omegaconf import DictConfig, ListConfig, OmegaConf
-
-        if isinstance(obj, (DictConfig, ListConfig)):
-            return OmegaConf.to_container(obj, resolve=True)
-    except ImportError:  # pragma: no cover
-        pass
+    if isinstance(obj, (DictConfig, ListConfig)):
+        return OmegaConf.to_container(obj, resolve=True)
     if isinstance(obj, Mapping):
         return {str(k): _plain(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
@@ -241,7 +250,7 @@ def robot_from_dict(cfg: Mapping[str, Any]) -> Robot:
     )
 
     jcfg = _get(cfg, "joints", "robot")
-    names = tuple(f"{inst.name}_{j}" for inst in instruments for j in JOINTS_PER_INSTRUMENT)
+    names = tuple(joint_name(inst.name, j) for inst in instruments for j in JOINTS_PER_INSTRUMENT)
     ranges, sigma = _get(jcfg, "ranges", "robot.joints"), jcfg.get("noise_sigma", {})
     lower, upper, sig = [], [], []
     for n in names:
@@ -273,8 +282,6 @@ def load_robot(path: str | Path) -> Robot:
 
 def default_robot_path() -> Path:
     """``conf/robot/stras.yaml`` of the package's configuration folder."""
-    from strasnet.paths import CONF_DIR
-
     return CONF_DIR / "robot" / "stras.yaml"
 
 

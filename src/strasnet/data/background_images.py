@@ -22,7 +22,8 @@ from torch.utils.data import DataLoader, Dataset
 
 from strasnet.data.backgrounds.augment import Augmentation
 from strasnet.data.backgrounds.files import BackgroundError, fit_to_size, list_background_images, read_rgb
-from strasnet.data.format.schema import BACKGROUNDS_DIR
+from strasnet.data.format.meta import load_meta
+from strasnet.data.format.schema import BACKGROUNDS_DIR, META_FILE, DatasetError
 from strasnet.robot.config import Robot, robot_from_dict
 
 AUGMENTATIONS = {"none": None, "light": Augmentation(), "heavy": Augmentation.heavy()}
@@ -92,6 +93,13 @@ class BackgroundsDataModule(L.LightningDataModule):
         if augment not in AUGMENTATIONS:
             raise ValueError(f"data.augment: expected one of {list(AUGMENTATIONS)}, got '{augment}'")
         self.robot = robot_from_dict(robot)
+        if root is not None and (Path(root) / META_FILE).is_file():
+            # A dataset carries its own robot: its backgrounds are drawn with that robot's holes.
+            problems: list = []
+            _, dataset_robot = load_meta(Path(root), problems)
+            if dataset_robot is None:
+                raise DatasetError(root, problems or "meta.yaml holds no robot")
+            self.robot = dataset_robot
         self.image_size = (int(image_size[0]), int(image_size[1]))
         self.folder = Path(images) if images is not None else Path(root) / BACKGROUNDS_DIR
         self.augmentation = AUGMENTATIONS[augment]

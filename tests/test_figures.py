@@ -1,5 +1,5 @@
-"""Figures next to results: sizes, content that follows the data, and the qualitative panel of a
-(untrained) bottleneck checkpoint on dataset frames."""
+"""Figures next to results (strasnet.report): sizes, content that follows the data, the qualitative
+panel of an (untrained) bottleneck checkpoint on dataset frames, and the multirun figures."""
 
 from __future__ import annotations
 
@@ -11,10 +11,10 @@ import cv2
 import numpy as np
 import pytest
 import torch
-from typer.testing import CliRunner
 
-from strasnet.cli import app
-from strasnet.evaluation import figures
+from strasnet.report import boxplots, canvas, per_frame, qualitative
+from strasnet.report.multirun import cv_figure, sweep_figure
+from strasnet.report.write import is_test_run, write_report
 
 JOINTS = ["left_t", "left_r", "left_b", "right_t", "right_r", "right_b"]
 METHODS = ["raw_ks", "bsup_ks", "ours"]
@@ -50,16 +50,16 @@ def png(path: Path) -> np.ndarray:
 
 def test_error_and_iou_figures(tmp_path):
     written = write_per_frame(tmp_path / "per_frame.csv")
-    rows = figures.read_per_frame(tmp_path / "per_frame.csv")
+    rows = per_frame.read_per_frame(tmp_path / "per_frame.csv")
     assert rows[3]["iou_right"] is None and rows[0]["frame"] == 100
-    err = figures.error_boxplots(rows, tmp_path / "errors.png")
-    iou = figures.iou_boxplots(rows, tmp_path / "iou.png")
-    w, h = figures.figure_px("errors")
+    err = boxplots.error_boxplots(rows, tmp_path / "errors.png")
+    iou = boxplots.iou_boxplots(rows, tmp_path / "iou.png")
+    w, h = canvas.figure_px("errors")
     assert png(err).shape == (h, w, 3)
-    w, h = figures.figure_px("iou")
+    w, h = canvas.figure_px("iou")
     assert png(iou).shape == (h, w, 3)
     # the boxes' labels: per-method means over the frames that have a value
-    means = figures.column_means(rows, METHODS, "iou_right")
+    means = per_frame.column_means(rows, METHODS, "iou_right")
     for m in METHODS:
         vals = [r["iou_right"] for r in written if r["method"] == m and r["iou_right"] != ""]
         assert len(vals) == 11 and means[m] == pytest.approx(np.mean(vals))
@@ -67,19 +67,19 @@ def test_error_and_iou_figures(tmp_path):
 
 def test_no_error_figure_without_ground_truth_k(tmp_path):
     write_per_frame(tmp_path / "per_frame.csv", with_k=False)
-    rows = figures.read_per_frame(tmp_path / "per_frame.csv")
-    assert figures.error_boxplots(rows, tmp_path / "errors.png") is None
+    rows = per_frame.read_per_frame(tmp_path / "per_frame.csv")
+    assert boxplots.error_boxplots(rows, tmp_path / "errors.png") is None
     assert not (tmp_path / "errors.png").exists()
-    assert figures.iou_boxplots(rows, tmp_path / "iou.png") is not None
+    assert boxplots.iou_boxplots(rows, tmp_path / "iou.png") is not None
 
 
 def test_frames_are_picked_from_best_to_worst(tmp_path):
     rows = [{"method": "ours", "frame": f, "day": "1", "iou_left": v, "iou_right": v}
             for f, v in zip(range(7), [0.5, 0.9, 0.1, 0.7, 0.3, 0.8, 0.2])]
     rows.append({"method": "raw_ks", "frame": 99, "day": "1", "iou_left": 1.0, "iou_right": 1.0})
-    assert figures.pick_frames(rows, 3) == [1, 0, 2]  # best 0.9, median 0.5, worst 0.1
-    assert figures.pick_frames(rows, 20) == [1, 5, 3, 0, 4, 6, 2]
-    assert figures.frame_notes(rows)[1] == "IoU left 0.90 right 0.90"
+    assert per_frame.pick_frames(rows, 3) == [1, 0, 2]  # best 0.9, median 0.5, worst 0.1
+    assert per_frame.pick_frames(rows, 20) == [1, 5, 3, 0, 4, 6, 2]
+    assert per_frame.frame_notes(rows)[1] == "IoU left 0.90 right 0.90"
 
 
 @pytest.fixture(scope="module")
@@ -103,14 +103,14 @@ def bottleneck_ckpt(tmp_path_factory) -> Path:
 
 def test_qualitative_panel_of_a_checkpoint(tmp_path, make_dataset, bottleneck_ckpt):
     root = make_dataset(tmp_path / "d", n=6, size=(32, 40), days=1)
-    out = figures.qualitative_panel(bottleneck_ckpt, root, [4, 1], tmp_path / "q.png", notes={4: "IoU left 0.5"})
-    w, h = figures.qualitative_px(2, (32, 40))
+    out = qualitative.qualitative_panel(bottleneck_ckpt, root, [4, 1], tmp_path / "q.png", notes={4: "IoU left 0.5"})
+    w, h = qualitative.qualitative_px(2, (32, 40))
     assert png(out).shape == (h, w, 3)
     with pytest.raises(ValueError, match="no frame 77"):
-        figures.qualitative_panel(bottleneck_ckpt, root, [77], tmp_path / "q2.png")
+        qualitative.qualitative_panel(bottleneck_ckpt, root, [77], tmp_path / "q2.png")
 
 
-def test_report_command_writes_what_the_folder_supports(tmp_path, make_dataset, bottleneck_ckpt):
+def test_report_writes_what_the_test_run_supports(tmp_path, make_dataset, bottleneck_ckpt):
     root = make_dataset(tmp_path / "d", n=12, size=(32, 40), days=1)
     res_dir = tmp_path / "results"
     res_dir.mkdir()
@@ -122,12 +122,31 @@ def test_report_command_writes_what_the_folder_supports(tmp_path, make_dataset, 
     for f in range(12):
         text = text.replace(f",{100 + f},", f",{f},")
     (res_dir / "per_frame.csv").write_text(text)
-    res = CliRunner().invoke(app, ["report", str(res_dir), "--frames", "2"], catch_exceptions=False)
-    assert res.exit_code == 0, res.output
-    for name in ("errors.png", "iou.png", "qualitative.png"):
-        assert f"wrote {res_dir / name}" in res.output
-    assert png(res_dir / "qualitative.png").shape[:2][::-1] == figures.qualitative_px(2, (32, 40))
+    assert is_test_run(res_dir)
+    written = write_report(res_dir, frames=2)
+    assert written == [res_dir / name for name in ("errors.png", "iou.png", "qualitative.png")]
+    assert png(res_dir / "qualitative.png").shape[:2][::-1] == qualitative.qualitative_px(2, (32, 40))
     empty = tmp_path / "empty"
     empty.mkdir()
-    res = CliRunner().invoke(app, ["report", str(empty)])
-    assert res.exit_code != 0 and "holds no results.json" in str(res.exception)
+    assert not is_test_run(empty)
+    with pytest.raises(FileNotFoundError, match="holds no results.json"):
+        write_report(empty)
+    (empty / "results.json").write_text("{}")
+    with pytest.raises(FileNotFoundError, match="no per_frame.csv"):
+        write_report(empty)
+    with pytest.raises(FileNotFoundError, match="dataset .* does not exist"):
+        write_report(res_dir, data=tmp_path / "nowhere")
+
+
+def test_multirun_figures_of_summaries(tmp_path):
+    entry = {"left": {"iou": 0.6}, "right": {"iou": 0.7}}
+    cv = {"days": ["1", "2"], "mean": {"raw_ks": entry, "ours": entry}, "std": {"ours": {"left": {"iou": 0.05}}},
+          "folds": {d: {"methods": {"raw_ks": entry, "ours": entry}} for d in ("1", "2")}}
+    w, h = canvas.figure_px("cv")
+    assert png(cv_figure(cv, tmp_path / "cv_iou.png")).shape == (h, w, 3)
+    runs = [{"job": str(i), "swept": {"stage.task.alpha_r": a}, "criterion": c,
+             "gt": {"val/gt/iou_left": 0.5 + a, "val/gt/iou_ks_left": 0.1}} for i, (a, c) in enumerate([(0.01, 0.7), (0.1, 0.6)])]
+    sweep = {"runs": runs, "swept": ["stage.task.alpha_r"], "criterion": {"monitor": "val/select", "mode": "min"},
+             "best": {"job": "1"}}
+    w, h = canvas.figure_px("sweep")
+    assert png(sweep_figure(sweep, tmp_path / "sweep.png")).shape == (h, w, 3)

@@ -1,43 +1,95 @@
-"""Markdown tables laid out like the paper's Table II (k known) and Table III (masks only)."""
+"""Markdown tables laid out like the paper's Table II (k known) and Table III (masks only).
+
+Every Markdown table of the project is written through :func:`md_head` and :func:`md_row`. The
+columns of a results table come from the results' own keys (:func:`metric_columns`): an
+instrument's entry of results.json looks like ``{"t_mae_mm": 2.1, "r_mae_deg": 9.0, ..., "iou": 0.7}``,
+where a mean absolute error is keyed ``<kind>_mae_<unit>`` (see ``JointSpace.metric_key``).
+"""
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping
+
+from strasnet.robot.config import JOINT_UNITS, JOINTS_PER_INSTRUMENT
+
 LABELS = {"raw_ks": "raw k_s", "bsup_ks": "BSupK_s", "bsup_soft_ks": "BSupSoftK_s", "ours": "ours"}
-COLUMNS = (("t_mae_mm", "t [mm]", 2), ("r_mae_deg", "r [deg]", 2), ("b_mae_mm", "b [mm]", 2), ("iou", "IoU", 3))
+IOU_KEY, IOU_LABEL, IOU_DIGITS = "iou", "IoU", 3
+MAE_SEP, MAE_DIGITS = "_mae_", 2
+
+Column = tuple[str, str, int]  # (results key, header label, decimals)
 
 
-def md_row(cells) -> str:
+def mae_kind_unit(key: str) -> tuple[str, str] | None:
+    """``"t_mae_mm"`` -> ``("t", "mm")``; None for a key that is not a mean absolute error."""
+    kind, sep, unit = key.partition(MAE_SEP)
+    return (kind, unit) if sep and kind and unit else None
+
+
+def column_of(key: str) -> Column | None:
+    """The column of one results key: MAE ``"<kind> [<unit>]"`` with 2 decimals, IoU with 3;
+    None for a key that is neither."""
+    if key == IOU_KEY:
+        return IOU_KEY, IOU_LABEL, IOU_DIGITS
+    parts = mae_kind_unit(key)
+    return None if parts is None else (key, f"{parts[0]} [{parts[1]}]", MAE_DIGITS)
+
+
+def metric_columns(methods: Mapping[str, Mapping[str, Mapping[str, float]]]) -> list[Column]:
+    """The columns of ``methods`` (method -> instrument -> metrics): every MAE or IoU key that any
+    entry holds, in the order first seen."""
+    keys = dict.fromkeys(k for per_inst in methods.values() for entry in per_inst.values() for k in entry)
+    return [c for c in map(column_of, keys) if c is not None]
+
+
+def mae_key(entry: Mapping[str, float], kind: str) -> str | None:
+    """The key of joint kind ``kind``'s MAE in one instrument's entry (``"t"`` -> ``"t_mae_mm"``)."""
+    return next((k for k in entry if (p := mae_kind_unit(k)) is not None and p[0] == kind), None)
+
+
+# Deprecated: the columns of the STRAS robot, for code that has not moved to metric_columns yet
+# (pipeline/demo.py, pipeline/cv.py); derived from the robot's joint kinds and units.
+COLUMNS = (
+    *((f"{k}{MAE_SEP}{JOINT_UNITS[k]}", f"{k} [{JOINT_UNITS[k]}]", MAE_DIGITS) for k in JOINTS_PER_INSTRUMENT),
+    (IOU_KEY, IOU_LABEL, IOU_DIGITS),
+)
+
+
+def md_row(cells: Iterable) -> str:
     """One Markdown table row."""
     return "| " + " | ".join(str(c) for c in cells) + " |"
 
 
-def md_head(head) -> list[str]:
+def md_head(head: Iterable) -> list[str]:
     """A Markdown table's header row and its separator."""
+    head = list(head)
     return [md_row(head), md_row("---" for _ in head)]
 
 
-def _cell(entry: dict, key: str, digits: int) -> str:
+def md_table(head: Iterable, rows: Iterable[Iterable]) -> list[str]:
+    """The lines of a whole Markdown table: header, separator, one line per row."""
+    return [*md_head(head), *(md_row(r) for r in rows)]
+
+
+def _cell(entry: Mapping, key: str, digits: int) -> str:
     v = entry.get(key)
     return "" if v is None else f"{v:.{digits}f}"
 
 
-def results_table(results: dict) -> list[str]:
+def results_table(results: Mapping) -> list[str]:
     """The Markdown rows of the table: one row per method; per instrument the columns present."""
     methods = results["methods"]
     instruments = list(next(iter(methods.values())).keys())
-    present = [c for c in COLUMNS if any(c[0] in methods[m][i] for m in methods for i in instruments)]
+    present = metric_columns(methods)
     head = ["method"] + [f"{inst} {label}" for inst in instruments for _, label, _ in present]
-    lines = md_head(head)
-    for m, per_inst in methods.items():
-        cells = [_cell(per_inst[i], key, d) for i in instruments for key, _, d in present]
-        lines.append(md_row([LABELS.get(m, m)] + cells))
-    return lines
+    rows = ([LABELS.get(m, m)] + [_cell(per_inst[i], key, d) for i in instruments for key, _, d in present]
+            for m, per_inst in methods.items())
+    return md_table(head, rows)
 
 
 def results_markdown(results: dict, title: str | None = None) -> str:
     """A titled Markdown page: what was evaluated, then :func:`results_table`."""
     methods = results["methods"]
-    has_k = any(k != "iou" for per in methods.values() for entry in per.values() for k in entry)
+    has_k = any(k != IOU_KEY for per in methods.values() for entry in per.values() for k in entry)
     lines = [
         f"# {title or 'Results'} ({'Table II' if has_k else 'Table III'} layout)",
         "",

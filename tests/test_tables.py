@@ -1,0 +1,69 @@
+"""Markdown tables (strasnet.evaluation.tables): columns from the results' own keys, and the
+rendered table of today's STRAS results against one written by hand."""
+
+from __future__ import annotations
+
+from strasnet.evaluation.tables import (
+    COLUMNS,
+    mae_key,
+    md_head,
+    md_row,
+    md_table,
+    metric_columns,
+    results_markdown,
+    results_table,
+)
+
+
+def entry(t, r, b, iou):
+    return {"t_mae_mm": t, "r_mae_deg": r, "b_mae_mm": b, "iou": iou}
+
+
+STRAS = {
+    "methods": {
+        "raw_ks": {"left": entry(6.4812, 16.1299, 0.8501, 0.44149), "right": entry(3.38, 13.92, 0.79, 0.5954)},
+        "bsup_ks": {"left": entry(2.6549, 9.35, 0.38, 0.695), "right": entry(4.55, 12.75, 0.68, 0.7012)},
+        "ours": {"left": entry(2.7431, 9.1119, 0.369, 0.7046), "right": entry(4.306, 12.073, 0.616, 0.7274)},
+    },
+    "image_size": [64, 80],
+    "n_frames": 300,
+    "dataset": "data/bench",
+}
+
+EXPECTED = """\
+| method | left t [mm] | left r [deg] | left b [mm] | left IoU | right t [mm] | right r [deg] | right b [mm] | right IoU |
+| --- | --- | --- | --- | --- | --- | --- | --- | --- |
+| raw k_s | 6.48 | 16.13 | 0.85 | 0.441 | 3.38 | 13.92 | 0.79 | 0.595 |
+| BSupK_s | 2.65 | 9.35 | 0.38 | 0.695 | 4.55 | 12.75 | 0.68 | 0.701 |
+| ours | 2.74 | 9.11 | 0.37 | 0.705 | 4.31 | 12.07 | 0.62 | 0.727 |"""
+
+
+def test_stras_table_is_the_hand_written_one():
+    assert "\n".join(results_table(STRAS)) == EXPECTED
+
+
+def test_stras_columns_follow_the_keys_and_match_the_deprecated_constant():
+    cols = metric_columns(STRAS["methods"])
+    assert cols == [("t_mae_mm", "t [mm]", 2), ("r_mae_deg", "r [deg]", 2), ("b_mae_mm", "b [mm]", 2), ("iou", "IoU", 3)]
+    assert list(COLUMNS) == cols
+
+
+def test_masks_only_results_are_table_iii():
+    res = {"methods": {"raw_ks": {"a": {"iou": 0.25}, "b": {"iou": 0.5}}, "ours": {"a": {"iou": 0.75}, "b": {}}},
+           "image_size": [32, 40], "split": "test"}
+    assert metric_columns(res["methods"]) == [("iou", "IoU", 3)]
+    md = results_markdown(res, "Phantom")
+    assert md.startswith("# Phantom (Table III layout)\n")
+    assert md.endswith("| method | a IoU | b IoU |\n| --- | --- | --- |\n| raw k_s | 0.250 | 0.500 |\n| ours | 0.750 |  |\n")
+
+
+def test_columns_of_another_robot_in_the_order_first_seen():
+    methods = {"m": {"arm": {"iou": 0.5, "z_mae_cm": 1.0, "count": 3}}, "n": {"arm": {"q_mae_rad": 0.1}}}
+    assert metric_columns(methods) == [("iou", "IoU", 3), ("z_mae_cm", "z [cm]", 2), ("q_mae_rad", "q [rad]", 2)]
+    assert mae_key(methods["m"]["arm"], "z") == "z_mae_cm" and mae_key(methods["m"]["arm"], "q") is None
+
+
+def test_row_helpers():
+    assert md_row([1, "a", 0.5]) == "| 1 | a | 0.5 |"
+    assert md_head(["x", "y"]) == ["| x | y |", "| --- | --- |"]
+    assert md_table(["x"], [[1], [2]]) == ["| x |", "| --- |", "| 1 |", "| 2 |"]

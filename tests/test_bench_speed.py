@@ -8,15 +8,10 @@ import time
 import pytest
 import torch
 
-from strasnet.bench.speed import (
-    main,
-    parse_size,
-    regressor_spec,
-    run_benchmark,
-    time_calls,
-    to_markdown,
-    write_reports,
-)
+from strasnet.bench.speed import main, parse_size, run_benchmark
+from strasnet.bench.speed_parts import regressor_spec
+from strasnet.bench.speed_report import to_markdown, write_reports
+from strasnet.bench.timing import time_calls
 
 TINY = {"sizes": [(16, 20)], "batch": 2, "runs": 2, "budget_s": 0.05, "warmup_s": 0.0}
 

@@ -5,16 +5,21 @@ experiment configs, and one whole seed of the protocol on the smoke experiment."
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 
 from strasnet.bench import accuracy
+from strasnet.bench.accuracy_report import to_markdown
+from strasnet.bench.accuracy_results import check_bar, mean_results, tip_sensitivity
+from strasnet.bench.paper import table_ii
 from strasnet.paths import CONF_DIR
 from strasnet.pipeline.protocol import protocol_settings
 
 KEYS = ("t_mae_mm", "r_mae_deg", "b_mae_mm", "iou")
+REPORTS = Path(__file__).resolve().parents[1] / "reports"
 
 
 def fake_results(seed: int, table: dict[str, tuple], experiment: str = "bench_cpu") -> dict:
@@ -33,7 +38,7 @@ BASE = (4.0, 10.0, 0.8, 0.6, 2.0, 7.0, 0.5, 0.6)
 def test_mean_results_is_the_mean_of_every_metric():
     a = fake_results(0, {"raw_ks": RAW, "ours": (2.0, 6.0, 0.5, 0.70, 1.0, 4.0, 0.3, 0.80)})
     b = fake_results(1, {"raw_ks": RAW, "ours": (1.0, 4.0, 0.3, 0.80, 2.0, 2.0, 0.5, 0.90)})
-    mean = accuracy.mean_results({0: a, 1: b})
+    mean = mean_results({0: a, 1: b})
     assert mean["seeds"] == [0, 1]
     assert mean["methods"]["ours"]["left"] == pytest.approx({"t_mae_mm": 1.5, "r_mae_deg": 5.0, "b_mae_mm": 0.4, "iou": 0.75})
     assert mean["methods"]["ours"]["right"] == pytest.approx({"t_mae_mm": 1.5, "r_mae_deg": 3.0, "b_mae_mm": 0.4, "iou": 0.85})
@@ -45,8 +50,8 @@ def test_bar_check_by_hand():
     # IoU 0.75 > 0.738. right: t 4/3.6 = 1.11 -> 1.5 misses; r 8.0 is above the baselines' 7.0;
     # IoU 0.80 < 0.854 misses.
     ours = (2.0, 6.0, 0.5, 0.75, 1.5, 8.0, 0.3, 0.80)
-    res = accuracy.mean_results({0: fake_results(0, {"raw_ks": RAW, "bsup_ks": BASE, "bsup_soft_ks": BASE, "ours": ours})})
-    rows = {r["target"]: r["met"] for r in accuracy.check_bar(res)}
+    res = mean_results({0: fake_results(0, {"raw_ks": RAW, "bsup_ks": BASE, "bsup_soft_ks": BASE, "ours": ours})})
+    rows = {r["target"]: r["met"] for r in check_bar(res)}
     assert len(rows) == 2 * (3 * 3 + 1)
     assert rows["left t_mae_mm: raw k_s / 3.6"] and rows["left r_mae_deg: raw k_s / 2.7"] and rows["left b_mae_mm: raw k_s / 1.8"]
     assert rows["left IoU above the paper's"]
@@ -129,8 +134,8 @@ def test_one_seed_of_the_protocol_end_to_end(tmp_path):
 
 def test_tip_sensitivity_scales_with_the_image():
     """Pixels per joint unit double when the image doubles (a pinhole property), and are > 0."""
-    small = accuracy.tip_sensitivity((64, 80), samples=4000)
-    large = accuracy.tip_sensitivity((128, 160), samples=4000)
+    small = tip_sensitivity((64, 80), samples=4000)
+    large = tip_sensitivity((128, 160), samples=4000)
     assert set(small) == {"left_t", "left_r", "left_b", "right_t", "right_r", "right_b"}
     for name, px in small.items():
         assert px > 0
@@ -146,3 +151,21 @@ def test_protocol_dataset_is_reused_only_when_it_matches(tmp_path):
     assert (root / "frames.csv").stat().st_mtime_ns == stamp  # reused, not written again
     make_dataset(tmp_path, frames=10, size=(32, 40), seed=0)  # another size of dataset: regenerated
     assert len((root / "frames.csv").read_text().strip().splitlines()) == 1 + 10
+
+
+def test_the_committed_report_is_its_json_rendered():
+    """reports/bench-accuracy.md is to_markdown of reports/bench-accuracy.json (paper's Table II
+    from conf/paper/table_ii.yaml), and its bar is check_bar of its mean."""
+    report = json.loads((REPORTS / "bench-accuracy.json").read_text())
+    assert to_markdown(report) == (REPORTS / "bench-accuracy.md").read_text()
+    assert check_bar(report["results"]) == report["bar"]
+    assert mean_results({int(s): r for s, r in report["per_seed"].items()}) == report["results"]
+
+
+def test_paper_table_matches_the_bar():
+    """The bar's IoU targets are the paper's ours; its ratios the paper's left raw / ours, rounded down."""
+    paper = table_ii()
+    ours, raw = paper["methods"]["ours"]["left"], paper["methods"]["raw_ks"]["left"]
+    for key, ratio in paper["bar"]["ratio"].items():
+        assert ratio == int(10 * raw[key] / ours[key]) / 10, key
+    assert set(paper["methods"]) == {"raw_ks", *paper["bar"]["baselines"], "ours"}

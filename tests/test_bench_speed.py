@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import time
+from pathlib import Path
 
 import pytest
 import torch
@@ -82,3 +83,9 @@ def test_main_writes_both_files(tmp_path, capsys):
     assert data["command"].startswith("python -m strasnet.bench.speed --sizes 16x20")
     assert data["soft_renderer"] == [] and data["reference_renderer"] == []
     assert "| resnet18 |" in capsys.readouterr().out
+
+
+def test_the_committed_report_is_its_json_rendered():
+    reports = Path(__file__).resolve().parents[1] / "reports"
+    result = json.loads((reports / "bench-speed.json").read_text())
+    assert to_markdown(result) == (reports / "bench-speed.md").read_text()

@@ -1,0 +1,195 @@
+"""The accuracy benchmark's report: ``bench-accuracy.md`` from the report dict (the mean and each
+seed's Table II, the paper's, the bar, the stages, the validation curves, wall times, the machine,
+what an image of this size can tell, why this budget), written beside ``bench-accuracy.json``
+with the first seed's figures."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+from strasnet.bench.accuracy_results import REGRESSORS, instruments_of
+from strasnet.bench.paper import table_ii
+from strasnet.evaluation.tables import LABELS, mae_key, md_head, md_row, md_table, results_table
+from strasnet.pipeline.protocol import write_figures
+
+FIGURES = ("errors.png", "iou.png", "qualitative.png")
+
+WHY = """\
+One seed must finish within 60 minutes on this 2-core CPU. Seeds run one after the other, each
+with both cores: two seeds side by side, one core each, ran the bottleneck's steps at half speed
+each (the step is memory-bound), so that saves nothing.
+- Image size 64 x 80: one bottleneck batch of 16 (psi, rho, phi, the perceptual loss, both
+  optimiser steps) costs about 0.73 s on two threads; 96 x 128 costs about 2.4 times as much.
+- 3000 frames (2400 for training): distinct images rather than more passes over few.
+- psi is EfficientNet-Lite0 with its offline ImageNet weights, the stand-in for the paper's
+  ImageNet ResNet-50 (whose weights this machine does not have), for all three regressors;
+  10 epochs each (150 batches of 16 per epoch), the checkpoint chosen by each run's label-free
+  `val/select` (validation L_a on k_s, plus alpha_r L_r for ours): no ground truth enters a choice.
+- t = 0.1 (normalised), the nominal tolerance; the bottleneck's alpha_r = 0.015 and decoder
+  learning rate 1e-4 are the CPU defaults of conf/stage/bottleneck.yaml (both chosen label-free).
+- The paper trains on 20400 frames at 570 x 760 for 100 epochs on a GPU: about 7000 times the
+  pixels times training samples of this benchmark."""
+
+
+def results_lines(report: dict) -> list[str]:
+    """The title, what was run, and Table II of the mean over seeds and of each seed."""
+    res, per_seed, seeds, proto = report["results"], report["per_seed"], report["seeds"], report["protocol"]
+    first = per_seed[str(seeds[0])]
+    lines = [
+        "# Semi-synthetic accuracy benchmark (Table II)",
+        "",
+        f"`{report['command']}` (experiment `{report['experiment']}`), {report['created']}; training "
+        f"seeds {seeds}. One dataset (data seed {first.get('data_seed', proto.get('data_seed'))}) of "
+        f"{proto['frames']} frames at {res['image_size'][0]} x {res['image_size'][1]} (80/10/10 "
+        f"train/val/test); each seed trains every stage and evaluates once on the "
+        f"{res.get('n_frames', '?')} test frames.",
+        "",
+        "MAE in physical units (lower is better); IoU of the re-projected masks, rendered by the "
+        "reference renderer (higher is better).",
+        "",
+        f"## Mean over {len(seeds)} seed(s)",
+        "",
+        *results_table(res),
+    ]
+    for s in seeds:
+        lines += ["", f"Seed {s}:", "", *results_table(per_seed[str(s)])]
+    return lines
+
+
+def paper_lines(paper: dict) -> list[str]:
+    """The paper's Table II, laid out like ours."""
+    return ["", f"The paper's Table II ({paper['setting']}):", "", *results_table(paper)]
+
+
+def bar_lines(report: dict) -> list[str]:
+    """The targets of the bar, each needed, measured and met."""
+    bar = report["bar"]
+    met = sum(r["met"] for r in bar)
+    rows = ([r["target"], r["need"], r["got"], "yes" if r["met"] else "**no**"] for r in bar)
+    return ["", f"## The bar: {met} of {len(bar)} targets met (on the mean over seeds)", "",
+            *md_table(["target", "needed", "measured", "met"], rows)]
+
+
+def stages_lines(report: dict) -> list[str]:
+    """The physical module, the epochs of each seed, the validation curves, the wall times."""
+    per_seed, seeds, proto, phys = report["per_seed"], report["seeds"], report["protocol"], report["physical_iou"]
+    lines = [
+        "",
+        "## Stages",
+        "",
+        f"- Physical module: the bottleneck uses the analytic renderer (`physical=analytic`); the learned "
+        f"rho is trained with `{' '.join(proto['physical'])}` and reaches IoU {phys['mean']:.3f} on its "
+        f"test pairs (per seed: {', '.join(f'{v:.3f}' for v in phys['per_seed'].values())}).",
+        *(f"- Epochs run / label-free best epoch (0-based), seed {s}: "
+          + ", ".join(f"{k} {r['epochs'][k]}/{r['best_epochs'][k]}" for k in r["epochs"])
+          for s, r in ((s, per_seed[str(s)]) for s in seeds)),
+        "",
+        *curves_markdown(report),
+        "Wall time [s] per stage (`total` includes the dataset and the final test):",
+        "",
+    ]
+    stages = list(per_seed[str(seeds[0])]["wall_s"])
+    rows = ([s, per_seed[str(s)].get("torch_threads", "?"),
+             *(f"{per_seed[str(s)]['wall_s'].get(k, float('nan')):.0f}" for k in stages)] for s in seeds)
+    return lines + md_table(["seed", "torch threads", *stages], rows)
+
+
+def machine_lines(report: dict) -> list[str]:
+    """The machine, the library versions, the figures."""
+    mach, ver, seeds = report["machine"], report["versions"], report["seeds"]
+    return [
+        "",
+        f"Machine: {mach['cpu']}, {mach['cpu_count']} cores; {mach['platform']}.",
+        "",
+        "Versions: " + ", ".join(f"{k} {v}" for k, v in ver.items()) + ".",
+        "",
+        f"Figures of seed {seeds[0]}'s test split: `bench-accuracy-errors.png` (per-joint errors), "
+        "`bench-accuracy-iou.png`, `bench-accuracy-qualitative.png` (image with k_s, predicted and true "
+        "silhouettes; reconstruction; backgroundized image).",
+    ]
+
+
+def tip_lines(report: dict) -> list[str]:
+    """Pixels per joint unit at the benchmark's size, beside raw k_s's MAE of that joint."""
+    res = report["results"]
+    raw = res["methods"]["raw_ks"]
+    rows = []
+    for name, px in report["tip_px_per_unit"].items():
+        inst, kind = name.rsplit("_", 1)
+        mae = raw[inst][mae_key(raw[inst], kind)]
+        rows.append([name, f"{px:.2f}", f"{mae:.2f}", f"{px * mae:.1f}"])
+    return [
+        "",
+        "## What an image of this size can tell",
+        "",
+        f"Median pixels the tip moves per mm (t, b) or degree (r) of one joint at "
+        f"{res['image_size'][0]} x {res['image_size'][1]} (uniform k, tip in view; raw k_s MAE for scale):",
+        "",
+        *md_table(["joint", "px per unit", "raw k_s MAE", "raw k_s error in px"], rows),
+    ]
+
+
+def to_markdown(report: dict, paper: dict | None = None) -> str:
+    """bench-accuracy.md of the report dict; ``paper``: Table II (default conf/paper/table_ii.yaml)."""
+    lines = [
+        *results_lines(report),
+        *paper_lines(paper or table_ii()),
+        *bar_lines(report),
+        *stages_lines(report),
+        *machine_lines(report),
+        *tip_lines(report),
+        "",
+        "## Why this budget",
+        "",
+        WHY,
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def curves_markdown(report: dict) -> list[str]:
+    """Per epoch of the first seed: each regressor's val/select (bold: the chosen epoch) and the
+    validation ground truth's IoU beside it, to show how the label-free choice fares."""
+    seed = str(report["seeds"][0])
+    curves = report.get("validation_curves", {}).get(seed) or {}
+    if not any(curves.values()):
+        return []
+    best = report["per_seed"][seed].get("best_epochs", {})
+    methods = [m for m in REGRESSORS if curves.get(m)]
+    instruments = instruments_of(report["per_seed"][seed])
+    short = " / ".join(inst[:1].upper() for inst in instruments)
+    lines = [f"Validation per epoch, seed {seed}: the label-free `val/select` (bold: the chosen checkpoint) "
+             f"and, never used for a choice, the validation ground truth's IoU {' / '.join(instruments)}:", ""]
+    lines += md_head(["epoch", *(f"{LABELS[m]} {c}" for m in methods for c in ("select", f"IoU {short}"))])
+    for epoch in range(max(len(curves[m]) for m in methods)):
+        cells = [epoch]
+        for m in methods:
+            row = next((r for r in curves[m] if r["epoch"] == epoch), None)
+            if row is None:
+                cells += ["", ""]
+                continue
+            sel = f"{row['select']:.4f}"
+            cells.append(f"**{sel}**" if best.get(m) == epoch else sel)
+            cells.append(" / ".join("-" if v is None else f"{v:.3f}" for v in row["gt_iou"]))
+        lines.append(md_row(cells))
+    return [*lines, ""]
+
+
+def write_report(report: dict, out_dir: Path, work: Path | None = None) -> tuple[Path, Path]:
+    """Write ``bench-accuracy.json`` and ``.md`` atomically (temp file, then rename), and copy the
+    first seed's figures (made from its test run if missing) as ``bench-accuracy-<figure>``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if work is not None:
+        test_dir = work / f"seed{report['seeds'][0]}" / "runs" / "test"
+        if test_dir.is_dir():
+            missing = [f for f in FIGURES if not (test_dir / f).is_file()]
+            made = write_figures(test_dir) if missing else [test_dir / f for f in FIGURES]
+            for figure in made:
+                shutil.copy(figure, out_dir / f"bench-accuracy-{figure.name}")
+    paths = out_dir / "bench-accuracy.json", out_dir / "bench-accuracy.md"
+    for path, text in zip(paths, (json.dumps(report, indent=2), to_markdown(report))):
+        tmp = path.with_suffix(path.suffix + ".tmp")
+        tmp.write_text(text)
+        tmp.replace(path)
+    return paths

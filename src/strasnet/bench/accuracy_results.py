@@ -1,0 +1,149 @@
+"""The accuracy benchmark's numbers: the finished seeds of an experiment, their mean, the bar
+(targets from the paper's Table II), how far the tip moves per joint unit at the benchmark's
+size, the label-free validation curves, and the whole report dict (``bench-accuracy.json``)."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+from collections.abc import Sequence
+from datetime import datetime, timezone
+from pathlib import Path
+
+import torch
+
+from strasnet.bench.machine import cpu_model, versions
+from strasnet.bench.paper import table_ii
+from strasnet.evaluation.tables import IOU_KEY, LABELS
+from strasnet.pipeline.protocol import protocol_settings
+from strasnet.pipeline.sweep import metrics_at_epoch
+from strasnet.robot.camera import project
+from strasnet.robot.config import default_robot
+from strasnet.robot.kinematics import tip_positions
+
+EXPERIMENT = "bench_cpu"
+REGRESSORS = ("bsup_ks", "bsup_soft_ks", "ours")  # the protocol's trained regressors, as in its runs/
+
+
+def instruments_of(results: dict) -> list[str]:
+    """The instruments of a results dict (those of its first method)."""
+    return list(next(iter(results["methods"].values())))
+
+
+def collect(work: Path, experiment: str = EXPERIMENT) -> dict[int, dict]:
+    """Every finished seed of ``experiment`` under ``work`` (``seed<n>/results.json``)."""
+    found = {}
+    for path in sorted(work.glob("seed*/results.json")):
+        res = json.loads(path.read_text())
+        if res.get("experiment") == experiment:
+            found[int(res["seed"])] = res
+    return dict(sorted(found.items()))
+
+
+def mean_results(per_seed: dict[int, dict]) -> dict:
+    """The mean over seeds of every metric, in the layout of ``results.json``."""
+    runs = list(per_seed.values())
+    first = runs[0]
+    methods = {}
+    for m, per_inst in first["methods"].items():
+        methods[m] = {
+            inst: {k: sum(r["methods"][m][inst][k] for r in runs) / len(runs) for k in metrics}
+            for inst, metrics in per_inst.items()
+        }
+    keep = ("split", "image_size", "iou_renderer", "n_frames")
+    return {**{k: first[k] for k in keep if k in first}, "seeds": list(per_seed), "methods": methods}
+
+
+def check_bar(results: dict, paper: dict | None = None) -> list[dict]:
+    """Each target of the bar (``conf/paper/table_ii.yaml``) on the mean results: what was
+    needed, what was measured, met? Per instrument of the results: ours below raw k_s divided by
+    each ratio, below every baseline, and its IoU above the paper's."""
+    paper = paper or table_ii()
+    bar, paper_ours = paper["bar"], paper["methods"]["ours"]
+    methods, rows = results["methods"], []
+    ours, raw = methods["ours"], methods["raw_ks"]
+    for inst in ours:
+        for key, ratio in bar["ratio"].items():
+            need = raw[inst][key] / ratio
+            rows.append({"target": f"{inst} {key}: raw k_s / {ratio}", "need": f"<= {need:.2f}",
+                         "got": round(ours[inst][key], 3), "met": ours[inst][key] <= need})
+            for base in bar["baselines"]:
+                b = methods[base][inst][key]
+                rows.append({"target": f"{inst} {key}: below {LABELS[base]}", "need": f"< {b:.2f}",
+                             "got": round(ours[inst][key], 3), "met": ours[inst][key] < b})
+        need = paper_ours.get(inst, {}).get(IOU_KEY)
+        if need is not None:
+            rows.append({"target": f"{inst} IoU above the paper's", "need": f"> {need:.3f}",
+                         "got": round(ours[inst][IOU_KEY], 3), "met": ours[inst][IOU_KEY] > need})
+    return rows
+
+
+def tip_sensitivity(size: Sequence[int], samples: int = 20000, seed: int = 0) -> dict[str, float]:
+    """Median pixels the instrument tip moves per unit of each joint (its physical unit) at ``size``.
+
+    k uniform in the robot's ranges, each joint moved alone by a small step, tips in view only
+    (undistorted projection). What an image of this size can tell about a joint: a joint whose
+    unit moves the tip a fraction of a pixel is read from the image no better than to a few units.
+    """
+    robot = default_robot()
+    cam = robot.camera.resized(int(size[0]), int(size[1]))
+    gen = torch.Generator().manual_seed(seed)
+    k = robot.joints.denormalise(torch.rand(samples, len(robot.joints.names), generator=gen)).float()
+    tip = tip_positions(k, robot)  # (N, I, 3)
+    uv = project(tip, cam)
+    seen = (tip[..., 2] > cam.near) & (uv[..., 0] >= 0) & (uv[..., 0] < cam.width) & (uv[..., 1] >= 0) & (uv[..., 1] < cam.height)
+    out = {}
+    for j, name in enumerate(robot.joints.names):
+        step = 0.01 * float(robot.joints.span[j])
+        moved = k.clone()
+        moved[:, j] += step
+        i = robot.instrument_names.index(robot.joints.instruments[j])
+        shift = (project(tip_positions(moved, robot), cam)[:, i] - uv[:, i]).norm(dim=-1) / step
+        out[name] = float(shift[seen[:, i]].median())
+    return out
+
+
+def validation_curves(seed_dir: Path, epochs: int, instruments: Sequence[str]) -> dict[str, list[dict]]:
+    """Per regressor run of one seed, per epoch: the label-free ``val/select`` and, beside it, the
+    validation split's ground-truth mean IoU of each instrument; read from the runs' metrics.csv."""
+    curves = {}
+    for method in REGRESSORS:
+        rows = []
+        for epoch in range(epochs):
+            m = metrics_at_epoch(seed_dir / "runs" / method / "csv" / "metrics.csv", epoch, "val/") or {}
+            if "val/select" in m:
+                rows.append({"epoch": epoch, "select": m["val/select"],
+                             "gt_iou": [m.get(f"val/gt/iou_{inst}") for inst in instruments]})
+        curves[method] = rows
+    return curves
+
+
+def build_report(per_seed: dict[int, dict], experiment: str = EXPERIMENT, work: Path | None = None) -> dict:
+    """The report dict of the finished seeds (``bench-accuracy.json``); ``work``: their folders,
+    for the validation curves."""
+    results = mean_results(per_seed)
+    slowest = max(per_seed.values(), key=lambda r: r["wall_s"]["total"])
+    iou = {s: r["physical_module"]["iou"] for s, r in per_seed.items()}
+    return {
+        "schema": 1,
+        "experiment": experiment,
+        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "command": "make bench-accuracy",
+        "protocol": protocol_settings(experiment),
+        "seeds": list(per_seed),
+        "results": results,
+        "per_seed": {str(s): r for s, r in per_seed.items()},
+        "physical_iou": {"mean": sum(iou.values()) / len(iou), "per_seed": {str(s): v for s, v in iou.items()}},
+        "wall_s": slowest["wall_s"],
+        "bar": check_bar(results),
+        "tip_px_per_unit": tip_sensitivity(results["image_size"]),
+        "validation_curves": {
+            str(s): validation_curves(work / f"seed{s}", max((r.get("epochs") or {}).values(), default=0),
+                                      instruments_of(r))
+            for s, r in per_seed.items()
+        } if work is not None else {},
+        "machine": {"cpu": cpu_model(), "cpu_count": os.cpu_count(), "torch_threads": {str(s): r.get("torch_threads") for s, r in per_seed.items()},
+                    "platform": platform.platform()},
+        "versions": versions(),
+    }

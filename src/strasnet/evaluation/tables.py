@@ -20,7 +20,7 @@ Column = tuple[str, str, int]  # (results key, header label, decimals)
 
 
 def mae_kind_unit(key: str) -> tuple[str, str] | None:
-    """``"t_mae_mm"`` -> ``("t", "mm")``; None for a key that is not a mean absolute error."""
+    """A MAE key ``<kind>_mae_<unit>`` -> ``(kind, unit)``; None for a key that is not a mean absolute error."""
     kind, sep, unit = key.partition(MAE_SEP)
     return (kind, unit) if sep and kind and unit else None
 

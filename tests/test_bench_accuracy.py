@@ -155,7 +155,7 @@ def test_protocol_dataset_is_reused_only_when_it_matches(tmp_path):
 
 def test_the_committed_report_is_its_json_rendered():
     """reports/bench-accuracy.md is to_markdown of reports/bench-accuracy.json (paper's Table II
-    from conf/paper/table_ii.yaml), and its bar is check_bar of its mean."""
+    from conf/paper_table_ii.yaml), and its bar is check_bar of its mean."""
     report = json.loads((REPORTS / "bench-accuracy.json").read_text())
     assert to_markdown(report) == (REPORTS / "bench-accuracy.md").read_text()
     assert check_bar(report["results"]) == report["bar"]

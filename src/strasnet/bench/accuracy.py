@@ -11,7 +11,7 @@ then writes ``reports/bench-accuracy.json`` and ``.md`` from every seed folder t
 - ``physical_iou``: the learned rho's IoU on its test pairs (mean, and per seed);
 - ``wall_s``: seconds per stage and ``total`` for one seed (the slowest seed's figures);
 - ``bar``: the targets of the benchmark and whether each was reached (the paper's Table II and
-  the bar are in ``conf/paper/table_ii.yaml``).
+  the bar are in ``conf/paper_table_ii.yaml``).
 
 Seeds run one after the other with torch's default threads (``--threads`` to set them).
 ``--parallel`` runs them side by side instead, one process and ``cpu_count // seeds`` threads each;

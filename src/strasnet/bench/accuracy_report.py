@@ -132,7 +132,7 @@ def tip_lines(report: dict) -> list[str]:
 
 
 def to_markdown(report: dict, paper: dict | None = None) -> str:
-    """bench-accuracy.md of the report dict; ``paper``: Table II (default conf/paper/table_ii.yaml)."""
+    """bench-accuracy.md of the report dict; ``paper``: Table II (default conf/paper_table_ii.yaml)."""
     lines = [
         *results_lines(report),
         *paper_lines(paper or table_ii()),

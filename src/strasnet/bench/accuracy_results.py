@@ -56,7 +56,7 @@ def mean_results(per_seed: dict[int, dict]) -> dict:
 
 
 def check_bar(results: dict, paper: dict | None = None) -> list[dict]:
-    """Each target of the bar (``conf/paper/table_ii.yaml``) on the mean results: what was
+    """Each target of the bar (``conf/paper_table_ii.yaml``) on the mean results: what was
     needed, what was measured, met? Per instrument of the results: ours below raw k_s divided by
     each ratio, below every baseline, and its IoU above the paper's."""
     paper = paper or table_ii()

@@ -1,5 +1,5 @@
 """The paper's Table II (semi-synthetic results) and the accuracy benchmark's bar, read from
-``conf/paper/table_ii.yaml`` (laid out like results.json's ``methods``)."""
+``conf/paper_table_ii.yaml`` (laid out like results.json's ``methods``)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,8 @@ import yaml
 
 from strasnet.paths import CONF_DIR
 
-TABLE_II = CONF_DIR / "paper" / "table_ii.yaml"
+# Beside the primary configs, not in a folder: every folder of conf/ is a Hydra config group.
+TABLE_II = CONF_DIR / "paper_table_ii.yaml"
 
 
 def table_ii(path: str | Path = TABLE_II) -> dict:

@@ -2,7 +2,8 @@
 # Bottleneck Approach for Pose Regression of Flexible Surgical Instruments Directly From Images",
 # IEEE RA-L 2021, Table II; /work/shared/paper/kinematic-bottleneck-ral2021.tex, tab:semi-synth).
 # Laid out like results.json's `methods`: method -> instrument -> results key (MAE in mm / deg,
-# lower is better; IoU of the re-projected masks, higher is better). Read by strasnet.bench.accuracy.
+# lower is better; IoU of the re-projected masks, higher is better). Read by strasnet.bench.accuracy
+# (beside the primary configs: a folder of conf/ would be a Hydra config group).
 setting: 570 x 760, 20400 training frames, ResNet-50, 100 epochs
 methods:
   raw_ks:

@@ -43,7 +43,6 @@ from strasnet.bench.accuracy_results import EXPERIMENT, build_report, collect
 from strasnet.pipeline.protocol import protocol_settings, run_protocol
 
 
-# --------------------------------------------------------------------------- running
 def run_seed(work: Path, seed: int, experiment: str = EXPERIMENT) -> dict:
     """One seed of the protocol in ``work/seed<n>``; returns its results."""
     # A fixed data seed: one dataset in WORK/data for every seed; else each seed's own.

@@ -4,19 +4,15 @@ from __future__ import annotations
 
 import json
 import time
+from pathlib import Path
 
 import pytest
 import torch
 
-from strasnet.bench.speed import (
-    main,
-    parse_size,
-    regressor_spec,
-    run_benchmark,
-    time_calls,
-    to_markdown,
-    write_reports,
-)
+from strasnet.bench.speed import main, parse_size, run_benchmark
+from strasnet.bench.speed_parts import regressor_spec
+from strasnet.bench.speed_report import to_markdown, write_reports
+from strasnet.bench.timing import time_calls
 
 TINY = {"sizes": [(16, 20)], "batch": 2, "runs": 2, "budget_s": 0.05, "warmup_s": 0.0}
 
@@ -87,3 +83,9 @@ def test_main_writes_both_files(tmp_path, capsys):
     assert data["command"].startswith("python -m strasnet.bench.speed --sizes 16x20")
     assert data["soft_renderer"] == [] and data["reference_renderer"] == []
     assert "| resnet18 |" in capsys.readouterr().out
+
+
+def test_the_committed_report_is_its_json_rendered():
+    reports = Path(__file__).resolve().parents[1] / "reports"
+    result = json.loads((reports / "bench-speed.json").read_text())
+    assert to_markdown(result) == (reports / "bench-speed.md").read_text()

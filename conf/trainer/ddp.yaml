@@ -1,7 +1,8 @@
 # Several GPUs on one node (or several nodes with num_nodes) through Lightning's DDP.
-# find_unused_parameters: the bottleneck steps psi and phi in turn (manual optimisation with
-# toggled optimisers), so each backward leaves one network without gradients; plain `ddp` stops
-# with "parameters that were not used in producing the loss" (checked on 2 CPU processes).
+# find_unused_parameters: the frozen stages inside the bottleneck (beta, a learned rho, the
+# perceptual network) take part in the forward but get no gradient, and a skipped (non-finite)
+# step runs no backward at all; plain `ddp` can stop with "parameters that were not used in
+# producing the loss".
 defaults:
   - default
 accelerator: gpu

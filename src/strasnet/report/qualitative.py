@@ -17,7 +17,7 @@ from strasnet.data.datamodule import FrameDataset, collate_frames
 from strasnet.data.format import read_dataset
 from strasnet.report.canvas import DPI, save
 from strasnet.tasks.bottleneck import BottleneckTask
-from strasnet.tasks.registry import load_from_checkpoint
+from strasnet.tasks.registry import load_task
 
 PANEL_IN = 3.2
 HEADS = ("image, silhouettes", "reconstruction  x_hat", "backgroundized  x_b")
@@ -39,13 +39,9 @@ def qualitative_px(n_frames: int, image_size: Sequence[int]) -> tuple[int, int]:
 
 def reconstruct(task: BottleneckTask, batch: dict) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The bottleneck's forward on ``batch``: k_hat normalised (B, n), the backgroundized image
-    x_b (B, 3, H, W) and the reconstruction x_hat = phi(rho(psi(x)), x_b) (B, 3, H, W).
-
-    The one place that runs the network by hand (to become the task's model forward)."""
-    k_hat_norm = task.psi(batch["image"])  # (B, n)
-    x_b = task.backgroundize(batch)  # (B, 3, H, W)
-    x_hat = task.phi(task.rho(k_hat_norm), x_b)  # (B, 3, H, W)
-    return k_hat_norm, x_b, x_hat
+    x_b (B, 3, H, W) and the reconstruction x_hat = phi(rho(psi(x)), x_b) (B, 3, H, W)."""
+    out = task.model(batch["image"], batch["ks"])
+    return out.k_hat, out.x_b, out.x_hat
 
 
 def _contours(ax, masks: np.ndarray, source: str) -> None:
@@ -71,7 +67,7 @@ def qualitative_panel(
     """qualitative.png for the dataset frames ``frames`` (ids of frames.csv), with the bottleneck
     checkpoint ``ckpt``: image + silhouettes | reconstruction | backgroundized image. ``notes``:
     a line of text per frame id, written under its row label."""
-    task = load_from_checkpoint(BottleneckTask, ckpt)
+    task = load_task(ckpt, expected="BottleneckTask", asked="qualitative.png")
     task.eval()
     dataset = read_dataset(data_root)
     by_id = {r.frame: r for r in dataset.records}

@@ -17,6 +17,7 @@ import torch
 from torchmetrics import MeanMetric, MetricCollection
 from torchmetrics.image import PeakSignalNoiseRatio, StructuralSimilarityIndexMeasure
 
+from strasnet.evaluation.tables import md_table
 from strasnet.losses.inpaint import InpaintingLoss
 from strasnet.losses.perceptual import PerceptualLoss
 from strasnet.models.backgroundizer import Backgroundizer
@@ -143,18 +144,16 @@ class InpaintTask(BaseTask):
             "perceptual": self.hparams.perceptual_backbone if self.loss_fn.perceptual else "none",
             "methods": {"partial_conv_unet": ours, "opencv_telea": telea},
         }
-        rows = "\n".join(
-            f"| {name} | {m['hole_l1']:.4f} | {m['psnr']:.2f} | {m['ssim']:.3f} |"
-            for name, m in results["methods"].items()
+        table = md_table(
+            ["method", "hole L1", "PSNR dB", "SSIM"],
+            ([name, f"{m['hole_l1']:.4f}", f"{m['psnr']:.2f}", f"{m['ssim']:.3f}"] for name, m in results["methods"].items()),
         )
         md = (
             "# Backgroundizer (beta) on held-out backgrounds\n\n"
             f"Image size {self.image_size[0]} x {self.image_size[1]}, holes: {results['expansion']} "
             f"expansion on a {self.backgroundizer.grid[0]} x {self.backgroundizer.grid[1]} grid of masks "
             "of random kinematics. Hole L1 is the mean absolute error over hole pixels; PSNR and SSIM "
-            "are on the composed image.\n\n"
-            "| method | hole L1 | PSNR dB | SSIM |\n| --- | --- | --- | --- |\n"
-            f"{rows}\n"
+            "are on the composed image.\n\n" + "\n".join(table) + "\n"
         )
         self.write_results(results, md)
 

@@ -13,6 +13,7 @@ import torch
 import torch.nn.functional as F
 
 from strasnet.evaluation.metrics import MaskIoU
+from strasnet.evaluation.tables import md_table
 from strasnet.models.physical import PhysicalModule
 from strasnet.tasks.base import BaseTask
 
@@ -102,12 +103,14 @@ class PhysicalModuleTask(BaseTask):
             "instruments": {n: {"iou": float(v), "frames": int(c)} for n, v, c in zip(names, iou, count)},
             "image_size": list(self.image_size),
         }
-        rows = "\n".join(f"| {n} | {float(v):.3f} | {int(c)} |" for n, v, c in zip(names, iou, count))
+        table = md_table(
+            ["instrument", "IoU", "frames"],
+            [*([n, f"{float(v):.3f}", int(c)] for n, v, c in zip(names, iou, count)), ["mean", f"{float(iou.mean()):.3f}", ""]],
+        )
         md = (
             "# Physical module (rho) on its test pairs\n\n"
             f"Image size {self.image_size[0]} x {self.image_size[1]}; IoU = mean of per-frame IoUs.\n\n"
-            "| instrument | IoU | frames |\n| --- | --- | --- |\n"
-            f"{rows}\n| mean | {float(iou.mean()):.3f} | |\n\n"
+            + "\n".join(table) + "\n\n"
             "Paper (570 x 760, 100 epochs on 100k pairs): mean IoU 0.943.\n"
         )
         self.write_results(results, md)

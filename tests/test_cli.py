@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -134,3 +135,58 @@ def test_generate_then_check_data_through_the_cli(tmp_path):
     (root / "images" / "000002.png").write_bytes(b"not a png")
     bad = _strasnet("check-data", str(root))
     assert bad.returncode == 1 and "images/000002.png" in bad.stdout
+
+
+def test_fit_hands_its_arguments_to_hydra_and_leaves_sys_argv_alone(monkeypatch):
+    monkeypatch.setattr(sys, "argv", ["strasnet-under-test", "fit"])
+    res = runner.invoke(app, ["fit", "stage=baseline", "tolerance=0.03", "--cfg", "job"], catch_exceptions=False)
+    assert res.exit_code == 0, res.output
+    cfg = OmegaConf.create(res.output)
+    assert cfg.tolerance == 0.03 and cfg.stage.name == "baseline"
+    assert sys.argv == ["strasnet-under-test", "fit"]  # Lightning's DDP launcher re-runs the real one
+
+
+TINY_FIT = ["stage=physical", "experiment=smoke", "trainer.max_epochs=1", "trainer.limit_train_batches=1",
+            "trainer.limit_val_batches=1", "data.train_size=16", "data.val_size=8", "data.test_size=8",
+            "data.batch_size=8", "~callbacks.rich_progress_bar", "~callbacks.rich_model_summary"]
+
+
+def _files(root: Path) -> list[str]:
+    return sorted(str(p.relative_to(root)) for p in root.rglob("*") if p.is_file() and "tfevents" not in p.name)
+
+
+def test_an_in_process_stage_writes_what_strasnet_fit_writes(tmp_path):
+    """run_stage (the protocol's and the cv folds' way) against `strasnet fit hydra.run.dir=...`."""
+    import logging
+
+    from hydra.core.hydra_config import HydraConfig
+
+    from strasnet.train import run_stage
+
+    cli_dir, lib_dir = tmp_path / "cli", tmp_path / "lib"
+    res = runner.invoke(app, ["fit", *TINY_FIT, f"hydra.run.dir={cli_dir}"], catch_exceptions=False)
+    assert res.exit_code == 0, res.output
+    handlers = logging.getLogger().handlers[:]
+    summary = run_stage("fit", TINY_FIT, lib_dir)
+    assert not HydraConfig.initialized() and logging.getLogger().handlers == handlers  # put back
+    assert _files(cli_dir) == _files(lib_dir)
+    assert ".hydra/config.yaml" in _files(lib_dir) and "train.log" in _files(lib_dir)
+    for name in ("config.yaml", "overrides.yaml", "hydra.yaml"):
+        cli_text = (cli_dir / ".hydra" / name).read_text().replace(str(cli_dir), str(lib_dir))
+        assert (lib_dir / ".hydra" / name).read_text() == cli_text, name
+    fit = json.loads((lib_dir / "fit.json").read_text())
+    assert summary == fit
+    cli_fit = json.loads((cli_dir / "fit.json").read_text().replace(str(cli_dir), str(lib_dir)))
+    assert fit == cli_fit  # same seed, same numbers
+
+
+def test_a_stage_of_a_multi_stage_job_refuses_to_start_processes(tmp_path, monkeypatch):
+    from strasnet.train import InProcessDevicesError, run_stage
+
+    monkeypatch.delenv("LOCAL_RANK", raising=False)  # no launcher (torchrun, srun) started this one
+    ddp = ["trainer=ddp", "trainer.accelerator=cpu", "trainer.devices=2", "trainer.precision=32-true",
+           "trainer.sync_batchnorm=false"]
+    with pytest.raises(InProcessDevicesError, match="trainer.devices=2 in a stage of a multi-stage job") as e:
+        run_stage("fit", [*TINY_FIT, *ddp], tmp_path / "ddp")
+    assert "\n" not in str(e.value)
+    assert not (tmp_path / "ddp" / "fit.json").exists()

@@ -19,15 +19,9 @@ from omegaconf import OmegaConf
 from typer.testing import CliRunner
 
 from strasnet.cli import app
-from strasnet.pipeline.cv import (
-    CVSummary,
-    aggregate_cv,
-    cv_argv,
-    fold_backgrounds,
-    split_overrides,
-    stage_experiment,
-    write_cv_summary,
-)
+from strasnet.pipeline.cv.fold import fold_backgrounds, split_overrides, stage_experiment
+from strasnet.pipeline.cv.launch import cv_args
+from strasnet.pipeline.cv.summary import CVSummary, aggregate_cv, write_cv_summary
 
 runner = CliRunner()
 pytestmark = pytest.mark.filterwarnings("ignore")
@@ -135,17 +129,21 @@ def test_backgrounds_of_the_held_out_day_are_left_out(tmp_path, make_dataset):
 
 def test_cv_command_line_is_a_multirun_over_the_days(tmp_path, make_dataset):
     root = make_dataset(tmp_path / "data" / "invivo", n=18, days=[3, 1, 2], with_k=False, with_masks="test")
-    argv = cv_argv([f"data.root={root}", "experiment=smoke", "-m"])
-    assert argv[:2] == ["-m", "stage=cv_fold"] and argv.count("-m") == 1
-    assert "data.fold=1,2,3" in argv and "hydra.sweep.subdir=day_${data.fold}" in argv
+    args = cv_args([f"data.root={root}", "experiment=smoke", "-m"])
+    assert args[:2] == ["-m", "stage=cv_fold"] and args.count("-m") == 1
+    assert "data.fold=1,2,3" in args and "hydra.sweep.subdir=day_${data.fold}" in args
+    assert "hydra.job.name=cv" in args  # the folds' log: <fold>/cv.log
     # the data root as the folds will resolve it (here through paths.data_dir and the data default)
-    assert "data.fold=1,2,3" in cv_argv([f"paths.data_dir={tmp_path / 'data'}"])
-    assert "data.fold=2" in cv_argv([f"data.root={root}", "data.fold=2"])
+    assert "data.fold=1,2,3" in cv_args([f"paths.data_dir={tmp_path / 'data'}"])
+    assert "data.fold=2" in cv_args([f"data.root={root}", "data.fold=2"])
+    # Hydra's own flags pass through; only the overrides are composed
+    shown = cv_args([f"data.root={root}", "--cfg", "job"])
+    assert shown[shown.index("--cfg") + 1] == "job" and "data.fold=1,2,3" in shown
     with pytest.raises(ValueError, match="stage=cv_fold"):
-        cv_argv([f"data.root={root}", "stage=baseline"])
+        cv_args([f"data.root={root}", "stage=baseline"])
     one_day = make_dataset(tmp_path / "one", n=6, days=1)
     with pytest.raises(ValueError, match="2 or more days"):
-        cv_argv([f"data.root={one_day}"])
+        cv_args([f"data.root={one_day}"])
 
 
 def test_overrides_reach_the_stages_they_belong_to():

@@ -14,6 +14,8 @@ from __future__ import annotations
 import importlib.util
 import inspect
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import hydra
@@ -207,25 +209,26 @@ def test_task_builds_or_names_the_missing_pretrained_file(experiment, stage):
     assert tuple(task.image_size) == tuple(cfg.data.image_size)
 
 
+def strasnet_command() -> list[str]:
+    """The installed `strasnet` script beside this interpreter, else `python -m strasnet.cli`."""
+    script = Path(sys.executable).with_name("strasnet")
+    return [str(script)] if script.is_file() else [sys.executable, "-m", "strasnet.cli"]
+
+
 @pytest.mark.slow
 def test_ddp_trains_the_bottleneck_on_two_cpu_processes(tmp_path):
-    """trainer=ddp with the bottleneck's alternating optimisers, on two gloo processes. Lightning
-    re-launches the script for rank 1, so the entry point is a real file here (see the report on
-    `strasnet fit`'s argv)."""
-    import subprocess
-    import sys
-
+    """trainer=ddp with the bottleneck's alternating optimisers, on two gloo processes, through the
+    real `strasnet fit` command: Lightning's launcher starts rank 1 by re-running that command line
+    with `hydra.run.dir=<the run> hydra.job.name=train_ddp_process_1 hydra.output_subdir=null`."""
     from strasnet.data.generate import generate_dataset
-    from strasnet.pipeline.runner import run_stage
+    from strasnet.train import run_stage
 
     data = generate_dataset(tmp_path / "data", frames=30, seed=2, size=(32, 40), days=1, progress=False)
     short = ["experiment=smoke", "trainer.max_epochs=1", "trainer.limit_train_batches=2", "trainer.limit_val_batches=1"]
     inpaint = run_stage("fit", [*short, "stage=inpaint", f"data.root={data}"], tmp_path / "inpaint")
-    script = tmp_path / "fit_entry.py"
-    script.write_text("from strasnet.train import fit_main\n\nif __name__ == '__main__':\n    fit_main()\n")
     run_dir = tmp_path / "ddp"
     out = subprocess.run(
-        [sys.executable, str(script), *short, "stage=bottleneck", f"data.root={data}",
+        [*strasnet_command(), "fit", *short, "stage=bottleneck", f"data.root={data}",
          f"stage.task.inpaint_ckpt={inpaint['best_ckpt']}", "trainer=ddp", "trainer.accelerator=cpu",
          "trainer.devices=2", "trainer.precision=32-true", "trainer.sync_batchnorm=false", f"hydra.run.dir={run_dir}"],
         capture_output=True, text=True, timeout=600, cwd=tmp_path,
@@ -234,3 +237,6 @@ def test_ddp_trains_the_bottleneck_on_two_cpu_processes(tmp_path):
     assert "GLOBAL_RANK: 1" in out.stdout + out.stderr
     fit = json.loads((run_dir / "fit.json").read_text())
     assert Path(fit["best_ckpt"]).is_file() and fit["global_step"] == 2 * 2  # two optimiser steps a batch
+    # rank 1 ran in the same run folder and left rank 0's saved config alone
+    assert (run_dir / "train_ddp_process_1.log").is_file() and (run_dir / "train.log").is_file()
+    assert OmegaConf.load(run_dir / ".hydra" / "config.yaml").trainer.devices == 2

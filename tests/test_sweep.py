@@ -19,7 +19,7 @@ from typer.testing import CliRunner
 
 from strasnet.cli import app
 from strasnet.paths import CONF_DIR
-from strasnet.pipeline.sweep import SweepSummary, summarise_sweep, write_sweep_summary
+from strasnet.pipeline.sweep_summary import SweepSummary, write_sweep_summary
 
 runner = CliRunner()
 pytestmark = pytest.mark.filterwarnings("ignore")
@@ -110,10 +110,13 @@ def test_tolerance_is_also_reported_in_physical_units(tmp_path):
     for i, t in enumerate((0.05, 0.1)):
         job = make_job(root, i, [f"tolerance={t}"], 0, [epoch(0.5 + i, 0.5, 0.5, 40.0)], t)
         (job / "csv" / "hparams.yaml").write_text(yaml.safe_dump({"robot": robot.to_dict(), "tolerance": t}))
-    s = summarise_sweep(root)
+    s = write_sweep_summary(root)
     phys = s["runs"][1]["tolerance_physical"]
     for name, span in zip(robot.joints.names, robot.joints.span):
         assert phys[name] == pytest.approx(0.1 * span)
+    # the MAE columns carry the unit of the run's robot's joint
+    head = (root / "sweep.md").read_text().split("\n| job |")[1].split("\n")[0]
+    assert f"mae_left_t [{robot.joints.units[robot.joints.names.index('left_t')]}]" in head
 
 
 def test_callback_leaves_other_multiruns_alone(tmp_path):
@@ -134,7 +137,8 @@ def test_callback_leaves_other_multiruns_alone(tmp_path):
 def test_callback_is_registered_for_every_multirun():
     cfg = OmegaConf.load(CONF_DIR / "hydra" / "default.yaml")
     targets = {c._target_ for c in cfg.callbacks.values()}
-    assert "strasnet.pipeline.sweep.SweepSummary" in targets and "strasnet.pipeline.cv.CVSummary" in targets
+    assert "strasnet.pipeline.sweep_summary.SweepSummary" in targets
+    assert "strasnet.pipeline.cv.summary.CVSummary" in targets
 
 
 def _fit_multirun(logs: Path, *values: str) -> Path:

@@ -15,6 +15,6 @@ job_logging:
 # cv_iou.png). Each looks at what the jobs wrote and does nothing for other multiruns.
 callbacks:
   sweep_summary:
-    _target_: strasnet.pipeline.sweep.SweepSummary
+    _target_: strasnet.pipeline.sweep_summary.SweepSummary
   cv_summary:
-    _target_: strasnet.pipeline.cv.CVSummary
+    _target_: strasnet.pipeline.cv.summary.CVSummary

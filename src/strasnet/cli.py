@@ -1,12 +1,18 @@
 """The `strasnet` command line: one table of subcommands, each a thin wrapper.
 
-`fit`, `test` and `cv` hand their arguments to Hydra untouched, so every Hydra feature works
-(`key=value` overrides, `-m` multirun, `--cfg job`, `hydra.run.dir=...`).
+`fit`, `test` and `cv` hand their arguments (typer's extra arguments) to Hydra's own
+command-line parser and runner, as ``@hydra.main`` does with ``sys.argv``
+(:func:`strasnet.train.hydra_command`), so every Hydra feature works (`key=value` overrides, `-m`
+multirun with sweepers, launchers and the multirun callbacks, `--cfg job`, `hydra.run.dir=...`).
+``sys.argv`` stays the real command line: Lightning's DDP launcher re-runs it for ranks > 0
+(`strasnet fit ... hydra.run.dir=<run> hydra.output_subdir=null`).
+
+The subcommands import their modules when they run: `strasnet.train` alone (torch, Lightning)
+takes about 4 s to import, `strasnet --help` 0.1 s without it.
 """
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 from typing import Optional
 
@@ -81,13 +87,6 @@ def check_data(
     raise typer.Exit(code=1 if problems else 0)
 
 
-def _hydra(entry: str, args: list[str]) -> None:
-    """Run a Hydra entry point of `strasnet.train` with `args` as its command line."""
-    from strasnet.train import invoke
-
-    invoke(entry, args)
-
-
 @app.command(context_settings=HYDRA_CONTEXT)
 def fit(ctx: typer.Context) -> None:
     """Train a stage: `strasnet fit stage=physical|inpaint|bottleneck|baseline KEY=VALUE ...`.
@@ -95,7 +94,9 @@ def fit(ctx: typer.Context) -> None:
     Hydra overrides follow, e.g. `data.root=DIR trainer.max_epochs=5 experiment=smoke`;
     `-m` sweeps (`-m stage=bottleneck tolerance=0.05,0.1`), `--cfg job` prints the composed config.
     """
-    _hydra("fit", ctx.args)
+    from strasnet.train import CONFIG_NAMES, fit_main, hydra_command
+
+    hydra_command(fit_main, CONFIG_NAMES["fit"], ctx.args)
 
 
 @app.command(context_settings=HYDRA_CONTEXT)
@@ -104,7 +105,9 @@ def test(ctx: typer.Context) -> None:
 
     Writes results.json and results.md into the run folder.
     """
-    _hydra("test", ctx.args)
+    from strasnet.train import CONFIG_NAMES, hydra_command, test_main
+
+    hydra_command(test_main, CONFIG_NAMES["test"], ctx.args)
 
 
 @app.command(context_settings=HYDRA_CONTEXT)
@@ -116,10 +119,11 @@ def cv(ctx: typer.Context) -> None:
     on the other days and testing on its day; then cv.json / cv.md in the multirun folder.
     `hydra/launcher=slurm` runs the folds as cluster jobs.
     """
-    from strasnet.pipeline.cv import cv_argv, cv_main
+    from strasnet.pipeline.cv.fold import run_fold
+    from strasnet.pipeline.cv.launch import cv_args
+    from strasnet.train import hydra_command
 
-    sys.argv = ["strasnet cv", *cv_argv(ctx.args)]
-    cv_main()
+    hydra_command(run_fold, "config", cv_args(ctx.args))
 
 
 @app.command()
@@ -132,9 +136,9 @@ def report(
     frames: int = typer.Option(4, "--frames", "-n", min=1, help="Test frames in qualitative.png."),
 ) -> None:
     """Figures next to results: errors.png, iou.png, qualitative.png (sweep.png, cv_iou.png)."""
-    from strasnet.evaluation.figures import write_report
+    from strasnet.pipeline.report import write_any_report
 
-    for path in write_report(results_dir, ckpt=ckpt, data=data, frames=frames):
+    for path in write_any_report(results_dir, ckpt=ckpt, data=data, frames=frames):
         typer.echo(f"wrote {path}")
 
 
@@ -153,12 +157,15 @@ def demo(
 
 def _user_errors() -> tuple[type[BaseException], ...]:
     """Errors that describe bad input (a file, row or option); shown without a traceback."""
+    # Evaluated only when an exception reaches main(): `strasnet --help` imports none of them.
     from strasnet.data.backgrounds import BackgroundError
     from strasnet.data.format import DatasetError
     from strasnet.models.pretrained import PretrainedWeightsNotFound
     from strasnet.robot.config import RobotConfigError
+    from strasnet.train import InProcessDevicesError
 
-    return (RobotConfigError, DatasetError, BackgroundError, PretrainedWeightsNotFound, FileExistsError, FileNotFoundError)
+    return (RobotConfigError, DatasetError, BackgroundError, PretrainedWeightsNotFound, InProcessDevicesError,
+            FileExistsError, FileNotFoundError)
 
 
 def main() -> None:

@@ -1,4 +1,14 @@
-"""Hydra entry points behind `strasnet fit` and `strasnet test`.
+"""Running a stage: `run_fit` / `run_test` on a composed configuration, the Hydra entry points of
+`strasnet fit` / `strasnet test`, and the in-process run of a stage for the multi-stage jobs.
+
+Every stage runs through :func:`run_fit` / :func:`run_test`, from wherever it is started:
+
+- `strasnet fit|test ARGS`: :func:`hydra_command` hands ARGS to Hydra's own parser and runner,
+  which call :func:`fit_main` / :func:`test_main` with the composed config (``sys.argv`` is
+  read, never rewritten);
+- a multi-stage job (the protocol of `make demo` and of the accuracy benchmark, a cv fold):
+  :func:`run_stage` composes the stage's config with Hydra's compose API (:func:`compose_stage`)
+  and runs it in a given folder (:func:`stage_job`), writing what a `strasnet fit` run writes.
 
 The composed configuration (``conf/config.yaml``) names a stage; the stage's config names its
 LightningModule (``stage.task``) and, through its defaults, its DataModule (``data``). Modules
@@ -7,20 +17,40 @@ receive plain values and objects, never the whole config.
 
 from __future__ import annotations
 
+import copy
 import json
 import logging
+import os
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Callable, Iterator, Sequence
 
 import hydra
 import lightning as L
+from hydra import compose, initialize_config_dir, version
+
+# Hydra's own command line: no public API parses a given list, and @hydra.main runs these two.
+from hydra._internal.utils import _run_hydra, get_args_parser
+from hydra.core.global_hydra import GlobalHydra
+from hydra.core.hydra_config import HydraConfig
+from hydra.core.utils import configure_log, env_override
 from lightning.pytorch.callbacks import ModelCheckpoint
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 from strasnet.paths import CONF_DIR
+from strasnet.tasks.registry import build_test_task, task_kwargs
 
 log = logging.getLogger("strasnet")
 
-HYDRA_ARGS = dict(version_base="1.3", config_path=str(CONF_DIR), config_name="config")
+VERSION_BASE = "1.3"
+HYDRA_ARGS = dict(version_base=VERSION_BASE, config_path=str(CONF_DIR), config_name="config")
+# The root config of each entry point; a stage run's hydra.job.name (its log: <run>/train.log).
+CONFIG_NAMES = {"fit": "config", "test": "test"}
+JOB_NAME = "train"
+
+
+class InProcessDevicesError(ValueError):
+    """More than one device for a stage of a multi-stage job whose processes nobody else starts."""
 
 
 def build_callbacks(cfg: DictConfig) -> list:
@@ -38,17 +68,34 @@ def build_datamodule(cfg: DictConfig) -> L.LightningDataModule:
 
 
 def build_task(cfg: DictConfig, datamodule: L.LightningDataModule) -> L.LightningModule:
-    from strasnet.tasks.registry import task_kwargs
-
     extra = task_kwargs(cfg, datamodule)
     return hydra.utils.instantiate(cfg.stage.task, _convert_="all", **extra)
 
 
-def build_trainer(cfg: DictConfig, testing: bool = False) -> L.Trainer:
+def build_trainer(cfg: DictConfig, testing: bool = False, in_process: bool = False) -> L.Trainer:
     callbacks = build_callbacks(cfg)
     if testing:  # a test run saves no checkpoint
         callbacks = [c for c in callbacks if not isinstance(c, ModelCheckpoint)]
-    return hydra.utils.instantiate(cfg.trainer, callbacks=callbacks, logger=build_loggers(cfg) or False)
+    trainer = hydra.utils.instantiate(cfg.trainer, callbacks=callbacks, logger=build_loggers(cfg) or False)
+    if in_process:
+        refuse_child_processes(trainer)
+    return trainer
+
+
+def refuse_child_processes(trainer: L.Trainer) -> None:
+    """Stop a stage of a multi-stage job that would make Lightning start processes itself.
+
+    Lightning's subprocess launcher starts ranks > 0 by re-running this process's command line,
+    which here is the whole job (`strasnet demo`, a cv fold), not the stage. Processes started
+    by someone else (torchrun, SLURM's srun) each run the same job, and every stage joins.
+    """
+    env = getattr(trainer.strategy, "cluster_environment", None)
+    if trainer.num_devices > 1 and not (env is not None and env.creates_processes_externally):
+        raise InProcessDevicesError(
+            f"trainer.devices={trainer.num_devices} in a stage of a multi-stage job (demo, protocol, cv fold): "
+            "Lightning would re-run the whole job in every process; train the stage alone with `strasnet fit`, "
+            "or start the processes with torchrun / srun (docs/results.md)"
+        )
 
 
 def output_dir(cfg: DictConfig) -> Path:
@@ -57,12 +104,14 @@ def output_dir(cfg: DictConfig) -> Path:
     return out
 
 
-def run_fit(cfg: DictConfig) -> dict:
-    """Train the configured stage; returns the run summary also written to ``fit.json``."""
+def run_fit(cfg: DictConfig, in_process: bool = False) -> dict:
+    """Train the configured stage; returns the run summary also written to ``fit.json``.
+
+    ``in_process``: a stage of a multi-stage job (see :func:`refuse_child_processes`)."""
     L.seed_everything(cfg.seed, workers=True)
     datamodule = build_datamodule(cfg)
     task = build_task(cfg, datamodule)
-    trainer = build_trainer(cfg)
+    trainer = build_trainer(cfg, in_process=in_process)
     trainer.fit(task, datamodule=datamodule, ckpt_path=cfg.get("ckpt"))
     best_cb = next((c for c in trainer.checkpoint_callbacks if c.monitor), None)
     last_cb = next((c for c in trainer.checkpoint_callbacks if not c.monitor), None)
@@ -83,15 +132,13 @@ def run_fit(cfg: DictConfig) -> dict:
     return summary
 
 
-def run_test(cfg: DictConfig) -> dict:
+def run_test(cfg: DictConfig, in_process: bool = False) -> dict:
     """Evaluate on the test split; the task writes results.json / results.md to the run folder."""
-    from strasnet.tasks.registry import build_test_task
-
     L.seed_everything(cfg.seed, workers=True)
     datamodule = build_datamodule(cfg)
     task = build_test_task(cfg, datamodule)
     task.results_dir = output_dir(cfg)
-    trainer = build_trainer(cfg, testing=True)
+    trainer = build_trainer(cfg, testing=True, in_process=in_process)
     trainer.test(task, datamodule=datamodule)
     results_path = output_dir(cfg) / "results.json"
     return json.loads(results_path.read_text()) if results_path.exists() else {}
@@ -110,31 +157,115 @@ def fit_main(cfg: DictConfig) -> float | None:
     return summary["best_score"]  # Hydra sweepers (Optuna) optimise this value
 
 
-@hydra.main(**{**HYDRA_ARGS, "config_name": "test"})
+@hydra.main(**{**HYDRA_ARGS, "config_name": CONFIG_NAMES["test"]})
 def test_main(cfg: DictConfig) -> None:
     run_test(cfg)
 
 
-ENTRY_ENV = "STRASNET_ENTRY"
-ENTRY_POINTS = {"fit": fit_main, "test": test_main}
+RUNS = {"fit": run_fit, "test": run_test}
 
 
-def invoke(entry: str, args: list[str]) -> None:
-    """Run the Hydra entry point ``entry`` (fit | test) with ``args`` as its command line.
+def hydra_command(task_function: Callable[[DictConfig], object], config_name: str, args: Sequence[str]) -> None:
+    """Run ``task_function`` on ``conf/<config_name>.yaml`` as ``@hydra.main`` does, with ``args``
+    (overrides and Hydra's flags: ``-m``, ``--cfg job``, ...) in place of ``sys.argv[1:]``.
 
-    argv[0] is this file and the entry is kept in the environment: Lightning's DDP launcher starts
-    the other ranks by running sys.argv[0] again with the same arguments (see ``__main__`` below).
-    """
-    import os
-    import sys
-
-    os.environ[ENTRY_ENV] = entry
-    sys.argv = [__file__, *args]
-    ENTRY_POINTS[entry]()
+    Hydra names the job after the task function's module (``fit_main``: ``train``, the log file
+    ``<run>/train.log``); ``sys.argv`` is left as it is (Lightning's DDP launcher re-runs it)."""
+    version.setbase(VERSION_BASE)
+    parser = get_args_parser()
+    _run_hydra(args=parser.parse_args(list(args)), args_parser=parser, task_function=task_function,
+               config_path=str(CONF_DIR), config_name=config_name)
 
 
-if __name__ == "__main__":
-    # Re-entry point of the processes Lightning's DDP launcher starts.
-    import os
+def hydra_overrides(args: Sequence[str]) -> list[str]:
+    """The overrides of a Hydra command line, its flags (``-m``, ``--cfg job``, ...) left out."""
+    return list(get_args_parser().parse_args(list(args)).overrides)
 
-    ENTRY_POINTS[os.environ.get(ENTRY_ENV, "fit")]()
+
+# --------------------------------------------------------------------------- in-process stages
+
+
+def compose_config(config_name: str, overrides: Sequence[str], hydra_node: bool = False) -> DictConfig:
+    """``conf/<config_name>.yaml`` composed with ``overrides`` (Hydra's compose API).
+
+    Inside a Hydra job (a cv fold) the job's own Hydra, which reads ``conf/``, composes; elsewhere
+    a Hydra for ``conf/`` is set up for the call (``initialize_config_dir`` puts back what was
+    there before)."""
+    gh = GlobalHydra.instance()
+    if gh.is_initialized():
+        sources = gh.config_loader().get_sources()
+        if not any(s.provider == "main" and Path(s.path).resolve() == CONF_DIR.resolve() for s in sources):
+            raise RuntimeError(f"a Hydra application with another configuration than {CONF_DIR} is running")
+        return compose(config_name, overrides=list(overrides), return_hydra_config=hydra_node)
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=VERSION_BASE, job_name=JOB_NAME):
+        return compose(config_name, overrides=list(overrides), return_hydra_config=hydra_node)
+
+
+def compose_stage(entry: str, overrides: Sequence[str], run_dir: str | Path) -> DictConfig:
+    """The config of `strasnet <entry> <overrides> hydra.run.dir=<run_dir>`, hydra node included,
+    completed as Hydra's run_job completes it before the task runs."""
+    run_dir = Path(run_dir).resolve()
+    # hydra.mode=RUN: the override Hydra's runner adds to a single run (hydra.yaml stays the same)
+    cfg = compose_config(CONFIG_NAMES[entry], [*overrides, f"hydra.run.dir={run_dir}", "hydra.mode=RUN"], True)
+    with open_dict(cfg.hydra):
+        cfg.hydra.job.name = JOB_NAME
+        cfg.hydra.runtime.output_dir = os.path.abspath(str(cfg.hydra.run.dir))
+    return cfg
+
+
+@contextmanager
+def hydra_config(cfg: DictConfig) -> Iterator[None]:
+    """``cfg`` (with its hydra node) as the Hydra config of the job while the block runs; the
+    caller's (a cv fold's, or none) is put back afterwards. Hydra's API needs it: ``${hydra:...}``
+    interpolations (``paths.output_dir``, ``paths.root_dir``) resolve from this one global."""
+    instance = HydraConfig.instance()
+    saved = instance.cfg
+    instance.set_config(cfg)
+    try:
+        yield
+    finally:
+        instance.cfg = saved
+
+
+@contextmanager
+def stage_job(cfg: DictConfig) -> Iterator[DictConfig]:
+    """Around a stage run in this process, what Hydra's run_job does around a task function: the
+    run folder with ``.hydra/{config,hydra,overrides}.yaml``, logging to the console and to
+    ``<run>/train.log``, ``hydra.job.env_set``. Yields the task config (the hydra node removed);
+    the caller's logging and Hydra config (a cv fold's) are put back afterwards."""
+    task_cfg = copy.deepcopy(cfg)
+    with open_dict(task_cfg):
+        del task_cfg["hydra"]
+    root = logging.getLogger()
+    saved_handlers, saved_level = root.handlers[:], root.level
+    try:
+        with hydra_config(cfg):
+            out = Path(cfg.hydra.runtime.output_dir)
+            out.mkdir(parents=True, exist_ok=True)
+            configure_log(cfg.hydra.job_logging, cfg.hydra.verbose)
+            if cfg.hydra.output_subdir is not None:
+                folder = out / str(cfg.hydra.output_subdir)
+                folder.mkdir(parents=True, exist_ok=True)
+                for name, node in (("config.yaml", task_cfg), ("hydra.yaml", HydraConfig.instance().cfg),
+                                   ("overrides.yaml", cfg.hydra.overrides.task)):
+                    (folder / name).write_text(OmegaConf.to_yaml(node), encoding="utf-8")
+            with env_override(cfg.hydra.job.env_set):
+                yield task_cfg
+    finally:
+        for handler in root.handlers[:]:
+            root.removeHandler(handler)
+            handler.close()
+        for handler in saved_handlers:
+            root.addHandler(handler)
+        root.setLevel(saved_level)
+
+
+def run_stage(entry: str, overrides: Sequence[str], run_dir: str | Path) -> dict:
+    """`strasnet <entry> <overrides> hydra.run.dir=<run_dir>` in this process; returns its summary
+    (what it writes to fit.json) or its results (results.json)."""
+    cfg = compose_stage(entry, overrides, run_dir)
+    with stage_job(cfg) as task_cfg:
+        summary = RUNS[entry](task_cfg, in_process=True)
+    if not summary:
+        raise RuntimeError(f"strasnet {entry} {' '.join(overrides)}: no results.json in {run_dir}")
+    return summary

@@ -8,12 +8,11 @@ from pathlib import Path
 
 from rich.table import Table
 
+from strasnet.evaluation.tables import COLUMNS, LABELS
 from strasnet.pipeline.protocol import console, run_protocol
 
 
 def print_table(results: dict, title: str) -> None:
-    from strasnet.evaluation.tables import COLUMNS, LABELS
-
     methods = results["methods"]
     instruments = list(next(iter(methods.values())))
     table = Table(title=title)

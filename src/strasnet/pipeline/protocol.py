@@ -5,8 +5,9 @@ ours -> one evaluation of all of them on the test split. Shared by `make demo` (
 and `make bench-accuracy` (experiment=bench_cpu): the experiment config holds the model sizes and
 epochs, and its ``protocol`` block the dataset size and the schedules of the two frozen stages.
 
-Every stage runs through the same entry points as `strasnet fit` / `strasnet test`; run folders
-sit under ``OUT/runs``. Every checkpoint is chosen by the stage's label-free monitor on the
+Every stage runs in this process through the same ``run_fit`` / ``run_test`` as `strasnet fit` /
+`strasnet test` (:func:`strasnet.train.run_stage`, its config composed from the overrides below);
+run folders sit under ``OUT/runs``. Every checkpoint is chosen by the stage's label-free monitor on the
 validation split; the test split is read once, by the final evaluation.
 """
 
@@ -18,22 +19,22 @@ import time
 from pathlib import Path
 
 import torch
+import yaml
+from omegaconf import OmegaConf
 from rich.console import Console
 
-from strasnet.pipeline.runner import run_stage
+from strasnet.data.generate import generate_dataset
+from strasnet.data.preview import write_preview
+from strasnet.data.validate import check_data_report
+from strasnet.pipeline.report import write_any_report
+from strasnet.train import compose_config, run_stage
 
 console = Console(width=150)  # the results table is wide; never fold it
 
 
 def protocol_settings(experiment: str) -> dict:
     """The ``protocol`` block of ``conf/experiment/<experiment>.yaml`` (frames, size, schedules)."""
-    from hydra import compose, initialize_config_dir
-    from omegaconf import OmegaConf
-
-    from strasnet.paths import CONF_DIR
-
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
-        cfg = compose("config", overrides=[f"experiment={experiment}", "stage=physical"])
+    cfg = compose_config("config", [f"experiment={experiment}", "stage=physical"])
     if "protocol" not in cfg:
         raise ValueError(f"experiment={experiment} has no `protocol` block (frames, physical, inpaint)")
     settings = OmegaConf.to_container(cfg.protocol, resolve=True)
@@ -43,10 +44,6 @@ def protocol_settings(experiment: str) -> dict:
 
 def make_dataset(out: Path, frames: int, size: tuple[int, int], seed: int) -> Path:
     """Generate (or reuse, when it validates) the semi-synthetic dataset under ``out/data``."""
-    from strasnet.data.generate import generate_dataset
-    from strasnet.data.preview import write_preview
-    from strasnet.data.validate import check_data_report
-
     root = out / "data"
     # Checked once: a matching dataset on disk is reused when it validates, else (re)generated.
     if _matches(root, frames, size, seed) and not check_data_report(root, kind="semisynthetic")[0]:
@@ -60,8 +57,6 @@ def make_dataset(out: Path, frames: int, size: tuple[int, int], seed: int) -> Pa
 
 
 def _matches(root: Path, frames: int, size: tuple[int, int], seed: int) -> bool:
-    import yaml
-
     meta = root / "meta.yaml"
     if not meta.is_file():
         return False
@@ -149,9 +144,7 @@ def run_protocol(
 
 def write_figures(test_dir: Path) -> list[Path]:
     """errors.png, iou.png and qualitative.png of a test run (see `strasnet report`)."""
-    from strasnet.evaluation.figures import write_report
-
-    return write_report(test_dir)
+    return write_any_report(test_dir)
 
 
 def _best_epoch(summary: dict) -> int | None:

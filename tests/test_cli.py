@@ -166,9 +166,9 @@ def test_an_in_process_stage_writes_what_strasnet_fit_writes(tmp_path):
     cli_dir, lib_dir = tmp_path / "cli", tmp_path / "lib"
     res = runner.invoke(app, ["fit", *TINY_FIT, f"hydra.run.dir={cli_dir}"], catch_exceptions=False)
     assert res.exit_code == 0, res.output
-    handlers = logging.getLogger().handlers[:]
+    handlers, hydra_cfg = logging.getLogger().handlers[:], HydraConfig.instance().cfg
     summary = run_stage("fit", TINY_FIT, lib_dir)
-    assert not HydraConfig.initialized() and logging.getLogger().handlers == handlers  # put back
+    assert logging.getLogger().handlers == handlers and HydraConfig.instance().cfg is hydra_cfg  # put back
     assert _files(cli_dir) == _files(lib_dir)
     assert ".hydra/config.yaml" in _files(lib_dir) and "train.log" in _files(lib_dir)
     for name in ("config.yaml", "overrides.yaml", "hydra.yaml"):
@@ -186,7 +186,11 @@ def test_a_stage_of_a_multi_stage_job_refuses_to_start_processes(tmp_path, monke
     monkeypatch.delenv("LOCAL_RANK", raising=False)  # no launcher (torchrun, srun) started this one
     ddp = ["trainer=ddp", "trainer.accelerator=cpu", "trainer.devices=2", "trainer.precision=32-true",
            "trainer.sync_batchnorm=false"]
-    with pytest.raises(InProcessDevicesError, match="trainer.devices=2 in a stage of a multi-stage job") as e:
+    with pytest.raises(InProcessDevicesError, match="trainer.devices=2 in a run that shares its process") as e:
         run_stage("fit", [*TINY_FIT, *ddp], tmp_path / "ddp")
     assert "\n" not in str(e.value)
     assert not (tmp_path / "ddp" / "fit.json").exists()
+    # a job of a multirun too: rank 1 would re-run the whole `strasnet fit -m ...`
+    res = runner.invoke(app, ["fit", "-m", *TINY_FIT, *ddp, f"paths.log_dir={tmp_path / 'logs'}"])
+    assert res.exit_code != 0 and "in a run that shares its process" in res.output + str(res.exception)
+    assert not list((tmp_path / "logs").rglob("fit.json"))

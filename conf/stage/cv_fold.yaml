@@ -1,6 +1,6 @@
 # @package _global_
 # One fold of leave-one-day-out cross-validation (paper V), run by `strasnet cv`, which sets
-# data.fold=<day> for every day of the dataset (src/strasnet/pipeline/cv.py). The fold trains the
+# data.fold=<day> for every day of the dataset (src/strasnet/pipeline/cv/). The fold trains the
 # inpainting stage, the baselines and the bottleneck on the other days and evaluates them on the
 # held-out day; each in a sub-folder of the fold's run folder. Not a LightningModule: `strasnet
 # fit stage=cv_fold` has nothing to train.

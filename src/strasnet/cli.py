@@ -7,8 +7,8 @@ multirun with sweepers, launchers and the multirun callbacks, `--cfg job`, `hydr
 ``sys.argv`` stays the real command line: Lightning's DDP launcher re-runs it for ranks > 0
 (`strasnet fit ... hydra.run.dir=<run> hydra.output_subdir=null`).
 
-The subcommands import their modules when they run: `strasnet.train` alone (torch, Lightning)
-takes about 4 s to import, `strasnet --help` 0.1 s without it.
+`fit`, `test`, `cv`, `report` and `demo` import their modules (torch, Lightning, matplotlib) when
+they run: at module level they would make `strasnet --help` take about 5 s instead of 0.3 s.
 """
 
 from __future__ import annotations
@@ -17,6 +17,13 @@ from pathlib import Path
 from typing import Optional
 
 import typer
+
+from strasnet.data.backgrounds import BackgroundError
+from strasnet.data.format import DatasetError
+from strasnet.data.generate import generate_dataset
+from strasnet.data.preview import write_preview
+from strasnet.data.validate import KIND_REQUIREMENTS, check_data_report
+from strasnet.robot.config import RobotConfigError, default_robot, load_robot
 
 app = typer.Typer(
     name="strasnet",
@@ -56,10 +63,6 @@ def generate(
     preview: bool = typer.Option(True, "--preview/--no-preview", help="Write OUT/preview.png."),
 ) -> None:
     """Generate a semi-synthetic dataset: sample k, render, blend onto backgrounds, add k_s noise."""
-    from strasnet.data.generate import generate_dataset
-    from strasnet.data.preview import write_preview
-    from strasnet.robot.config import default_robot, load_robot
-
     h, w = _parse_size(size)
     rob = load_robot(robot) if robot else default_robot()
     root = generate_dataset(
@@ -79,8 +82,6 @@ def check_data(
     ),
 ) -> None:
     """Validate a dataset folder; list every problem with its file or row; exit 1 if any."""
-    from strasnet.data.validate import KIND_REQUIREMENTS, check_data_report
-
     if kind is not None and kind not in KIND_REQUIREMENTS:
         raise typer.BadParameter(f"--kind must be one of {', '.join(KIND_REQUIREMENTS)}, got '{kind}'")
     problems, _ = check_data_report(root, kind=kind)
@@ -157,11 +158,8 @@ def demo(
 
 def _user_errors() -> tuple[type[BaseException], ...]:
     """Errors that describe bad input (a file, row or option); shown without a traceback."""
-    # Evaluated only when an exception reaches main(): `strasnet --help` imports none of them.
-    from strasnet.data.backgrounds import BackgroundError
-    from strasnet.data.format import DatasetError
+    # torch and Lightning: imported only when an exception reaches main()
     from strasnet.models.pretrained import PretrainedWeightsNotFound
-    from strasnet.robot.config import RobotConfigError
     from strasnet.train import InProcessDevicesError
 
     return (RobotConfigError, DatasetError, BackgroundError, PretrainedWeightsNotFound, InProcessDevicesError,
@@ -171,7 +169,9 @@ def _user_errors() -> tuple[type[BaseException], ...]:
 def main() -> None:
     try:
         app()
-    except _user_errors() as e:
+    except Exception as e:  # not SystemExit (every click command ends with one): `--help` imports no torch
+        if not isinstance(e, _user_errors()):
+            raise
         typer.echo(f"error: {e}", err=True)
         raise SystemExit(2)
 

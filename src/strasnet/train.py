@@ -34,6 +34,7 @@ from hydra._internal.utils import _run_hydra, get_args_parser
 from hydra.core.global_hydra import GlobalHydra
 from hydra.core.hydra_config import HydraConfig
 from hydra.core.utils import configure_log, env_override
+from hydra.types import RunMode
 from lightning.pytorch.callbacks import ModelCheckpoint
 from omegaconf import DictConfig, OmegaConf, open_dict
 
@@ -50,7 +51,7 @@ JOB_NAME = "train"
 
 
 class InProcessDevicesError(ValueError):
-    """More than one device for a stage of a multi-stage job whose processes nobody else starts."""
+    """More than one device for a run that shares its process, with no launcher starting the others."""
 
 
 def build_callbacks(cfg: DictConfig) -> list:
@@ -83,18 +84,19 @@ def build_trainer(cfg: DictConfig, testing: bool = False, in_process: bool = Fal
 
 
 def refuse_child_processes(trainer: L.Trainer) -> None:
-    """Stop a stage of a multi-stage job that would make Lightning start processes itself.
+    """Stop a run that shares its process with other runs (a stage of `strasnet demo`, of the
+    protocol or of a cv fold; a job of `strasnet fit -m`) if Lightning would start processes.
 
     Lightning's subprocess launcher starts ranks > 0 by re-running this process's command line,
-    which here is the whole job (`strasnet demo`, a cv fold), not the stage. Processes started
-    by someone else (torchrun, SLURM's srun) each run the same job, and every stage joins.
+    which here is the whole job or multirun, not the run. Processes started by someone else
+    (torchrun, SLURM's srun) each run the same job, and every stage's trainer joins.
     """
     env = getattr(trainer.strategy, "cluster_environment", None)
     if trainer.num_devices > 1 and not (env is not None and env.creates_processes_externally):
         raise InProcessDevicesError(
-            f"trainer.devices={trainer.num_devices} in a stage of a multi-stage job (demo, protocol, cv fold): "
-            "Lightning would re-run the whole job in every process; train the stage alone with `strasnet fit`, "
-            "or start the processes with torchrun / srun (docs/results.md)"
+            f"trainer.devices={trainer.num_devices} in a run that shares its process (a stage of demo, protocol "
+            "or cv fold; a job of fit -m): Lightning would re-run the whole command in every process; run it "
+            "alone with `strasnet fit`, or start the processes with torchrun / srun (docs/results.md)"
         )
 
 
@@ -107,7 +109,7 @@ def output_dir(cfg: DictConfig) -> Path:
 def run_fit(cfg: DictConfig, in_process: bool = False) -> dict:
     """Train the configured stage; returns the run summary also written to ``fit.json``.
 
-    ``in_process``: a stage of a multi-stage job (see :func:`refuse_child_processes`)."""
+    ``in_process``: other runs share this process (see :func:`refuse_child_processes`)."""
     L.seed_everything(cfg.seed, workers=True)
     datamodule = build_datamodule(cfg)
     task = build_task(cfg, datamodule)
@@ -151,15 +153,20 @@ def _to_float(v):
         return None
 
 
+def _in_multirun() -> bool:
+    """A job of a `-m` multirun: its jobs share the process (basic launcher) or the command line."""
+    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+
+
 @hydra.main(**HYDRA_ARGS)
 def fit_main(cfg: DictConfig) -> float | None:
-    summary = run_fit(cfg)
+    summary = run_fit(cfg, in_process=_in_multirun())
     return summary["best_score"]  # Hydra sweepers (Optuna) optimise this value
 
 
 @hydra.main(**{**HYDRA_ARGS, "config_name": CONFIG_NAMES["test"]})
 def test_main(cfg: DictConfig) -> None:
-    run_test(cfg)
+    run_test(cfg, in_process=_in_multirun())
 
 
 RUNS = {"fit": run_fit, "test": run_test}

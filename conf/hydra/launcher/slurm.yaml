@@ -8,8 +8,9 @@
 #   strasnet fit -m experiment=paper_semisynthetic_bottleneck tolerance=0.05,0.1 ... hydra/launcher=slurm
 # The defaults give one GPU per job. For DDP inside a job (trainer=ddp trainer.devices=4), ask
 # for as many tasks as GPUs: hydra.launcher.gpus_per_node=4 hydra.launcher.tasks_per_node=4
-# (Lightning finds the SLURM environment itself). The data and logs folders must be on a file
-# system the nodes share.
+# (Lightning finds the SLURM environment itself; every task runs the job, e.g. a whole cv fold,
+# and each stage's trainer joins; docs/results.md "Several devices"). The data and logs folders
+# must be on a file system the nodes share.
 defaults:
   - submitit_slurm
 

@@ -84,6 +84,14 @@ def test_aggregate_gives_per_day_values_and_their_mean(cv_dir):
     assert "| day 10 | 1, 2, 3 | 7 | 5 of days 1, 2, 3 (1 of unknown day); 2 of day 10 left out |" in md
 
 
+def test_report_command_rewrites_the_cv_summary(cv_dir):
+    res = runner.invoke(app, ["report", str(cv_dir)], catch_exceptions=False)
+    assert res.exit_code == 0, res.output
+    for name in ("cv.json", "cv.md", "cv_iou.png"):
+        assert f"wrote {cv_dir / name}" in res.output and (cv_dir / name).stat().st_size > 0
+    assert not (cv_dir / "sweep.json").exists()
+
+
 def test_two_folds_of_one_day_are_refused(cv_dir):
     fold(cv_dir, "again", 2, {"raw_ks": (0.1, 0.1)})
     with pytest.raises(ValueError, match="two folds hold out day 2"):

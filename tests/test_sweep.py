@@ -102,6 +102,15 @@ def test_summary_picks_the_label_free_best_and_reports_gt_of_that_epoch(sweep_di
     assert "ranks 2 of 3" in md and "leans towards large t" in md and "Jobs without fit.json" in md
 
 
+def test_report_command_rewrites_the_sweep_summary(sweep_dir):
+    res = runner.invoke(app, ["report", str(sweep_dir)], catch_exceptions=False)
+    assert res.exit_code == 0, res.output
+    for name in ("sweep.json", "sweep.md", "sweep.png"):
+        assert f"wrote {sweep_dir / name}" in res.output and (sweep_dir / name).stat().st_size > 0
+    assert json.loads((sweep_dir / "sweep.json").read_text())["best"]["job"] == "1"
+    assert not (sweep_dir / "cv.json").exists()
+
+
 def test_tolerance_is_also_reported_in_physical_units(tmp_path):
     from strasnet.robot.config import default_robot
 

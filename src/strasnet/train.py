@@ -213,7 +213,8 @@ def compose_stage(entry: str, overrides: Sequence[str], run_dir: str | Path) -> 
     completed as Hydra's run_job completes it before the task runs."""
     run_dir = Path(run_dir).resolve()
     # hydra.mode=RUN: the override Hydra's runner adds to a single run (hydra.yaml stays the same)
-    cfg = compose_config(CONFIG_NAMES[entry], [*overrides, f"hydra.run.dir={run_dir}", "hydra.mode=RUN"], True)
+    overrides = [*overrides, f"hydra.run.dir={run_dir}", "hydra.mode=RUN"]
+    cfg = compose_config(CONFIG_NAMES[entry], overrides, hydra_node=True)
     with open_dict(cfg.hydra):
         cfg.hydra.job.name = JOB_NAME
         cfg.hydra.runtime.output_dir = os.path.abspath(str(cfg.hydra.run.dir))
@@ -258,10 +259,11 @@ def stage_job(cfg: DictConfig) -> Iterator[DictConfig]:
                     (folder / name).write_text(OmegaConf.to_yaml(node), encoding="utf-8")
             with env_override(cfg.hydra.job.env_set):
                 yield task_cfg
-    finally:
+    finally:  # the stage's console and train.log handlers out, the caller's back (reopened on use)
         for handler in root.handlers[:]:
-            root.removeHandler(handler)
-            handler.close()
+            if handler not in saved_handlers:
+                root.removeHandler(handler)
+                handler.close()
         for handler in saved_handlers:
             root.addHandler(handler)
         root.setLevel(saved_level)

@@ -1,16 +1,29 @@
 """The `strasnet` command line: one table of subcommands, each a thin wrapper.
 
-`fit`, `test` and `cv` hand their arguments to Hydra untouched, so every Hydra feature works
-(`key=value` overrides, `-m` multirun, `--cfg job`, `hydra.run.dir=...`).
+`fit`, `test` and `cv` hand their arguments (typer's extra arguments) to Hydra's own
+command-line parser and runner, as ``@hydra.main`` does with ``sys.argv``
+(:func:`strasnet.train.hydra_command`), so every Hydra feature works (`key=value` overrides, `-m`
+multirun with sweepers, launchers and the multirun callbacks, `--cfg job`, `hydra.run.dir=...`).
+``sys.argv`` stays the real command line: Lightning's DDP launcher re-runs it for ranks > 0
+(`strasnet fit ... hydra.run.dir=<run> hydra.output_subdir=null`).
+
+`fit`, `test`, `cv`, `report` and `demo` import their modules (torch, Lightning, matplotlib) when
+they run: at module level they would make `strasnet --help` take about 5 s instead of 0.3 s.
 """
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 from typing import Optional
 
 import typer
+
+from strasnet.data.backgrounds import BackgroundError
+from strasnet.data.format import DatasetError
+from strasnet.data.generate import generate_dataset
+from strasnet.data.preview import write_preview
+from strasnet.data.validate import KIND_REQUIREMENTS, check_data_report
+from strasnet.robot.config import RobotConfigError, default_robot, load_robot
 
 app = typer.Typer(
     name="strasnet",
@@ -50,10 +63,6 @@ def generate(
     preview: bool = typer.Option(True, "--preview/--no-preview", help="Write OUT/preview.png."),
 ) -> None:
     """Generate a semi-synthetic dataset: sample k, render, blend onto backgrounds, add k_s noise."""
-    from strasnet.data.generate import generate_dataset
-    from strasnet.data.preview import write_preview
-    from strasnet.robot.config import default_robot, load_robot
-
     h, w = _parse_size(size)
     rob = load_robot(robot) if robot else default_robot()
     root = generate_dataset(
@@ -73,19 +82,10 @@ def check_data(
     ),
 ) -> None:
     """Validate a dataset folder; list every problem with its file or row; exit 1 if any."""
-    from strasnet.data.validate import KIND_REQUIREMENTS, check_data_report
-
     if kind is not None and kind not in KIND_REQUIREMENTS:
         raise typer.BadParameter(f"--kind must be one of {', '.join(KIND_REQUIREMENTS)}, got '{kind}'")
     problems, _ = check_data_report(root, kind=kind)
     raise typer.Exit(code=1 if problems else 0)
-
-
-def _hydra(entry: str, args: list[str]) -> None:
-    """Run a Hydra entry point of `strasnet.train` with `args` as its command line."""
-    from strasnet.train import invoke
-
-    invoke(entry, args)
 
 
 @app.command(context_settings=HYDRA_CONTEXT)
@@ -95,7 +95,9 @@ def fit(ctx: typer.Context) -> None:
     Hydra overrides follow, e.g. `data.root=DIR trainer.max_epochs=5 experiment=smoke`;
     `-m` sweeps (`-m stage=bottleneck tolerance=0.05,0.1`), `--cfg job` prints the composed config.
     """
-    _hydra("fit", ctx.args)
+    from strasnet.train import CONFIG_NAMES, fit_main, hydra_command
+
+    hydra_command(fit_main, CONFIG_NAMES["fit"], ctx.args)
 
 
 @app.command(context_settings=HYDRA_CONTEXT)
@@ -104,7 +106,9 @@ def test(ctx: typer.Context) -> None:
 
     Writes results.json and results.md into the run folder.
     """
-    _hydra("test", ctx.args)
+    from strasnet.train import CONFIG_NAMES, hydra_command, test_main
+
+    hydra_command(test_main, CONFIG_NAMES["test"], ctx.args)
 
 
 @app.command(context_settings=HYDRA_CONTEXT)
@@ -116,10 +120,11 @@ def cv(ctx: typer.Context) -> None:
     on the other days and testing on its day; then cv.json / cv.md in the multirun folder.
     `hydra/launcher=slurm` runs the folds as cluster jobs.
     """
-    from strasnet.pipeline.cv import cv_argv, cv_main
+    from strasnet.pipeline.cv.fold import run_fold
+    from strasnet.pipeline.cv.launch import cv_args
+    from strasnet.train import hydra_command
 
-    sys.argv = ["strasnet cv", *cv_argv(ctx.args)]
-    cv_main()
+    hydra_command(run_fold, "config", cv_args(ctx.args))
 
 
 @app.command()
@@ -132,9 +137,9 @@ def report(
     frames: int = typer.Option(4, "--frames", "-n", min=1, help="Test frames in qualitative.png."),
 ) -> None:
     """Figures next to results: errors.png, iou.png, qualitative.png (sweep.png, cv_iou.png)."""
-    from strasnet.evaluation.figures import write_report
+    from strasnet.pipeline.report import write_any_report
 
-    for path in write_report(results_dir, ckpt=ckpt, data=data, frames=frames):
+    for path in write_any_report(results_dir, ckpt=ckpt, data=data, frames=frames):
         typer.echo(f"wrote {path}")
 
 
@@ -153,18 +158,20 @@ def demo(
 
 def _user_errors() -> tuple[type[BaseException], ...]:
     """Errors that describe bad input (a file, row or option); shown without a traceback."""
-    from strasnet.data.backgrounds import BackgroundError
-    from strasnet.data.format import DatasetError
+    # torch and Lightning: imported only when an exception reaches main()
     from strasnet.models.pretrained import PretrainedWeightsNotFound
-    from strasnet.robot.config import RobotConfigError
+    from strasnet.train import InProcessDevicesError
 
-    return (RobotConfigError, DatasetError, BackgroundError, PretrainedWeightsNotFound, FileExistsError, FileNotFoundError)
+    return (RobotConfigError, DatasetError, BackgroundError, PretrainedWeightsNotFound, InProcessDevicesError,
+            FileExistsError, FileNotFoundError)
 
 
 def main() -> None:
     try:
         app()
-    except _user_errors() as e:
+    except Exception as e:  # not SystemExit (every click command ends with one): `--help` imports no torch
+        if not isinstance(e, _user_errors()):
+            raise
         typer.echo(f"error: {e}", err=True)
         raise SystemExit(2)
 

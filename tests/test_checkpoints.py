@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import json
 import shutil
+import subprocess
+import sys
 import warnings
 from pathlib import Path
 
@@ -121,10 +123,13 @@ def test_test_names_the_row_by_the_checkpoint(runs, tmp_path):
 )
 def test_a_checkpoint_of_another_stage_is_a_one_line_error(runs, tmp_path, args, expected):
     paths = {k: runs[k]["best_ckpt"] for k in ("bsup_ks", "bsup_soft_ks", "ours", "inpaint")}
-    res = cli("test", "experiment=smoke", "data=semisynthetic", f"data.root={runs['data']}",
-              *(a.format(**paths) for a in args), f"hydra.run.dir={tmp_path / 'r'}")
-    assert res.exit_code == 1, res.output
-    assert expected in res.output and "Traceback" not in res.output, res.output
+    res = subprocess.run(
+        [sys.executable, "-m", "strasnet.cli", "test", "experiment=smoke", "data=semisynthetic", f"data.root={runs['data']}",
+         *(a.format(**paths) for a in args), f"hydra.run.dir={tmp_path / 'r'}"],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert res.returncode == 1, res.stderr[-2000:]
+    assert f"error: {expected}" in res.stderr and "Traceback" not in res.stderr, res.stderr[-2000:]
 
 
 @pytest.mark.parametrize("content", [None, b"", b"not a checkpoint at all\n", "truncated"])

@@ -117,11 +117,11 @@ def test_bad_input_is_a_clear_error_with_no_output_left(tmp_path):
     target.mkdir()
     (target / "keep.txt").write_text("mine")
     res = _strasnet("generate", str(target), "--frames", "3", "--size", "16x20")
-    assert res.returncode == 2
+    assert res.returncode == 1
     assert "exists and is not empty" in res.stderr and "Traceback" not in res.stderr
     assert sorted(p.name for p in target.iterdir()) == ["keep.txt"]
     res = _strasnet("generate", str(tmp_path / "new"), "--frames", "3", "--backgrounds", str(tmp_path / "none"))
-    assert res.returncode == 2 and str(tmp_path / "none") in res.stderr
+    assert res.returncode == 1 and str(tmp_path / "none") in res.stderr
     assert not (tmp_path / "new").exists() and not list(tmp_path.glob(".new*"))
 
 

@@ -4,7 +4,6 @@ rendered table of today's STRAS results against one written by hand."""
 from __future__ import annotations
 
 from strasnet.evaluation.tables import (
-    COLUMNS,
     mae_key,
     md_head,
     md_row,
@@ -42,10 +41,9 @@ def test_stras_table_is_the_hand_written_one():
     assert "\n".join(results_table(STRAS)) == EXPECTED
 
 
-def test_stras_columns_follow_the_keys_and_match_the_deprecated_constant():
+def test_stras_columns_follow_the_keys():
     cols = metric_columns(STRAS["methods"])
     assert cols == [("t_mae_mm", "t [mm]", 2), ("r_mae_deg", "r [deg]", 2), ("b_mae_mm", "b [mm]", 2), ("iou", "IoU", 3)]
-    assert list(COLUMNS) == cols
 
 
 def test_masks_only_results_are_table_iii():

@@ -160,10 +160,11 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     """Errors that describe bad input (a file, row or option); shown without a traceback."""
     # torch and Lightning: imported only when an exception reaches main()
     from strasnet.models.pretrained import PretrainedWeightsNotFound
+    from strasnet.tasks.checkpoint import CheckpointError
     from strasnet.train import InProcessDevicesError
 
     return (RobotConfigError, DatasetError, BackgroundError, PretrainedWeightsNotFound, InProcessDevicesError,
-            FileExistsError, FileNotFoundError)
+            CheckpointError, FileExistsError, FileNotFoundError)
 
 
 def main() -> None:
@@ -173,7 +174,7 @@ def main() -> None:
         if not isinstance(e, _user_errors()):
             raise
         typer.echo(f"error: {e}", err=True)
-        raise SystemExit(2)
+        raise SystemExit(1)
 
 
 if __name__ == "__main__":  # pragma: no cover

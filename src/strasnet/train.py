@@ -180,8 +180,11 @@ def hydra_command(task_function: Callable[[DictConfig], object], config_name: st
     ``<run>/train.log``); ``sys.argv`` is left as it is (Lightning's DDP launcher re-runs it)."""
     version.setbase(VERSION_BASE)
     parser = get_args_parser()
-    _run_hydra(args=parser.parse_args(list(args)), args_parser=parser, task_function=task_function,
-               config_path=str(CONF_DIR), config_name=config_name)
+    # Hydra prints an exception of the task with its traceback and exits; with HYDRA_FULL_ERROR it
+    # raises it instead, so that the CLI shows a user's mistake as one line (cli.main).
+    with env_override({"HYDRA_FULL_ERROR": "1"}):
+        _run_hydra(args=parser.parse_args(list(args)), args_parser=parser, task_function=task_function,
+                   config_path=str(CONF_DIR), config_name=config_name)
 
 
 def hydra_overrides(args: Sequence[str]) -> list[str]:

@@ -10,19 +10,16 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 
-from strasnet.robot.config import JOINT_UNITS, JOINTS_PER_INSTRUMENT
+from strasnet.robot.config import split_metric_key
 
 LABELS = {"raw_ks": "raw k_s", "bsup_ks": "BSupK_s", "bsup_soft_ks": "BSupSoftK_s", "ours": "ours"}
 IOU_KEY, IOU_LABEL, IOU_DIGITS = "iou", "IoU", 3
-MAE_SEP, MAE_DIGITS = "_mae_", 2
+MAE_DIGITS = 2
 
 Column = tuple[str, str, int]  # (results key, header label, decimals)
 
 
-def mae_kind_unit(key: str) -> tuple[str, str] | None:
-    """A MAE key ``<kind>_mae_<unit>`` -> ``(kind, unit)``; None for a key that is not a mean absolute error."""
-    kind, sep, unit = key.partition(MAE_SEP)
-    return (kind, unit) if sep and kind and unit else None
+mae_kind_unit = split_metric_key  # a MAE key -> (kind, unit), None for other keys
 
 
 def column_of(key: str) -> Column | None:
@@ -44,14 +41,6 @@ def metric_columns(methods: Mapping[str, Mapping[str, Mapping[str, float]]]) -> 
 def mae_key(entry: Mapping[str, float], kind: str) -> str | None:
     """The key of joint kind ``kind``'s MAE in one instrument's entry (``"t"`` -> ``"t_mae_mm"``)."""
     return next((k for k in entry if (p := mae_kind_unit(k)) is not None and p[0] == kind), None)
-
-
-# Deprecated: the columns of the STRAS robot, for code that has not moved to metric_columns yet
-# (pipeline/demo.py, pipeline/cv.py); derived from the robot's joint kinds and units.
-COLUMNS = (
-    *((f"{k}{MAE_SEP}{JOINT_UNITS[k]}", f"{k} [{JOINT_UNITS[k]}]", MAE_DIGITS) for k in JOINTS_PER_INSTRUMENT),
-    (IOU_KEY, IOU_LABEL, IOU_DIGITS),
-)
 
 
 def md_row(cells: Iterable) -> str:

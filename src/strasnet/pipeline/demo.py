@@ -8,7 +8,7 @@ from pathlib import Path
 
 from rich.table import Table
 
-from strasnet.evaluation.tables import COLUMNS, LABELS
+from strasnet.evaluation.tables import LABELS, metric_columns
 from strasnet.pipeline.protocol import console, run_protocol
 
 
@@ -16,12 +16,13 @@ def print_table(results: dict, title: str) -> None:
     methods = results["methods"]
     instruments = list(next(iter(methods.values())))
     table = Table(title=title)
+    columns = metric_columns(methods)
     table.add_column("method")
     for inst in instruments:
-        for key, label, _ in COLUMNS:
+        for key, label, _ in columns:
             table.add_column(f"{inst} {label}", justify="right")
     for m, per in methods.items():
-        cells = [f"{per[i][k]:.{d}f}" if k in per[i] else "-" for i in instruments for k, _, d in COLUMNS]
+        cells = [f"{per[i][k]:.{d}f}" if k in per[i] else "-" for i in instruments for k, _, d in columns]
         table.add_row(LABELS.get(m, m), *cells)
     console.print(table)
 

@@ -10,9 +10,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from strasnet.evaluation.figures import cv_figure, sweep_figure, write_report  # -> strasnet.report
 from strasnet.pipeline.cv.summary import CV_FIGURE, CV_JSON, CV_MD, write_cv_summary
 from strasnet.pipeline.sweep_summary import SWEEP_FIGURE, SWEEP_JSON, SWEEP_MD, write_sweep_summary
+from strasnet.report.multirun import cv_figure, sweep_figure
+from strasnet.report.write import write_report
 
 
 def write_any_report(

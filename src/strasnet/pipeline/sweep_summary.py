@@ -18,11 +18,11 @@ import json
 from pathlib import Path
 from typing import Any
 
-from strasnet.evaluation.figures import sweep_figure  # strasnet.report once the figures move there
 from strasnet.evaluation.tables import md_head
 from strasnet.pipeline.multirun import MultirunSummary, job_dirs, split_override
 from strasnet.pipeline.sweep import GT_PREFIX, RECONSTRUCTION, finite, mean_gt_iou, read_run, run_joints
 from strasnet.robot.config import JointSpace
+from strasnet.report.multirun import sweep_figure
 
 SWEEP_JSON, SWEEP_MD, SWEEP_FIGURE = "sweep.json", "sweep.md", "sweep.png"
 

@@ -22,6 +22,13 @@ from strasnet.paths import CONF_DIR
 JOINTS_PER_INSTRUMENT = ("t", "r", "b")
 JOINT_UNITS = {"t": "mm", "r": "deg", "b": "mm"}
 JOINT_KIND_NAMES = {"t": "translation", "r": "rotation", "b": "bending"}
+MAE_SEP = "_mae_"  # results keys of mean absolute errors: <kind>_mae_<unit>
+
+
+def split_metric_key(key: str) -> tuple[str, str] | None:
+    """A results key ``<kind>_mae_<unit>`` -> ``(kind, unit)``; None for any other key."""
+    kind, sep, unit = key.partition(MAE_SEP)
+    return (kind, unit) if sep and kind and unit else None
 
 
 def joint_name(instrument: str, kind: str) -> str:
@@ -126,7 +133,7 @@ class JointSpace:
 
     def metric_key(self, j: int) -> str:
         """The results.json key of joint ``j``'s mean absolute error, e.g. ``t_mae_mm``."""
-        return f"{self.kinds[j]}_mae_{self.units[j]}"
+        return f"{self.kinds[j]}{MAE_SEP}{self.units[j]}"
 
     @property
     def span(self) -> np.ndarray:

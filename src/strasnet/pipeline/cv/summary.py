@@ -14,9 +14,9 @@ import statistics
 from pathlib import Path
 from typing import Any
 
-from strasnet.evaluation.figures import cv_figure  # strasnet.report once the figures move there
-from strasnet.evaluation.tables import COLUMNS, LABELS, md_head
+from strasnet.evaluation.tables import IOU_KEY, LABELS, md_head, md_row, md_table, metric_columns
 from strasnet.pipeline.multirun import MultirunSummary, job_dirs
+from strasnet.report.multirun import cv_figure
 
 CV_JSON, CV_MD, CV_FIGURE = "cv.json", "cv.md", "cv_iou.png"
 
@@ -118,21 +118,18 @@ def cv_markdown(summary: dict) -> str:
         return "" if v is None else f"{v:.{digits}f}"
 
     for m in methods:
-        cells = [cell(m, i, d, "iou", 3) for i in instruments for d in [*days, None]]
-        lines.append("| " + " | ".join([LABELS.get(m, m), *cells]) + " |")
-    mae = [c for c in COLUMNS if c[0] != "iou" and any(c[0] in mean[m][i] for m in methods for i in instruments)]
+        cells = [cell(m, i, d, IOU_KEY, 3) for i in instruments for d in [*days, None]]
+        lines.append(md_row([LABELS.get(m, m), *cells]))
+    mae = [c for c in metric_columns(mean) if c[0] != IOU_KEY]
     if mae:
         head = ["method"] + [f"{inst} {label}" for inst in instruments for _, label, _ in mae]
+        rows = ([LABELS.get(m, m), *(cell(m, i, None, k, d) for i in instruments for k, _, d in mae)] for m in methods)
         lines += ["", "Mean absolute joint errors, mean over the days (the data has ground-truth k):", "",
-                  *md_head(head)]
-        for m in methods:
-            lines.append("| " + " | ".join([LABELS.get(m, m), *(cell(m, i, None, k, d) for i in instruments for k, _, d in mae)]) + " |")
-    lines += ["", "| fold | training days | test frames | backgroundizer images | folder |",
-              "| --- | --- | --- | --- | --- |"]
-    for d in days:
-        f = summary["folds"][d]
-        lines.append(f"| day {d} | {', '.join(map(str, f['training_days'] or []))} | {f['n_test_frames']} | "
-                     f"{_backgrounds_text(f.get('backgrounds'), d)} | `{f['dir']}` |")
+                  *md_table(head, rows)]
+    folds = ([f"day {d}", ", ".join(map(str, summary["folds"][d]["training_days"] or [])),
+              summary["folds"][d]["n_test_frames"], _backgrounds_text(summary["folds"][d].get("backgrounds"), d),
+              f"`{summary['folds'][d]['dir']}`"] for d in days)
+    lines += ["", *md_table(["fold", "training days", "test frames", "backgroundizer images", "folder"], folds)]
     return "\n".join(lines) + "\n"
 
 

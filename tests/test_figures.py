@@ -93,11 +93,14 @@ def bottleneck_ckpt(tmp_path_factory) -> Path:
     torch.manual_seed(0)
     robot = default_robot().to_dict()
     inpaint = InpaintTask(robot, (32, 40), base=8, depth=2, w_perceptual=0.0)
-    torch.save({"hyper_parameters": dict(inpaint.hparams), "state_dict": inpaint.state_dict()}, tmp_path / "i.ckpt")
+    torch.save({"hyper_parameters": dict(inpaint.hparams), "state_dict": inpaint.state_dict(),
+                "strasnet": inpaint.describe()}, tmp_path / "i.ckpt")
     task = BottleneckTask(robot, (32, 40), inpaint_ckpt=str(tmp_path / "i.ckpt"),
                           regressor={"backbone": "resnet18", "cut": "layer1", "head_channels": 8, "head_hidden": [8, 8]},
                           decoder_base=4, decoder_depth=2, perceptual_weights=None)
-    torch.save({"hyper_parameters": dict(task.hparams), "state_dict": task.state_dict()}, tmp_path / "b.ckpt")
+    task.setup("fit")  # reads the inpainting checkpoint into beta
+    torch.save({"hyper_parameters": dict(task.hparams), "state_dict": task.state_dict(), "strasnet": task.describe()},
+               tmp_path / "b.ckpt")
     return tmp_path / "b.ckpt"
 
 

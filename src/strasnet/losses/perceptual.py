@@ -33,6 +33,7 @@ from collections.abc import Sequence
 import torch
 import torch.nn.functional as F
 from torch import nn
+from torchvision.models.vgg import cfgs, make_layers
 
 from strasnet.models.pretrained import (
     EFFICIENTNET_LITE_MEAN,
@@ -74,7 +75,6 @@ class VGG16Features(nn.Module):
 
     def __init__(self, layers: Sequence[str], weights: str | os.PathLike | None) -> None:
         super().__init__()
-        from torchvision.models.vgg import cfgs, make_layers
 
         self.layers = _check_layers("vgg16", layers, list(VGG16_LAYERS))
         self.index = {VGG16_LAYERS[name]: name for name in self.layers}

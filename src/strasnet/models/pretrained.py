@@ -23,6 +23,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 import torch
+from efficientnet_lite_pytorch import EfficientNet
 from torch import nn
 
 TORCHVISION_URL = "https://download.pytorch.org/models/"
@@ -161,8 +162,6 @@ def build_efficientnet_lite0(weights: str | os.PathLike | None = "imagenet") -> 
     the padding the weights were trained with. Expects inputs normalised as in TF-Lite's
     EfficientNet-Lite: ``(x - 127/255) / (128/255)`` for x in [0, 1] (:data:`EFFICIENTNET_LITE_MEAN`).
     """
-    from efficientnet_lite_pytorch import EfficientNet
-
     net = EfficientNet.from_name("efficientnet-lite0", image_size=None)
     path = resolve_weights("efficientnet_lite0", weights)
     if path is not None:

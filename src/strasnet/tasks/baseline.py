@@ -15,6 +15,7 @@ from strasnet.tasks.regression import RegressionTask
 
 class BaselineTask(RegressionTask):
     stage = "baseline"
+    psi_prefix = "psi."
 
     def __init__(self, robot: dict, image_size: Sequence[int], tolerance: float = 0.0, **kwargs):
         super().__init__(robot, image_size, tolerance=tolerance, **kwargs)

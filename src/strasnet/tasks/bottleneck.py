@@ -32,6 +32,7 @@ from strasnet.tasks.regression import RegressionTask
 
 class BottleneckTask(RegressionTask):
     stage = "bottleneck"
+    psi_prefix = "model.psi."
 
     def __init__(
         self,

@@ -21,7 +21,8 @@ from strasnet.models.regressor import Regressor, build_regressor
 from strasnet.robot.config import robot_from_dict
 from strasnet.tasks.base import CHECKPOINT_FORMAT, INFO_KEY
 
-# The psi weights of each task class, in its state_dict.
+# Where each regression task class keeps psi's weights in its state_dict (for files of 0.1, which
+# do not say; newer files record it as "psi_prefix").
 PSI_PREFIX = {"BaselineTask": "psi.", "BottleneckTask": "model.psi."}
 # Stage name of each task class.
 STAGE_OF = {"PhysicalModuleTask": "physical", "InpaintTask": "inpaint", "BaselineTask": "baseline", "BottleneckTask": "bottleneck"}
@@ -107,6 +108,9 @@ def _method(task: str, tolerance: float | None) -> str | None:
 def _legacy_backgroundizer(state: dict, hp: dict, path: Path) -> dict:
     """beta's architecture: widths and depth from its weights, grid and expansion from the
     inpainting checkpoint the fit read (the 0.1 defaults when that file is gone)."""
+    if "beta.inpainter.encoder.0.conv.weight" not in state:
+        raise CheckpointError(f"checkpoint {path}: a bottleneck without the 'strasnet' block of its format and "
+                              "without the backgroundizer's weights of strasnet 0.1; not a checkpoint strasnet wrote")
     n_enc = len({k.split(".")[3] for k in state if k.startswith("beta.inpainter.encoder.")})
     spec = {"base": int(state["beta.inpainter.encoder.0.conv.weight"].shape[0]), "depth": n_enc,
             "grid": [6, 8], "expansion": "grid"}
@@ -196,7 +200,7 @@ def load_regressor(path: str | Path) -> tuple[Regressor, dict]:
     EMA), in eval mode and frozen, with the checkpoint's description."""
     ckpt = read_checkpoint(path)
     meta = info(ckpt)
-    if meta["task"] not in PSI_PREFIX:
+    if "psi_prefix" not in meta:
         raise CheckpointError(f"{Path(path).name} is {describe(meta)}; a regressor (BaselineTask or BottleneckTask) is needed")
     robot = robot_from_dict(ckpt["hyper_parameters"]["robot"])
     net = build_regressor(meta.get("regressor") or {}, robot, load_weights=False)

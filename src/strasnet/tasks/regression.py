@@ -19,7 +19,6 @@ from strasnet.losses.soft_mse import SoftMSELoss
 from strasnet.models.regressor import Regressor, build_regressor
 from strasnet.render.soft import SoftRenderer
 from strasnet.tasks.base import BaseTask
-from strasnet.tasks.checkpoint import PSI_PREFIX
 
 
 class RegressionTask(BaseTask):
@@ -55,6 +54,7 @@ class RegressionTask(BaseTask):
         return build_regressor(self.regressor_spec, self.robot, load_weights=False)
 
     psi: Regressor  # set by the subclass
+    psi_prefix: str = ""  # where psi's weights sit in the state_dict
 
     @property
     def method(self) -> str:
@@ -63,7 +63,7 @@ class RegressionTask(BaseTask):
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "method": self.method, "tolerance": self.tolerance,
-                "psi_prefix": PSI_PREFIX[type(self).__name__], "regressor": self.regressor_spec}
+                "psi_prefix": self.psi_prefix, "regressor": self.regressor_spec}
 
     def setup_fit(self) -> None:
         super().setup_fit()

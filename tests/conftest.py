@@ -83,3 +83,37 @@ def make_dataset():
 def tiny_dataset(tmp_path, make_dataset) -> Path:
     """A 12-frame, 32 x 40, two-day dataset with k and masks everywhere."""
     return make_dataset(tmp_path / "tiny")
+
+
+# Tiny fits through the real CLI, shared by the checkpoint and model-file tests (one per session).
+TINY_FIT = ["experiment=smoke", "trainer.max_epochs=1", "trainer.limit_train_batches=2", "trainer.limit_val_batches=1",
+            "regressor.cut=layer1", "regressor.head_channels=8", "regressor.head_hidden=[8,8]"]
+
+
+def _fit(run_dir: Path, *overrides: str) -> dict:
+    import json
+
+    from typer.testing import CliRunner
+
+    from strasnet.cli import app
+
+    res = CliRunner().invoke(app, ["fit", *TINY_FIT, *overrides, f"hydra.run.dir={run_dir}"])
+    assert res.exit_code == 0, res.output
+    return json.loads((run_dir / "fit.json").read_text())
+
+
+@pytest.fixture(scope="session")
+def tiny_runs(tmp_path_factory) -> dict:
+    """fit.json of an inpainting stage, BSupK_s, BSupSoftK_s (t = 0.1) and ours on a random
+    24-frame dataset (``data``), each in its own run folder under ``base``."""
+    base = tmp_path_factory.mktemp("runs")
+    data = write_random_dataset(base / "data", n=24)
+    d = ["data=semisynthetic", f"data.root={data}"]
+    inpaint = _fit(base / "inpaint", "stage=inpaint", f"data.images={data / 'images'}", "data.root=null",
+                   "stage.task.base=8", "stage.task.depth=2", "stage.task.w_perceptual=0")
+    out = {"data": data, "base": base, "inpaint": inpaint}
+    out["bsup_ks"] = _fit(base / "bsup_ks", "stage=baseline", *d, "tolerance=0")
+    out["bsup_soft_ks"] = _fit(base / "bsup_soft_ks", "stage=baseline", *d, "tolerance=0.1")
+    out["ours"] = _fit(base / "ours", "stage=bottleneck", *d, f"stage.task.inpaint_ckpt={inpaint['best_ckpt']}",
+                       "stage.task.decoder_base=4", "stage.task.decoder_depth=2", "stage.task.perceptual_backbone=none")
+    return out

@@ -15,7 +15,7 @@ import pytest
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "strasnet"
 # Low to high. A layer may import any layer before it.
-LAYERS = ("", "robot", "render", "data", "evaluation", "models", "losses", "tasks", "train", "report",
+LAYERS = ("", "robot", "render", "data", "evaluation", "models", "losses", "tasks", "inference", "train", "report",
           "pipeline", "bench", "cli")
 MAX_LINES = 330
 

@@ -20,7 +20,6 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-from conftest import write_random_dataset
 from strasnet.cli import app
 from strasnet.tasks.baseline import BaselineTask
 from strasnet.tasks.bottleneck import BottleneckTask
@@ -30,36 +29,15 @@ from strasnet.tasks.registry import load_task
 V0 = Path(__file__).parent / "data" / "checkpoints_v0"
 runner = CliRunner()
 pytestmark = pytest.mark.filterwarnings("ignore")
-TINY = ["experiment=smoke", "trainer.max_epochs=1", "trainer.limit_train_batches=2", "trainer.limit_val_batches=1",
-        "regressor.cut=layer1", "regressor.head_channels=8", "regressor.head_hidden=[8,8]"]
 
 
 def cli(*args: str):
     return runner.invoke(app, list(args))
 
 
-def fit(run_dir: Path, *overrides: str) -> dict:
-    res = cli("fit", *TINY, *overrides, f"hydra.run.dir={run_dir}")
-    assert res.exit_code == 0, res.output
-    return json.loads((run_dir / "fit.json").read_text())
-
-
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    base = tmp_path_factory.mktemp("ckpt")
-    data = write_random_dataset(base / "data", n=24)
-    d = ["data=semisynthetic", f"data.root={data}"]
-    inpaint = fit(base / "inpaint", "stage=inpaint", f"data.images={data / 'images'}", "data.root=null",
-                  "stage.task.base=8", "stage.task.depth=2",
-                  "stage.task.w_perceptual=0")
-    out = {"data": data, "base": base, "inpaint": inpaint}
-    out["bsup_ks"] = fit(base / "bsup_ks", "stage=baseline", *d, "tolerance=0")
-    out["bsup_soft_ks"] = fit(base / "bsup_soft_ks", "stage=baseline", *d, "tolerance=0.1")
-    out["ours"] = fit(base / "ours", "stage=bottleneck", *d, f"stage.task.inpaint_ckpt={inpaint['best_ckpt']}",
-                      "stage.task.decoder_base=4", "stage.task.decoder_depth=2", "stage.task.perceptual_backbone=none")
-    return out
-
-
+def runs(tiny_runs):
+    return tiny_runs
 def test_every_checkpoint_says_what_it_is(runs):
     for method, task in (("bsup_ks", "BaselineTask"), ("bsup_soft_ks", "BaselineTask"), ("ours", "BottleneckTask")):
         meta = torch.load(runs[method]["best_ckpt"], map_location="cpu", weights_only=True)["strasnet"]

@@ -128,6 +128,20 @@ def cv(ctx: typer.Context) -> None:
 
 
 @app.command()
+def export(
+    ckpt: Path = typer.Argument(..., help="A regressor's checkpoint (BaselineTask or BottleneckTask)."),
+    out: Path = typer.Argument(..., help="The model file to write (e.g. model.pt)."),
+) -> None:
+    """One self-contained model file for inference: psi, robot, camera, joints, method, provenance.
+
+    It loads with torch.load(..., weights_only=True) and nothing else; every regressor's fit also
+    writes one as <run>/model.pt."""
+    from strasnet.inference.model_file import export_model
+
+    typer.echo(f"wrote {export_model(ckpt, out)}")
+
+
+@app.command()
 def report(
     results_dir: Path = typer.Argument(..., help="A test run (results.json), a sweep or a cv multirun folder."),
     ckpt: Optional[Path] = typer.Option(

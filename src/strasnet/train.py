@@ -38,8 +38,12 @@ from hydra.types import RunMode
 from lightning.pytorch.callbacks import ModelCheckpoint
 from omegaconf import DictConfig, OmegaConf, open_dict
 
+from strasnet.inference.model_file import export_model
 from strasnet.paths import CONF_DIR
 from strasnet.tasks.registry import build_test_task, task_kwargs
+from strasnet.tasks.regression import RegressionTask
+
+MODEL_FILE = "model.pt"  # next to checkpoints/ in a regressor's run folder: `strasnet export` of best_ckpt
 
 log = logging.getLogger("strasnet")
 
@@ -127,8 +131,11 @@ def run_fit(cfg: DictConfig, in_process: bool = False) -> dict:
         "metrics": {k: _to_float(v) for k, v in trainer.callback_metrics.items()},
         "epochs": trainer.current_epoch,
         "global_step": trainer.global_step,
+        "model_file": None,
     }
     if trainer.is_global_zero:  # one summary per run, not one per DDP process
+        if isinstance(task, RegressionTask) and summary["best_ckpt"]:  # the product of a regressor's fit
+            summary["model_file"] = str(export_model(summary["best_ckpt"], output_dir(cfg) / MODEL_FILE))
         (output_dir(cfg) / "fit.json").write_text(json.dumps(summary, indent=2))
     log.info("fit done: %s", json.dumps({k: summary[k] for k in ("best_ckpt", "best_score")}))
     return summary

@@ -131,14 +131,21 @@ def cv(ctx: typer.Context) -> None:
 def export(
     ckpt: Path = typer.Argument(..., help="A regressor's checkpoint (BaselineTask or BottleneckTask)."),
     out: Path = typer.Argument(..., help="The model file to write (e.g. model.pt)."),
+    onnx: Optional[Path] = typer.Option(
+        None, "--onnx", help="Also write psi as ONNX (dynamic batch; needs pip install -e '.[onnx]')."
+    ),
 ) -> None:
     """One self-contained model file for inference: psi, robot, camera, joints, method, provenance.
 
     It loads with torch.load(..., weights_only=True) and nothing else; every regressor's fit also
     writes one as <run>/model.pt."""
-    from strasnet.inference.model_file import export_model
+    from strasnet.inference.model_file import export_model, load_model
+    from strasnet.inference.onnx_export import export_onnx
 
     typer.echo(f"wrote {export_model(ckpt, out)}")
+    if onnx is not None:
+        psi, _, content = load_model(out)
+        typer.echo(f"wrote {export_onnx(psi, content, onnx)}")
 
 
 @app.command()
@@ -174,11 +181,12 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     """Errors that describe bad input (a file, row or option); shown without a traceback."""
     # torch and Lightning: imported only when an exception reaches main()
     from strasnet.models.pretrained import PretrainedWeightsNotFound
+    from strasnet.inference.onnx_export import OnnxUnavailable
     from strasnet.tasks.checkpoint import CheckpointError
     from strasnet.train import InProcessDevicesError
 
     return (RobotConfigError, DatasetError, BackgroundError, PretrainedWeightsNotFound, InProcessDevicesError,
-            CheckpointError, FileExistsError, FileNotFoundError)
+            CheckpointError, OnnxUnavailable, FileExistsError, FileNotFoundError)
 
 
 def main() -> None:

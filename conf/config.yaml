@@ -19,8 +19,12 @@ task_name: fit
 # Soft-MSE tolerance t of L_a, in normalised joint units ([0, 1] over the robot's ranges).
 tolerance: 0.1
 seed: 0
-# A checkpoint to test (strasnet test) or to resume from (strasnet fit).
+# A checkpoint to test (strasnet test); for strasnet fit, the same as resume=PATH.
 ckpt: null
+# strasnet fit: continue a fit from a run folder or its checkpoint (PATH), or from this run's
+# checkpoints/last.ckpt if there is one (auto; with a fixed hydra.run.dir). PATH also makes the
+# run folder that of PATH, so the metric history continues there (docs/reliability.md).
+resume: null
 # Physical module used where rho is needed: `learned` (PhysicalModuleTask checkpoint) or
 # `analytic` (the differentiable soft renderer, no training needed).
 physical: analytic

@@ -13,17 +13,18 @@ they run: at module level they would make `strasnet --help` take about 5 s inste
 
 from __future__ import annotations
 
+import errno
+import os
 from pathlib import Path
 from typing import Optional
 
 import typer
 
-from strasnet.data.backgrounds import BackgroundError
-from strasnet.data.format import DatasetError
 from strasnet.data.generate import generate_dataset
 from strasnet.data.preview import write_preview
 from strasnet.data.validate import KIND_REQUIREMENTS, check_data_report
-from strasnet.robot.config import RobotConfigError, default_robot, load_robot
+from strasnet.errors import Interrupted, UserError, raise_on_sigterm
+from strasnet.robot.config import default_robot, load_robot
 
 app = typer.Typer(
     name="strasnet",
@@ -94,10 +95,29 @@ def fit(ctx: typer.Context) -> None:
 
     Hydra overrides follow, e.g. `data.root=DIR trainer.max_epochs=5 experiment=smoke`;
     `-m` sweeps (`-m stage=bottleneck tolerance=0.05,0.1`), `--cfg job` prints the composed config.
+
+    Resume: `resume=RUN_DIR` (or its checkpoints/last.ckpt) with the same arguments continues a
+    stopped fit in its run folder and ends as the uninterrupted fit would; `resume=auto` does it
+    when this run's folder (a fixed `hydra.run.dir=...`) holds a last.ckpt, else starts afresh.
+    SIGTERM / SIGINT stop at the next step (exit 143 / 130, fit.json "status": "interrupted").
     """
     from strasnet.train import CONFIG_NAMES, fit_main, hydra_command
 
-    hydra_command(fit_main, CONFIG_NAMES["fit"], ctx.args)
+    hydra_command(fit_main, CONFIG_NAMES["fit"], resume_in_place(ctx.args))
+
+
+def resume_in_place(args: list[str]) -> list[str]:
+    """`resume=PATH` without `hydra.run.dir=`: run in PATH's run folder (the history continues)."""
+    value = next((a.split("=", 1)[1] for a in args if a.startswith("resume=")), None)
+    if value in (None, "", "auto", "null") or "," in value or any(a.startswith("hydra.run.dir=") for a in args):
+        return list(args)
+    path = Path(value).expanduser()
+    folder = path if path.is_dir() else path.parent
+    if folder.name == "checkpoints":
+        folder = folder.parent
+    if not folder.is_dir():
+        raise UserError(f"resume={value}: no such run folder or checkpoint")
+    return [*args, f"hydra.run.dir={folder.resolve()}"]
 
 
 @app.command(context_settings=HYDRA_CONTEXT)
@@ -156,25 +176,66 @@ def demo(
     run_demo(out, frames=frames, size=_parse_size(size) if size else None, seed=seed)
 
 
-def _user_errors() -> tuple[type[BaseException], ...]:
-    """Errors that describe bad input (a file, row or option); shown without a traceback."""
-    # torch and Lightning: imported only when an exception reaches main()
-    from strasnet.models.pretrained import PretrainedWeightsNotFound
-    from strasnet.tasks.checkpoint import CheckpointError
-    from strasnet.train import InProcessDevicesError
+# OSErrors that describe the user's files and disks, not the code: one line, exit 1.
+USER_ERRNOS = {errno.ENOENT, errno.EEXIST, errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOSPC, errno.EDQUOT,
+               errno.EISDIR, errno.ENOTDIR, errno.ENOTEMPTY, errno.ENAMETOOLONG}
 
-    return (RobotConfigError, DatasetError, BackgroundError, PretrainedWeightsNotFound, InProcessDevicesError,
-            CheckpointError, FileExistsError, FileNotFoundError)
+
+def _hydra_usage(e: BaseException) -> str | None:
+    """The one-line message of a Hydra / OmegaConf error that is a bad override or option."""
+    # Hydra: imported only when an exception reaches main()
+    from hydra.errors import HydraException, InstantiationException
+    from omegaconf.errors import OmegaConfBaseException
+
+    if isinstance(e, InstantiationException):
+        cause = e.__cause__
+        key = next((ln.split(":", 1)[1].strip() for ln in str(e).splitlines() if ln.startswith("full_key:")), "")
+        if isinstance(cause, (ValueError, UserError)):
+            return f"{key}: {cause}" if key else str(cause)
+        return None
+    if isinstance(e, (HydraException, OmegaConfBaseException)):
+        return " ".join(str(e).split())
+    return None
+
+
+def describe_error(e: BaseException) -> tuple[str, int] | None:
+    """(one-line message, exit code) of an exception a user caused; None for a programming error."""
+    if isinstance(e, (Interrupted, UserError)):
+        return str(e), e.exit_code
+    if isinstance(e, KeyboardInterrupt):
+        return "interrupted by SIGINT", 130
+    if isinstance(e, OSError) and e.errno in USER_ERRNOS:
+        where = f"{e.filename}: " if e.filename else ""
+        return f"{where}{e.strerror or e}", 1
+    if isinstance(e, MemoryError):
+        return "out of memory (choose a smaller size, batch or dataset)", 1
+    usage = _hydra_usage(e) if type(e).__module__.split(".")[0] in ("hydra", "omegaconf") else None
+    return (usage, 2) if usage else None
+
+
+def debugging() -> bool:
+    return os.environ.get("STRASNET_DEBUG", "") not in ("", "0")
+
+
+@app.callback()
+def _options(debug: bool = typer.Option(False, "--debug", help="Show the traceback of every error (or STRASNET_DEBUG=1).")) -> None:
+    if debug:
+        os.environ["STRASNET_DEBUG"] = "1"
 
 
 def main() -> None:
+    """The `strasnet` command: a user's mistake is one line on stderr and exit 1 (2: an option
+    that cannot work; 143 / 130: SIGTERM / SIGINT), never a traceback unless debugging."""
+    raise_on_sigterm()
     try:
         app()
-    except Exception as e:  # not SystemExit (every click command ends with one): `--help` imports no torch
-        if not isinstance(e, _user_errors()):
+    except BaseException as e:  # not SystemExit (every click command ends with one)
+        found = None if isinstance(e, SystemExit) or debugging() else describe_error(e)
+        if found is None:
             raise
-        typer.echo(f"error: {e}", err=True)
-        raise SystemExit(1)
+        message, code = found
+        typer.echo(f"error: {message}", err=True)
+        raise SystemExit(code)
 
 
 if __name__ == "__main__":  # pragma: no cover

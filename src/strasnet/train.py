@@ -21,6 +21,7 @@ import copy
 import json
 import logging
 import os
+import signal
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Callable, Iterator, Sequence
@@ -38,8 +39,14 @@ from hydra.types import RunMode
 from lightning.pytorch.callbacks import ModelCheckpoint
 from omegaconf import DictConfig, OmegaConf, open_dict
 
+from strasnet.errors import UserError
+from strasnet.errors import Interrupted, signals_to_lightning
 from strasnet.paths import CONF_DIR
+from strasnet.tasks.interrupt import Interruption, removed_on_user_error, write_json
+from strasnet.tasks.processes import InProcessDevicesError, refuse_child_processes  # noqa: F401 (re-exported)
 from strasnet.tasks.registry import build_test_task, task_kwargs
+from strasnet.tasks.resume import (LAST, AtomicCheckpointIO, RandomState, keep_csv_history, prepare_checkpoint_dir,
+                                   resume_checkpoint)
 
 log = logging.getLogger("strasnet")
 
@@ -48,10 +55,6 @@ HYDRA_ARGS = dict(version_base=VERSION_BASE, config_path=str(CONF_DIR), config_n
 # The root config of each entry point; a stage run's hydra.job.name (its log: <run>/train.log).
 CONFIG_NAMES = {"fit": "config", "test": "test"}
 JOB_NAME = "train"
-
-
-class InProcessDevicesError(ValueError):
-    """More than one device for a run that shares its process, with no launcher starting the others."""
 
 
 def build_callbacks(cfg: DictConfig) -> list:
@@ -77,27 +80,13 @@ def build_trainer(cfg: DictConfig, testing: bool = False, in_process: bool = Fal
     callbacks = build_callbacks(cfg)
     if testing:  # a test run saves no checkpoint
         callbacks = [c for c in callbacks if not isinstance(c, ModelCheckpoint)]
-    trainer = hydra.utils.instantiate(cfg.trainer, callbacks=callbacks, logger=build_loggers(cfg) or False)
+    else:  # resumable: random states in every checkpoint; the signal that stopped it
+        callbacks += [RandomState(), Interruption()]
+    extra = {} if cfg.trainer.get("plugins") else {"plugins": [AtomicCheckpointIO()]}
+    trainer = hydra.utils.instantiate(cfg.trainer, callbacks=callbacks, logger=build_loggers(cfg) or False, **extra)
     if in_process:
         refuse_child_processes(trainer)
     return trainer
-
-
-def refuse_child_processes(trainer: L.Trainer) -> None:
-    """Stop a run that shares its process with other runs (a stage of `strasnet demo`, of the
-    protocol or of a cv fold; a job of `strasnet fit -m`) if Lightning would start processes.
-
-    Lightning's subprocess launcher starts ranks > 0 by re-running this process's command line,
-    which here is the whole job or multirun, not the run. Processes started by someone else
-    (torchrun, SLURM's srun) each run the same job, and every stage's trainer joins.
-    """
-    env = getattr(trainer.strategy, "cluster_environment", None)
-    if trainer.num_devices > 1 and not (env is not None and env.creates_processes_externally):
-        raise InProcessDevicesError(
-            f"trainer.devices={trainer.num_devices} in a run that shares its process (a stage of demo, protocol "
-            "or cv fold; a job of fit -m): Lightning would re-run the whole command in every process; run it "
-            "alone with `strasnet fit`, or start the processes with torchrun / srun (docs/results.md)"
-        )
 
 
 def output_dir(cfg: DictConfig) -> Path:
@@ -109,27 +98,49 @@ def output_dir(cfg: DictConfig) -> Path:
 def run_fit(cfg: DictConfig, in_process: bool = False) -> dict:
     """Train the configured stage; returns the run summary also written to ``fit.json``.
 
+    ``resume=PATH|auto`` (or ``ckpt=PATH``) continues a fit from its checkpoint, with the same
+    result as the uninterrupted fit (docs/reliability.md). SIGTERM / SIGINT stop it at the next
+    step: fit.json says ``"status": "interrupted"`` and :class:`Interrupted` is raised.
     ``in_process``: other runs share this process (see :func:`refuse_child_processes`)."""
     L.seed_everything(cfg.seed, workers=True)
     datamodule = build_datamodule(cfg)
+    if hasattr(datamodule, "check_split"):  # a broken dataset or an empty val split: before anything
+        datamodule.check_split("fit")
     task = build_task(cfg, datamodule)
     trainer = build_trainer(cfg, in_process=in_process)
-    trainer.fit(task, datamodule=datamodule, ckpt_path=cfg.get("ckpt"))
     best_cb = next((c for c in trainer.checkpoint_callbacks if c.monitor), None)
     last_cb = next((c for c in trainer.checkpoint_callbacks if not c.monitor), None)
+    ckpt_dir = Path(last_cb.dirpath) if last_cb and last_cb.dirpath else output_dir(cfg) / "checkpoints"
+    resume_from = resume_checkpoint(cfg.get("resume") or cfg.get("ckpt"), ckpt_dir)
+    if trainer.is_global_zero:
+        prepare_checkpoint_dir(ckpt_dir, resume_from)
+        keep_csv_history(trainer, resume_from)
+    interruption = next(c for c in trainer.callbacks if isinstance(c, Interruption))
+    try:
+        with signals_to_lightning():
+            trainer.fit(task, datamodule=datamodule, ckpt_path=resume_from)
+    except SystemExit:  # Lightning's SIGTERMException, or its sys.exit(1) after a KeyboardInterrupt
+        if interruption.signum is None:
+            raise
     summary = {
         "stage": cfg.stage.name,
+        "status": "interrupted" if interruption.signum else "finished",
         "output_dir": str(output_dir(cfg)),
         "best_ckpt": (best_cb.best_model_path or None) if best_cb else None,
-        "last_ckpt": (last_cb.best_model_path or None) if last_cb else None,
+        "last_ckpt": _existing(ckpt_dir / LAST) if last_cb else None,
         "monitor": cfg.stage.monitor,
         "best_score": _to_float(best_cb.best_model_score) if best_cb else None,
         "metrics": {k: _to_float(v) for k, v in trainer.callback_metrics.items()},
         "epochs": trainer.current_epoch,
         "global_step": trainer.global_step,
+        "resumed_from": str(resume_from) if resume_from else None,
     }
     if trainer.is_global_zero:  # one summary per run, not one per DDP process
-        (output_dir(cfg) / "fit.json").write_text(json.dumps(summary, indent=2))
+        write_json(output_dir(cfg) / "fit.json", summary)
+    if interruption.signum:
+        raise Interrupted(interruption.signum, f"fit interrupted by {signal.Signals(interruption.signum).name} at "
+                          f"step {trainer.global_step}; {output_dir(cfg) / 'fit.json'} says where; continue with "
+                          f"`strasnet fit <same arguments> resume={output_dir(cfg)}`")
     log.info("fit done: %s", json.dumps({k: summary[k] for k in ("best_ckpt", "best_score")}))
     return summary
 
@@ -138,12 +149,18 @@ def run_test(cfg: DictConfig, in_process: bool = False) -> dict:
     """Evaluate on the test split; the task writes results.json / results.md to the run folder."""
     L.seed_everything(cfg.seed, workers=True)
     datamodule = build_datamodule(cfg)
+    if hasattr(datamodule, "check_split"):
+        datamodule.check_split("test")
     task = build_test_task(cfg, datamodule)
     task.results_dir = output_dir(cfg)
     trainer = build_trainer(cfg, testing=True, in_process=in_process)
     trainer.test(task, datamodule=datamodule)
     results_path = output_dir(cfg) / "results.json"
     return json.loads(results_path.read_text()) if results_path.exists() else {}
+
+
+def _existing(path: Path) -> str | None:
+    return str(path) if path.is_file() else None
 
 
 def _to_float(v):
@@ -160,13 +177,15 @@ def _in_multirun() -> bool:
 
 @hydra.main(**HYDRA_ARGS)
 def fit_main(cfg: DictConfig) -> float | None:
-    summary = run_fit(cfg, in_process=_in_multirun())
+    with removed_on_user_error(Path(HydraConfig.get().runtime.output_dir)):
+        summary = run_fit(cfg, in_process=_in_multirun())
     return summary["best_score"]  # Hydra sweepers (Optuna) optimise this value
 
 
 @hydra.main(**{**HYDRA_ARGS, "config_name": CONFIG_NAMES["test"]})
 def test_main(cfg: DictConfig) -> None:
-    run_test(cfg, in_process=_in_multirun())
+    with removed_on_user_error(Path(HydraConfig.get().runtime.output_dir)):
+        run_test(cfg, in_process=_in_multirun())
 
 
 RUNS = {"fit": run_fit, "test": run_test}

@@ -19,13 +19,13 @@ from typing import Sequence
 
 import lightning as L
 import numpy as np
-import torch
 from torch.utils.data import DataLoader
 
 from strasnet.data.format.meta import load_meta
 from strasnet.data.format.reader import Dataset, read_dataset
 from strasnet.data.format.schema import DatasetError, FrameRecord, Problem
 from strasnet.data.frames import FrameDataset, collate_frames
+from strasnet.data.order import EpochSampler
 from strasnet.data.validate import KIND_REQUIREMENTS, validate_dataset
 from strasnet.robot.config import Camera, Robot
 
@@ -209,16 +209,29 @@ class StrasDataModule(L.LightningDataModule):
         self.val_set = FrameDataset(self.data, splits["val"], size)
         self.test_set = FrameDataset(self.data, splits["test"], size)
 
+    def check_split(self, stage: str) -> None:
+        """Refuse, before training or testing, a split that the run needs and that is empty:
+        ``fit`` validates (checkpoints choose by a validation metric), ``test`` tests."""
+        self.setup(stage)
+        name, ds = ("validation", self.val_set) if stage == "fit" else ("test", self.test_set)
+        if len(ds) == 0:
+            where = f" with fold={self.fold!r}" if self.fold is not None else ""
+            fix = "give frames split 'val' or set data.val_fraction=0.1" if stage == "fit" else "give frames split 'test'"
+            need = " with masks" if stage != "fit" and self.require_masks else ""
+            raise DatasetError(self.root, f"no {name} frame{need}{where}: {fix}")
+
     # --- loaders --------------------------------------------------------------------------
     def _loader(self, ds: FrameDataset, train: bool) -> DataLoader:
         if ds is None:
             raise RuntimeError("call setup() before asking for a dataloader")
-        gen = torch.Generator().manual_seed(self.seed) if train and self.shuffle else None
+        # The order of every training epoch is a function of (seed, epoch): a resumed fit
+        # replays it (strasnet.data.order).
+        sampler = EpochSampler(len(ds), self.seed) if train and self.shuffle else None
         return DataLoader(
             ds,
             batch_size=self.batch_size,
-            shuffle=train and self.shuffle,
-            generator=gen,
+            sampler=sampler,
+            generator=sampler.generator if sampler is not None else None,
             drop_last=train and self.drop_last,
             num_workers=self.num_workers,
             pin_memory=self.pin_memory,

@@ -23,6 +23,7 @@ cross-validation has something to hold out and something to validate on.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -37,10 +38,17 @@ from strasnet.data.format.files import encode_png
 from strasnet.data.format.meta import make_meta
 from strasnet.data.format.schema import BACKGROUNDS_DIR, SPLITS
 from strasnet.data.format.writer import DatasetWriter
+from strasnet.errors import UsageError
 from strasnet.render.reference import ReferenceRenderer
 from strasnet.robot.config import Robot, default_robot
 
 GENERATOR_NAME = "strasnet.data.generate"
+# Limits of `strasnet generate` (docs/reliability.md): the sampled joints of every frame stay in
+# memory (10^7 frames: about 1 GB), and one frame's supersampled render buffers (2^26 pixels,
+# e.g. 4096 x 4096 at supersample 2: a few GB in VTK).
+MAX_FRAMES = 10_000_000
+MAX_SIDE = 4096
+MAX_RENDER_PIXELS = 2**26
 
 
 def sample_kinematics(rng: np.random.Generator, robot: Robot, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -134,6 +142,30 @@ def _background_source(backgrounds, height: int, width: int) -> BackgroundSource
     return BackgroundSource(height, width, folder=backgrounds)
 
 
+def check_generate_options(out, frames: int, seed: int, height: int, width: int, days: int, ss: int,
+                           splits: Sequence[float] = (0.8, 0.1, 0.1)) -> None:
+    """Refuse, before anything is written, options that cannot work (:class:`UsageError`, with
+    the limit): the limits keep one frame's render buffers and the run's arrays in memory."""
+    if not 1 <= frames <= MAX_FRAMES:
+        raise UsageError(f"--frames {frames}: must be between 1 and {MAX_FRAMES}")
+    if not 0 <= seed < 2**63:
+        raise UsageError(f"--seed {seed}: must be an integer in [0, 2^63)")
+    if min(height, width) < 4 or max(height, width) > MAX_SIDE:
+        raise UsageError(f"--size {height}x{width}: each side must be between 4 and {MAX_SIDE} pixels")
+    if ss < 1 or height * width * ss * ss > MAX_RENDER_PIXELS:
+        raise UsageError(f"supersample={ss} at {height}x{width}: at least 1 and at most "
+                         f"{MAX_RENDER_PIXELS} rendered pixels per frame")
+    needed = max(1, sum(float(f) > 0 for f in splits))
+    if days < 1 or frames < days * needed:
+        raise UsageError(f"--days {days} for {frames} frames: every day needs one frame of each split "
+                         f"({', '.join(SPLITS)}), so days must be between 1 and {max(1, frames // needed)}")
+    parent = Path(out).absolute().parent
+    while not parent.exists() and parent != parent.parent:  # the writer creates missing folders
+        parent = parent.parent
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise UsageError(f"{out}: cannot create it, {parent} is not writable")
+
+
 def generate_dataset(
     out: str | Path,
     frames: int,
@@ -167,13 +199,8 @@ def generate_dataset(
     """
     robot = robot if robot is not None else default_robot()
     height, width = (int(v) for v in size)
-    if frames < 1:
-        raise ValueError(f"frames={frames}: need at least one frame")
-    if height < 4 or width < 4:
-        raise ValueError(f"size {height}x{width}: need at least 4x4 pixels")
     ss = default_supersample(height) if supersample is None else int(supersample)
-    if ss < 1:
-        raise ValueError(f"supersample={supersample}: must be >= 1")
+    check_generate_options(out, frames, seed, height, width, days, ss, splits)
     source = _background_source(backgrounds, height, width)
 
     root_seq = np.random.SeedSequence(seed)

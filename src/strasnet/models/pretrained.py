@@ -25,6 +25,8 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from strasnet.errors import UserError
+
 TORCHVISION_URL = "https://download.pytorch.org/models/"
 
 # torchvision's checkpoint file names, in order of preference, with the weights enum they belong to.
@@ -41,7 +43,7 @@ PACKAGED = ("efficientnet_lite0",)
 KNOWN = tuple(TORCHVISION_FILES) + PACKAGED
 
 
-class PretrainedWeightsNotFound(FileNotFoundError):
+class PretrainedWeightsNotFound(UserError, FileNotFoundError):
     """Pretrained weights were asked for and no file holds them; the message says how to fix it."""
 
 

@@ -15,6 +15,7 @@ import torch
 from torch import nn
 from torchvision import models as tvm
 
+from strasnet.errors import UserError
 from strasnet.models.pretrained import (
     EFFICIENTNET_LITE_MEAN,
     EFFICIENTNET_LITE_STD,
@@ -44,7 +45,7 @@ INPUT_STATS: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
 }
 
 
-class RegressorConfigError(ValueError):
+class RegressorConfigError(UserError, ValueError):
     """A bad option of :class:`Regressor` (names the option and the accepted values)."""
 
 

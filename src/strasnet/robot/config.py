@@ -17,6 +17,7 @@ import numpy as np
 import yaml
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
+from strasnet.errors import UserError
 from strasnet.paths import CONF_DIR
 
 JOINTS_PER_INSTRUMENT = ("t", "r", "b")
@@ -42,7 +43,7 @@ def split_joint_name(name: str) -> tuple[str, str]:
     return (instrument, kind) if sep else (name, "")
 
 
-class RobotConfigError(ValueError):
+class RobotConfigError(UserError, ValueError):
     """A robot configuration that cannot describe a robot; the message names the key."""
 
 

@@ -16,6 +16,7 @@ from typing import Any
 
 import torch
 
+from strasnet.errors import UserError
 from strasnet.evaluation.tables import LABELS
 from strasnet.models.regressor import Regressor, build_regressor
 from strasnet.robot.config import robot_from_dict
@@ -27,7 +28,7 @@ PSI_PREFIX = {"BaselineTask": "psi.", "BottleneckTask": "model.psi."}
 STAGE_OF = {"PhysicalModuleTask": "physical", "InpaintTask": "inpaint", "BaselineTask": "baseline", "BottleneckTask": "bottleneck"}
 
 
-class CheckpointError(ValueError):
+class CheckpointError(UserError, ValueError):
     """A checkpoint that cannot serve what was asked; the message names the file."""
 
 

@@ -7,10 +7,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from strasnet.errors import UserError
+
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 
 
-class BackgroundError(ValueError):
+class BackgroundError(UserError, ValueError):
     """A backgrounds folder or image that cannot be used; the message names it."""
 
 

@@ -8,9 +8,10 @@ import cv2
 import numpy as np
 
 from strasnet.data.format.schema import PNG_COMPRESSION, PNG_MAGIC, DatasetError, Problem
+from strasnet.errors import UserError
 
 
-class UnsafePathError(ValueError):
+class UnsafePathError(UserError, ValueError):
     """A path in frames.csv that is not a plain relative path inside the dataset root."""
 
 

@@ -17,7 +17,7 @@ import numpy as np
 
 from strasnet.data.format.files import read_image, read_mask, resolve_inside
 from strasnet.data.format.meta import load_meta
-from strasnet.data.format.rows import ParsedRow, RowParser, days_are_int
+from strasnet.data.format.rows import ParsedRow, RowParser, days_are_int, joint_bounds
 from strasnet.data.format.schema import (
     BASE_COLUMNS,
     FRAMES_FILE,
@@ -154,6 +154,7 @@ def load_frames(
     parser = RowParser(
         root, header, names, days_are_int(day_cells, problems),
         complete=not missing and names is not None, problems=problems,
+        bounds=joint_bounds(robot) if robot is not None and names and len(names[0]) == len(robot.joints.names) else None,
     )
     truncated_tail = not text.endswith(("\n", "\r"))
     rows: list[ParsedRow] = []

@@ -92,6 +92,38 @@ def days_are_int(day_cells: list[str], problems: list[Problem]) -> bool:
     return bool(int_days) and all(int_days)
 
 
+# How far outside the robot's joint ranges (conf/robot) a joint value may lie, in widths of the
+# range (docs/dataset-format.md): measured k_s stray beyond the ranges, a unit or sign slip lands
+# far away.
+RANGE_MARGIN = 10.0
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+
+
+def joint_bounds(robot) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
+    """(lowest, highest, units) a joint value of ``robot`` may have in frames.csv."""
+    lower, upper = np.asarray(robot.joints.lower, float), np.asarray(robot.joints.upper, float)
+    span = upper - lower
+    return lower - RANGE_MARGIN * span, upper + RANGE_MARGIN * span, tuple(robot.joints.units)
+
+
+def check_bounds(values, cols, bounds, where: str, problems: list[Problem]) -> bool:
+    """Whether every joint value is finite in float32 (what the networks see) and within the
+    robot's ranges widened by :data:`RANGE_MARGIN`; one problem per value that is not."""
+    if values is None:
+        return False
+    ok = True
+    for j, (v, col) in enumerate(zip(values, cols)):
+        if abs(v) > FLOAT32_MAX:
+            problems.append(Problem(where, f"column {col}: {v:g} is not finite in float32 (|value| > {FLOAT32_MAX:.3g})"))
+            ok = False
+        elif bounds is not None and not bounds[0][j] <= v <= bounds[1][j]:
+            lo, hi, unit = bounds[0][j], bounds[1][j], bounds[2][j]
+            problems.append(Problem(where, f"column {col}: {v:g} {unit} is far outside the robot's range "
+                                    f"(allowed {lo:g} .. {hi:g} {unit}: the range widened by {RANGE_MARGIN:g} times its width on each side)"))
+            ok = False
+    return ok
+
+
 class RowParser:
     """Checks the cells of one row after another; knows the header and the frame ids seen.
 
@@ -99,8 +131,8 @@ class RowParser:
     they have (their records are dropped), so that one run lists every problem.
     """
 
-    def __init__(self, root, header, names, days_are_int, complete, problems):
-        self.root, self.problems, self.days_are_int = root, problems, days_are_int
+    def __init__(self, root, header, names, days_are_int, complete, problems, bounds=None):
+        self.root, self.problems, self.days_are_int, self.bounds = root, problems, days_are_int, bounds
         self.index = {c: header.index(c) for c in header}
         self.complete = complete
         self.ks_cols = ks_columns(names[0]) if names else []
@@ -135,7 +167,7 @@ class RowParser:
             ok &= check_path(self.root, cell["image"], "image", where, files, self.problems)
         present_ks = [c for c in self.ks_cols if c in cell]
         ks = float_cells([cell[c] for c in present_ks], present_ks, where, self.problems)
-        ok &= ks is not None
+        ok &= check_bounds(ks, present_ks, self.bounds if present_ks == self.ks_cols else None, where, self.problems)
         k_ok, k = self._k(cell, where)
         m_ok, masks = self._masks(cell, where, files)
         ok &= k_ok and m_ok
@@ -173,7 +205,7 @@ class RowParser:
             msg = f"ground truth k is partly empty ({empty}); give all or none"
             return self._problem(where, msg), None
         k = float_cells(k_cells, self.k_cols, where, self.problems)
-        return k is not None, k
+        return check_bounds(k, self.k_cols, self.bounds, where, self.problems), k
 
     def _masks(self, cell, where, files) -> tuple[bool, tuple[str, ...] | None]:
         if not self.has_m_cols:

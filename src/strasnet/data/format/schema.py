@@ -13,6 +13,7 @@ from typing import Sequence
 
 import numpy as np
 
+from strasnet.errors import UserError
 from strasnet.robot.config import Robot, split_joint_name
 
 FORMAT_VERSION = 1
@@ -32,7 +33,7 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 INT_RE = re.compile(r"^[+-]?\d+$")
 
 
-class DatasetError(ValueError):
+class DatasetError(UserError, ValueError):
     """A dataset that cannot be used; ``problems`` holds every problem found, each naming where."""
 
     MAX_LISTED = 100
@@ -42,6 +43,9 @@ class DatasetError(ValueError):
             problems = [Problem(str(root), problems)]
         self.root = Path(root)
         self.problems = list(problems)
+        if len(self.problems) == 1:  # one line: the folder, where and what
+            super().__init__(f"{self.root}: {self.problems[0]}")
+            return
         lines = [f"{self.root}: {len(self.problems)} problem(s) in the dataset"]
         lines += [f"  - {p}" for p in self.problems[: self.MAX_LISTED]]
         if len(self.problems) > self.MAX_LISTED:

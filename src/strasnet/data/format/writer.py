@@ -35,6 +35,25 @@ def _fmt(v: float) -> str:
     return repr(float(v))  # shortest text that reads back to the same double
 
 
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
+def remove_stale_temporaries(root: Path) -> None:
+    """Remove the hidden ``.<name>.tmp-<pid>-*`` folders of writers of ``root`` whose process is
+    gone (killed with SIGKILL, or a machine that went down)."""
+    for tmp in root.parent.glob(f".{root.name}.tmp-*"):
+        pid = tmp.name[len(f".{root.name}.tmp-"):].split("-", 1)[0]
+        if pid.isdigit() and not _alive(int(pid)) and tmp.is_dir() and not tmp.is_symlink():
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
 class DatasetWriter:
     """Writes a dataset atomically: into a hidden sibling folder, renamed to ``root`` on success.
 
@@ -92,6 +111,7 @@ class DatasetWriter:
 
     def open(self) -> None:
         self.root.parent.mkdir(parents=True, exist_ok=True)
+        remove_stale_temporaries(self.root)
         self._tmp = self.root.parent / f".{self.root.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
         (self._tmp / IMAGES_DIR).mkdir(parents=True)
         (self._tmp / MASKS_DIR).mkdir()

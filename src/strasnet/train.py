@@ -42,7 +42,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 from strasnet.errors import UserError
 from strasnet.errors import Interrupted, signals_to_lightning
 from strasnet.paths import CONF_DIR
-from strasnet.tasks.interrupt import Interruption, removed_on_user_error, write_json
+from strasnet.tasks.interrupt import Interruption, deferred, deferred_to_caller, removed_on_user_error, write_json
 from strasnet.tasks.processes import InProcessDevicesError, refuse_child_processes  # noqa: F401 (re-exported)
 from strasnet.tasks.registry import build_test_task, task_kwargs
 from strasnet.tasks.resume import (LAST, AtomicCheckpointIO, RandomState, keep_csv_history, prepare_checkpoint_dir,
@@ -177,14 +177,13 @@ def _in_multirun() -> bool:
 
 @hydra.main(**HYDRA_ARGS)
 def fit_main(cfg: DictConfig) -> float | None:
-    with removed_on_user_error(Path(HydraConfig.get().runtime.output_dir)):
-        summary = run_fit(cfg, in_process=_in_multirun())
-    return summary["best_score"]  # Hydra sweepers (Optuna) optimise this value
+    with deferred_to_caller(not _in_multirun()), removed_on_user_error(Path(HydraConfig.get().runtime.output_dir)):
+        return run_fit(cfg, in_process=_in_multirun())["best_score"]  # Hydra sweepers (Optuna) optimise this value
 
 
 @hydra.main(**{**HYDRA_ARGS, "config_name": CONFIG_NAMES["test"]})
 def test_main(cfg: DictConfig) -> None:
-    with removed_on_user_error(Path(HydraConfig.get().runtime.output_dir)):
+    with deferred_to_caller(not _in_multirun()), removed_on_user_error(Path(HydraConfig.get().runtime.output_dir)):
         run_test(cfg, in_process=_in_multirun())
 
 
@@ -204,6 +203,8 @@ def hydra_command(task_function: Callable[[DictConfig], object], config_name: st
     with env_override({"HYDRA_FULL_ERROR": "1"}):
         _run_hydra(args=parser.parse_args(list(args)), args_parser=parser, task_function=task_function,
                    config_path=str(CONF_DIR), config_name=config_name)
+    if deferred:
+        raise deferred.pop()
 
 
 def hydra_overrides(args: Sequence[str]) -> list[str]:

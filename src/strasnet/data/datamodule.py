@@ -231,7 +231,7 @@ class StrasDataModule(L.LightningDataModule):
             ds,
             batch_size=self.batch_size,
             sampler=sampler,
-            generator=sampler.generator if sampler is not None else None,
+            generator=sampler.loader_generator if sampler is not None else None,
             drop_last=train and self.drop_last,
             num_workers=self.num_workers,
             pin_memory=self.pin_memory,

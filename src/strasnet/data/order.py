@@ -1,12 +1,12 @@
 """The order of the training frames: a function of (seed, epoch) alone, so that a resumed fit
 sees, in every epoch, the frames in the order the uninterrupted fit saw them.
 
-:class:`EpochSampler` is the shuffled order that ``DataLoader(shuffle=True, generator=g)`` with
-``g`` seeded by ``seed`` gives over consecutive full epochs of one fit (a worker base seed
-drawn from ``g``, then one ``randperm``, and a second when the epoch's iterator is exhausted),
-rebuilt from the seed at every ``set_epoch`` (Lightning calls it before each training epoch)
-instead of carried in a generator that a new fit would seed again. Share ``generator`` with the
-DataLoader so the worker base seeds come from the same stream.
+:class:`EpochSampler` gives the order that ``DataLoader(shuffle=True, generator=g)`` with ``g``
+seeded by ``seed`` gives over consecutive full epochs of one fit (per epoch, from ``g``: the
+loader's worker base seed, one ``randperm``, and a second when the epoch's iterator is
+exhausted), but rebuilt from the seed for the epoch it is told (``set_epoch``; Lightning calls
+it before every training epoch) instead of carried in a generator that a new fit seeds again.
+Pass ``loader_generator`` to the DataLoader: it is put where that epoch's base seed is drawn.
 """
 
 from __future__ import annotations
@@ -22,21 +22,27 @@ class EpochSampler(Sampler[int]):
 
     def __init__(self, n: int, seed: int):
         self.n, self.seed, self.epoch = int(n), int(seed), 0
-        self.generator = torch.Generator()
+        self.loader_generator = torch.Generator()
         self.set_epoch(0)
 
-    def set_epoch(self, epoch: int) -> None:
-        """Put the generator where a fit that started at epoch 0 had it when ``epoch`` began."""
-        self.epoch = int(epoch)
-        g = self.generator.manual_seed(self.seed)
-        for _ in range(self.epoch):
+    def _generator_at(self, epoch: int) -> torch.Generator:
+        """The generator of a fit that started at epoch 0, where it was when ``epoch`` began."""
+        g = torch.Generator().manual_seed(self.seed)
+        for _ in range(epoch):
             torch.empty((), dtype=torch.int64).random_(generator=g)  # the DataLoader's base seed
             torch.randperm(self.n, generator=g)
             torch.randperm(self.n, generator=g)  # drawn when the epoch's iterator is exhausted
+        return g
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+        self.loader_generator.set_state(self._generator_at(self.epoch).get_state())
 
     def __iter__(self) -> Iterator[int]:
-        yield from torch.randperm(self.n, generator=self.generator).tolist()
-        torch.randperm(self.n, generator=self.generator)
+        g = self._generator_at(self.epoch)
+        torch.empty((), dtype=torch.int64).random_(generator=g)  # where the base seed was drawn
+        yield from torch.randperm(self.n, generator=g).tolist()
+        self.epoch += 1  # a plain loop over epochs (no set_epoch) goes on as the old stream did
 
     def __len__(self) -> int:
         return self.n

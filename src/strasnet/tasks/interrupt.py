@@ -21,7 +21,7 @@ from typing import Iterator
 import lightning as L
 from lightning.pytorch.utilities.exceptions import SIGTERMException
 
-from strasnet.errors import UserError
+from strasnet.errors import Interrupted, UserError
 
 # What Hydra writes into a run folder before the task runs.
 HYDRA_OWN = {".hydra", "train.log"}
@@ -66,3 +66,19 @@ def write_json(path: Path, data: dict) -> None:
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     tmp.write_text(json.dumps(data, indent=2))
     os.replace(tmp, path)
+
+
+# Errors of a single run's task, raised again by the caller once Hydra has returned (Hydra would
+# print its own "Error executing job" line on top of the one-line message).
+deferred: list[BaseException] = []
+
+
+@contextmanager
+def deferred_to_caller(single_run: bool) -> Iterator[None]:
+    """In a single run (not a multirun job), keep a user error or interruption for the caller."""
+    try:
+        yield
+    except (UserError, OSError, Interrupted) as e:
+        if not single_run:
+            raise
+        deferred.append(e)

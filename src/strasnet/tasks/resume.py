@@ -44,7 +44,10 @@ class RandomState(L.Callback):
         self._pending: dict | None = None
 
     def on_save_checkpoint(self, trainer, pl_module, checkpoint: dict) -> None:
-        state = {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state()}
+        kind, keys, pos, has_gauss, gauss = np.random.get_state()
+        numpy_state = {"keys": torch.from_numpy(keys.astype(np.int64)), "pos": int(pos), "has_gauss": int(has_gauss),
+                       "gauss": float(gauss)}  # plain tensors and numbers: checkpoints load with weights_only
+        state = {"python": random.getstate(), "numpy": numpy_state, "torch": torch.get_rng_state()}
         if torch.cuda.is_available() and torch.cuda.is_initialized():
             state["cuda"] = torch.cuda.get_rng_state_all()
         checkpoint[self.KEY] = state
@@ -57,7 +60,8 @@ class RandomState(L.Callback):
         if state is None:
             return
         random.setstate(_python_state(state["python"]))
-        np.random.set_state(state["numpy"])
+        n = state["numpy"]
+        np.random.set_state(("MT19937", n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"], n["gauss"]))
         torch.set_rng_state(state["torch"])
         if "cuda" in state and torch.cuda.is_available():
             torch.cuda.set_rng_state_all(state["cuda"])
@@ -140,7 +144,8 @@ def keep_csv_history(trainer: L.Trainer, resume_from: Path | None) -> None:
     """Before a resumed fit logs: put back the CSV rows of the epochs up to the checkpoint's."""
     if resume_from is None:
         return
-    epoch = int(torch.load(resume_from, map_location="cpu", weights_only=True).get("epoch", -1))
+    state = torch.load(resume_from, map_location="cpu", weights_only=True)
+    epoch, step = int(state.get("epoch", -1)), int(state.get("global_step", -1))
     for logger in trainer.loggers:
         if not isinstance(logger, CSVLogger):
             continue
@@ -150,7 +155,7 @@ def keep_csv_history(trainer: L.Trainer, resume_from: Path | None) -> None:
             with open(path, newline="") as f:
                 reader = csv.DictReader(f)
                 header = list(reader.fieldnames or [])
-                rows = [r for r in reader if _epoch(r) <= epoch]
+                rows = [r for r in reader if _before(r, epoch, step)]
         writer = logger.experiment  # created now: it deletes metrics.csv
         if not header:
             continue
@@ -161,8 +166,12 @@ def keep_csv_history(trainer: L.Trainer, resume_from: Path | None) -> None:
         writer.metrics_keys = sorted(header)
 
 
-def _epoch(row: dict) -> float:
+def _before(row: dict, epoch: int, step: int) -> bool:
+    """A row logged before the checkpoint: of its epoch or an earlier one; a row without an epoch
+    (the learning rate, logged when an epoch starts) before its step."""
     try:
-        return float(row.get("epoch") or "nan")
+        if row.get("epoch"):
+            return float(row["epoch"]) <= epoch
+        return float(row.get("step") or "nan") < step
     except ValueError:
-        return float("nan")
+        return False

@@ -113,7 +113,7 @@ def run_fit(cfg: DictConfig, in_process: bool = False) -> dict:
     ckpt_dir = Path(last_cb.dirpath) if last_cb and last_cb.dirpath else output_dir(cfg) / "checkpoints"
     resume_from = resume_checkpoint(cfg.get("resume") or cfg.get("ckpt"), ckpt_dir)
     if trainer.is_global_zero:
-        prepare_checkpoint_dir(ckpt_dir, resume_from)
+        prepare_checkpoint_dir(ckpt_dir, resume_from, resuming=bool(cfg.get("resume")))
         keep_csv_history(trainer, resume_from)
     interruption = next(c for c in trainer.callbacks if isinstance(c, Interruption))
     try:

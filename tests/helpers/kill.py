@@ -1,12 +1,22 @@
 """A callback that sends its own process a signal at a given training step, as a scheduler or a
 user would: ``+callbacks.kill._target_=helpers.kill.KillAt +callbacks.kill.step=5
-+callbacks.kill.signum=9`` (``when=save``: while the checkpoint of that step is being saved)."""
++callbacks.kill.signum=9``. ``when=write``: in the middle of writing the first checkpoint saved
+at or after that step (the signal is sent while torch.save is pickling the checkpoint)."""
 
 from __future__ import annotations
 
 import os
 
 import lightning as L
+
+
+class _SignalWhenPickled:
+    def __init__(self, signum: int):
+        self.signum = signum
+
+    def __reduce__(self):
+        os.kill(os.getpid(), self.signum)
+        return (int, (0,))
 
 
 class KillAt(L.Callback):
@@ -18,5 +28,6 @@ class KillAt(L.Callback):
             os.kill(os.getpid(), self.signum)
 
     def on_save_checkpoint(self, trainer, pl_module, checkpoint) -> None:
-        if self.when == "save" and trainer.global_step >= self.step:
-            os.kill(os.getpid(), self.signum)
+        if self.when == "write" and trainer.global_step >= self.step:
+            # after the state dict: torch.save has written part of the file when it gets here
+            checkpoint["zz_signal"] = _SignalWhenPickled(self.signum)

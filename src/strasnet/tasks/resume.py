@@ -92,8 +92,9 @@ class AtomicCheckpointIO(TorchCheckpointIO):
 
 def resume_checkpoint(resume: str | None, ckpt_dir: Path) -> Path | None:
     """``resume=auto``: ``<ckpt_dir>/last.ckpt`` if there is one (else a fresh fit);
-    ``resume=PATH``: that checkpoint, or a run folder's ``checkpoints/last.ckpt``. The file
-    must load (a :class:`CheckpointError` names it otherwise)."""
+    ``resume=PATH``: that checkpoint, or a run folder's ``checkpoints/last.ckpt`` (none for a
+    run folder whose fit stopped before its first epoch ended). The file must load (a
+    :class:`CheckpointError` names it otherwise)."""
     if resume in (None, "", "null"):
         return None
     if str(resume) == "auto":
@@ -103,22 +104,28 @@ def resume_checkpoint(resume: str | None, ckpt_dir: Path) -> Path | None:
     else:
         path = Path(str(resume))
         if path.is_dir():
+            if not (path / "checkpoints" / LAST).exists() and (path / "fit.json").is_file():
+                return None  # a run stopped in its first epoch: nothing to resume, start it again
             path = path / "checkpoints" / LAST if (path / "checkpoints").is_dir() else path / LAST
     read_checkpoint(path)  # missing, empty, truncated, text: one line naming the file
     return path
 
 
-def prepare_checkpoint_dir(ckpt_dir: Path, resume_from: Path | None) -> None:
+def prepare_checkpoint_dir(ckpt_dir: Path, resume_from: Path | None, resuming: bool = False) -> None:
     """Remove what a killed fit left: temporary files of an interrupted save, and, when resuming,
     the ``best-*`` files written after the checkpoint resumed from (that fit's future). A fresh
-    fit refuses a folder that already holds checkpoints of another fit."""
+    fit refuses a folder that already holds checkpoints of another fit (``resuming``: the fit
+    asked for a resume and found no last.ckpt, so it starts its own run again)."""
     if not ckpt_dir.is_dir():
         return
     for tmp in ckpt_dir.glob(f"*{TMP_MARK}*"):
         tmp.unlink(missing_ok=True)
     ckpts = sorted(ckpt_dir.glob("*.ckpt"))
     if resume_from is None:
-        if ckpts:
+        if resuming:  # resume= of a run stopped in its first epoch: what it saved is stale
+            for p in ckpts:
+                p.unlink()
+        elif ckpts:
             raise CheckpointError(
                 f"{ckpt_dir} already holds checkpoints of another fit ({', '.join(p.name for p in ckpts[:3])}); "
                 "continue it with resume=auto, or choose another hydra.run.dir")

@@ -42,7 +42,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 from strasnet.errors import UserError
 from strasnet.errors import Interrupted, signals_to_lightning
 from strasnet.paths import CONF_DIR
-from strasnet.tasks.interrupt import Interruption, deferred, deferred_to_caller, removed_on_user_error, write_json
+from strasnet.tasks.interrupt import Interruption, deferred, user_errors_of_run, write_json
 from strasnet.tasks.processes import InProcessDevicesError, refuse_child_processes  # noqa: F401 (re-exported)
 from strasnet.tasks.registry import build_test_task, task_kwargs
 from strasnet.tasks.resume import (LAST, AtomicCheckpointIO, RandomState, keep_csv_history, prepare_checkpoint_dir,
@@ -111,7 +111,8 @@ def run_fit(cfg: DictConfig, in_process: bool = False) -> dict:
     best_cb = next((c for c in trainer.checkpoint_callbacks if c.monitor), None)
     last_cb = next((c for c in trainer.checkpoint_callbacks if not c.monitor), None)
     ckpt_dir = Path(last_cb.dirpath) if last_cb and last_cb.dirpath else output_dir(cfg) / "checkpoints"
-    resume_from = resume_checkpoint(cfg.get("resume") or cfg.get("ckpt"), ckpt_dir)
+    asked = "resume" if cfg.get("resume") else "ckpt"
+    resume_from = resume_checkpoint(cfg.get(asked), ckpt_dir, type(task).__name__, f"{asked} of stage={cfg.stage.name}")
     if trainer.is_global_zero:
         prepare_checkpoint_dir(ckpt_dir, resume_from, resuming=bool(cfg.get("resume")))
         keep_csv_history(trainer, resume_from)
@@ -177,13 +178,13 @@ def _in_multirun() -> bool:
 
 @hydra.main(**HYDRA_ARGS)
 def fit_main(cfg: DictConfig) -> float | None:
-    with deferred_to_caller(not _in_multirun()), removed_on_user_error(Path(HydraConfig.get().runtime.output_dir)):
-        return run_fit(cfg, in_process=_in_multirun())["best_score"]  # Hydra sweepers (Optuna) optimise this value
+    with user_errors_of_run(Path(HydraConfig.get().runtime.output_dir), single_run=not _in_multirun()):
+        return run_fit(cfg, in_process=_in_multirun())["best_score"]  # what Hydra sweepers (Optuna) optimise
 
 
 @hydra.main(**{**HYDRA_ARGS, "config_name": CONFIG_NAMES["test"]})
 def test_main(cfg: DictConfig) -> None:
-    with deferred_to_caller(not _in_multirun()), removed_on_user_error(Path(HydraConfig.get().runtime.output_dir)):
+    with user_errors_of_run(Path(HydraConfig.get().runtime.output_dir), single_run=not _in_multirun()):
         run_test(cfg, in_process=_in_multirun())
 
 

@@ -3,8 +3,8 @@
 Lightning stops a fit at the next step on SIGTERM (``SIGTERMException``) and turns SIGINT into
 ``sys.exit(1)``; :class:`Interruption` remembers which it was, so that the caller can write
 ``fit.json`` with ``"status": "interrupted"`` and exit 143 / 130 (docs/reliability.md).
-:func:`removed_on_user_error`: a run that a user error stops before it wrote anything of its
-own leaves no stub run folder behind.
+:func:`user_errors_of_run`: a run that a user error stops before it wrote anything of its own
+leaves no stub run folder behind, and its error reaches the CLI as one line.
 """
 
 from __future__ import annotations
@@ -19,12 +19,15 @@ from pathlib import Path
 from typing import Iterator
 
 import lightning as L
+from hydra.errors import InstantiationException
 from lightning.pytorch.utilities.exceptions import SIGTERMException
 
-from strasnet.errors import Interrupted, UserError
+from strasnet.errors import Interrupted, UsageError, UserError
 
 # What Hydra writes into a run folder before the task runs.
 HYDRA_OWN = {".hydra", "train.log"}
+# User errors of a single run's task, raised again by the caller once Hydra has returned.
+deferred: list[BaseException] = []
 
 
 class Interruption(L.Callback):
@@ -45,20 +48,42 @@ def is_fresh(folder: Path) -> bool:
     return not folder.exists() or all(p.name in HYDRA_OWN for p in folder.iterdir())
 
 
+def as_user_error(e: BaseException) -> BaseException | None:
+    """``e`` if a user caused it (a :class:`UserError`, an OSError, an interruption), a
+    :class:`UsageError` for an option that a constructor refused through Hydra's instantiate
+    (``data.batch_size=0``), else None (a programming error)."""
+    if isinstance(e, (UserError, OSError, Interrupted)):
+        return e
+    if isinstance(e, InstantiationException) and isinstance(e.__cause__, (ValueError, UserError)):
+        key = next((ln.split(":", 1)[1].strip() for ln in str(e).splitlines() if ln.startswith("full_key:")), "")
+        return UsageError(f"{key}: {e.__cause__}" if key else str(e.__cause__))
+    return None
+
+
 @contextmanager
-def removed_on_user_error(folder: Path) -> Iterator[None]:
-    """Remove ``folder`` if the block fails on a user error (or OSError: a full disk, a folder
-    that cannot be written) and the folder held nothing but Hydra's files when it started."""
+def user_errors_of_run(folder: Path, single_run: bool) -> Iterator[None]:
+    """Around the task of a Hydra run: on a user error, remove ``folder`` if it held nothing but
+    Hydra's files when the run started (no stub run folder), and, in a single run (not a
+    multirun job), keep the error in :data:`deferred` for the caller to raise once Hydra has
+    returned (Hydra would print its own "Error executing job" line above the one-line message)."""
     fresh = is_fresh(folder)
     try:
         yield
-    except (UserError, OSError):
-        if fresh and folder.exists():
+    except BaseException as e:
+        err = as_user_error(e)
+        if err is None:
+            raise
+        if fresh and folder.exists() and not isinstance(err, Interrupted):
             for handler in logging.getLogger().handlers:  # train.log: closed before removal
                 if isinstance(handler, logging.FileHandler) and Path(handler.baseFilename).parent == folder:
                     handler.close()
             shutil.rmtree(folder, ignore_errors=True)
-        raise
+        if single_run:
+            deferred.append(err)
+        elif err is e:
+            raise
+        else:
+            raise err from e
 
 
 def write_json(path: Path, data: dict) -> None:
@@ -68,17 +93,3 @@ def write_json(path: Path, data: dict) -> None:
     os.replace(tmp, path)
 
 
-# Errors of a single run's task, raised again by the caller once Hydra has returned (Hydra would
-# print its own "Error executing job" line on top of the one-line message).
-deferred: list[BaseException] = []
-
-
-@contextmanager
-def deferred_to_caller(single_run: bool) -> Iterator[None]:
-    """In a single run (not a multirun job), keep a user error or interruption for the caller."""
-    try:
-        yield
-    except (UserError, OSError, Interrupted) as e:
-        if not single_run:
-            raise
-        deferred.append(e)

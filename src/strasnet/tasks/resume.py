@@ -28,7 +28,7 @@ import torch
 from lightning.pytorch.loggers import CSVLogger
 from lightning.pytorch.plugins.io import TorchCheckpointIO
 
-from strasnet.tasks.checkpoint import CheckpointError, read_checkpoint
+from strasnet.tasks.checkpoint import CheckpointError, expect_task, info, read_checkpoint
 
 LAST = "last.ckpt"
 TMP_MARK = ".tmp-"
@@ -90,11 +90,11 @@ class AtomicCheckpointIO(TorchCheckpointIO):
             raise
 
 
-def resume_checkpoint(resume: str | None, ckpt_dir: Path) -> Path | None:
+def resume_checkpoint(resume: str | None, ckpt_dir: Path, task: str = "", asked: str = "resume") -> Path | None:
     """``resume=auto``: ``<ckpt_dir>/last.ckpt`` if there is one (else a fresh fit);
     ``resume=PATH``: that checkpoint, or a run folder's ``checkpoints/last.ckpt`` (none for a
     run folder whose fit stopped before its first epoch ended). The file must load (a
-    :class:`CheckpointError` names it otherwise)."""
+    :class:`CheckpointError` names it otherwise) and be one of ``task`` (a class name)."""
     if resume in (None, "", "null"):
         return None
     if str(resume) == "auto":
@@ -107,7 +107,9 @@ def resume_checkpoint(resume: str | None, ckpt_dir: Path) -> Path | None:
             if not (path / "checkpoints" / LAST).exists() and (path / "fit.json").is_file():
                 return None  # a run stopped in its first epoch: nothing to resume, start it again
             path = path / "checkpoints" / LAST if (path / "checkpoints").is_dir() else path / LAST
-    read_checkpoint(path)  # missing, empty, truncated, text: one line naming the file
+    ckpt = read_checkpoint(path)  # missing, empty, truncated, text: one line naming the file
+    if task:  # a checkpoint of another stage
+        expect_task(info(ckpt), task, path, asked)
     return path
 
 

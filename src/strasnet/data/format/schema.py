@@ -44,7 +44,8 @@ class DatasetError(UserError, ValueError):
         self.root = Path(root)
         self.problems = list(problems)
         if len(self.problems) == 1:  # one line: the folder, where and what
-            super().__init__(f"{self.root}: {self.problems[0]}")
+            only = self.problems[0]
+            super().__init__(f"{self.root}: {only.message}" if only.where == str(self.root) else f"{self.root}: {only}")
             return
         lines = [f"{self.root}: {len(self.problems)} problem(s) in the dataset"]
         lines += [f"  - {p}" for p in self.problems[: self.MAX_LISTED]]

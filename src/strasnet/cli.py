@@ -204,9 +204,11 @@ def describe_error(e: BaseException) -> tuple[str, int] | None:
         return str(e), e.exit_code
     if isinstance(e, KeyboardInterrupt):
         return "interrupted by SIGINT", 130
-    if isinstance(e, OSError) and e.errno in USER_ERRNOS:
+    if isinstance(e, OSError) and (e.errno in USER_ERRNOS or isinstance(e, (FileExistsError, FileNotFoundError))):
+        if e.errno is None or e.strerror is None:  # raised by strasnet with its own message
+            return str(e), 1
         where = f"{e.filename}: " if e.filename else ""
-        return f"{where}{e.strerror or e}", 1
+        return f"{where}{e.strerror}", 1
     if isinstance(e, MemoryError):
         return "out of memory (choose a smaller size, batch or dataset)", 1
     usage = _hydra_usage(e) if type(e).__module__.split(".")[0] in ("hydra", "omegaconf") else None

@@ -62,3 +62,8 @@ def signals_to_lightning() -> Iterator[None]:
         yield
     finally:
         _handing_to_lightning = saved
+
+
+class InputError(UserError, ValueError):
+    """A file or folder that cannot serve (a dataset with one day for cross-validation, results
+    with no rows); a ValueError too, as it was before strasnet had these classes."""

@@ -163,7 +163,7 @@ class StrasDataModule(L.LightningDataModule):
         for d in self.days:
             if str(d) == str(self.fold):
                 return d
-        raise ValueError(f"fold={self.fold!r}: no such day in {self.root} (days: {self.days})")
+        raise DatasetError(self.root, f"fold={self.fold!r}: no such day (days: {self.days})")
 
     def split_records(self) -> dict[str, list[FrameRecord]]:
         """The records of each stage (train / val / test) after fold and val_fraction."""

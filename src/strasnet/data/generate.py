@@ -134,7 +134,7 @@ def _background_source(backgrounds, height: int, width: int) -> BackgroundSource
         return BackgroundSource(height, width)
     if isinstance(backgrounds, BackgroundSource):
         if (backgrounds.height, backgrounds.width) != (height, width):
-            raise ValueError(
+            raise UsageError(
                 f"backgrounds make {backgrounds.height}x{backgrounds.width} images, "
                 f"the dataset is {height}x{width}"
             )
@@ -162,6 +162,8 @@ def check_generate_options(out, frames: int, seed: int, height: int, width: int,
     parent = Path(out).absolute().parent
     while not parent.exists() and parent != parent.parent:  # the writer creates missing folders
         parent = parent.parent
+    if not parent.is_dir():
+        raise UsageError(f"{out}: cannot create it, {parent} is not a folder")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise UsageError(f"{out}: cannot create it, {parent} is not writable")
 

@@ -15,6 +15,7 @@ import numpy as np
 
 from strasnet.data.format.reader import Dataset, read_dataset
 from strasnet.data.format.schema import FrameRecord
+from strasnet.errors import InputError
 from strasnet.render.reference import ReferenceRenderer
 
 # Overlay colours (RGB), one per instrument in the robot's order (cycling beyond four).
@@ -130,7 +131,7 @@ def write_preview(root: str | Path, out_png: str | Path, n: int = 8, seed: int =
     """
     ds = read_dataset(root)
     if len(ds) == 0:
-        raise ValueError(f"{root}: the dataset has no frame to preview")
+        raise InputError(f"{root}: the dataset has no frame to preview")
     height, width = ds.image_size
     scale = _display_scale(height)
     names = ds.robot.instrument_names

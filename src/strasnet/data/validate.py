@@ -24,6 +24,7 @@ from strasnet.data.format.meta import load_meta, parse_image_size
 from strasnet.data.format.reader import load_frames
 from strasnet.data.format.rows import ParsedRow, RowFacts
 from strasnet.data.format.schema import FRAMES_FILE, SPLITS, FrameRecord, Problem
+from strasnet.errors import UsageError
 
 __all__ = [
     "KIND_REQUIREMENTS",
@@ -230,7 +231,7 @@ def check_data_report(
     """
     if kind is not None:
         if kind not in KIND_REQUIREMENTS:
-            raise ValueError(f"kind {kind!r}: expected one of {sorted(KIND_REQUIREMENTS)}")
+            raise UsageError(f"kind {kind!r}: expected one of {sorted(KIND_REQUIREMENTS)}")
         req = KIND_REQUIREMENTS[kind]
         require_k = require_k or req.get("require_k", False)
         require_masks = require_masks or req.get("require_masks", False)

@@ -26,6 +26,7 @@ from rich.console import Console
 from strasnet.data.generate import generate_dataset
 from strasnet.data.preview import write_preview
 from strasnet.data.validate import check_data_report
+from strasnet.errors import UsageError
 from strasnet.pipeline.report import write_any_report
 from strasnet.train import compose_config, run_stage
 
@@ -36,7 +37,7 @@ def protocol_settings(experiment: str) -> dict:
     """The ``protocol`` block of ``conf/experiment/<experiment>.yaml`` (frames, size, schedules)."""
     cfg = compose_config("config", [f"experiment={experiment}", "stage=physical"])
     if "protocol" not in cfg:
-        raise ValueError(f"experiment={experiment} has no `protocol` block (frames, physical, inpaint)")
+        raise UsageError(f"experiment={experiment} has no `protocol` block (frames, physical, inpaint)")
     settings = OmegaConf.to_container(cfg.protocol, resolve=True)
     settings["image_size"] = list(cfg.data.image_size)
     return settings

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from strasnet.errors import InputError
+
 TEXT_COLUMNS = ("method", "day")
 IOU_PREFIX, ERR_PREFIX = "iou_", "abs_err_"
 
@@ -27,7 +29,7 @@ def read_per_frame(path: str | Path) -> list[dict]:
                     parsed[key] = float(value) if value not in ("", None) else None
             rows.append(parsed)
     if not rows:
-        raise ValueError(f"{path}: no rows")
+        raise InputError(f"{path}: no rows")
     return rows
 
 

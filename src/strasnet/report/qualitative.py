@@ -15,6 +15,7 @@ from matplotlib.lines import Line2D
 
 from strasnet.data.datamodule import FrameDataset, collate_frames
 from strasnet.data.format import read_dataset
+from strasnet.errors import InputError
 from strasnet.report.canvas import DPI, save
 from strasnet.tasks.bottleneck import BottleneckTask
 from strasnet.tasks.registry import load_task
@@ -73,7 +74,7 @@ def qualitative_panel(
     by_id = {r.frame: r for r in dataset.records}
     missing = [f for f in frames if f not in by_id]
     if missing:
-        raise ValueError(f"dataset {data_root}: no frame {missing[0]} in frames.csv (is it the dataset of these results?)")
+        raise InputError(f"dataset {data_root}: no frame {missing[0]} in frames.csv (is it the dataset of these results?)")
     items = FrameDataset(dataset, [by_id[f] for f in frames], task.image_size)
     batch = collate_frames([items[i] for i in range(len(items))])
     with torch.no_grad():

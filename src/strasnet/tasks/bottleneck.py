@@ -20,6 +20,7 @@ from typing import Any, Sequence
 
 import torch
 
+from strasnet.errors import UsageError
 from strasnet.losses.perceptual import PerceptualLoss
 from strasnet.models.backgroundizer import Backgroundizer
 from strasnet.models.bottleneck import KinematicBottleneck
@@ -90,14 +91,14 @@ class BottleneckTask(RegressionTask):
         hp = self.hparams
         if self.model.beta is None:
             if not hp.inpaint_ckpt:
-                raise ValueError("stage=bottleneck needs stage.task.inpaint_ckpt=PATH (an InpaintTask checkpoint)")
+                raise UsageError("stage=bottleneck needs stage.task.inpaint_ckpt=PATH (an InpaintTask checkpoint)")
             inp, state = stage_state(hp.inpaint_ckpt, "InpaintTask", "stage.task.inpaint_ckpt", self.image_size)
             hp.backgroundizer = {"base": inp["base"], "depth": inp["depth"], "grid": list(inp["grid"]), "expansion": inp["expansion"]}
             self.model.beta = self.build_beta(hp.backgroundizer).to(self.device)
             self.model.beta.inpainter.load_state_dict(sub_state(state, "backgroundizer.inpainter."))
         if self.model.rho is None:  # physical=learned, first fit
             if not hp.physical_ckpt:
-                raise ValueError("physical=learned needs stage.task.physical_ckpt=PATH (a PhysicalModuleTask checkpoint)")
+                raise UsageError("physical=learned needs stage.task.physical_ckpt=PATH (a PhysicalModuleTask checkpoint)")
             php, state = stage_state(hp.physical_ckpt, "PhysicalModuleTask", "stage.task.physical_ckpt", self.image_size)
             hp.physical_module = {"base_channels": php["base_channels"], "max_channels": php["max_channels"]}
             self.model.rho = self.build_rho(hp.physical_module).to(self.device)

@@ -9,6 +9,7 @@ from typing import Any
 import lightning as L
 from omegaconf import DictConfig, OmegaConf
 
+from strasnet.errors import UsageError
 from strasnet.tasks.base import BaseTask
 from strasnet.tasks.baseline import BaselineTask
 from strasnet.tasks.bottleneck import BottleneckTask
@@ -56,7 +57,7 @@ def build_test_task(cfg: DictConfig, datamodule: L.LightningDataModule) -> L.Lig
         spec.pop("_target_")
         return EvaluationTask(**common, **spec)
     if not cfg.get("ckpt"):
-        raise ValueError(f"strasnet test stage={name} needs ckpt=PATH (a checkpoint of that stage)")
+        raise UsageError(f"strasnet test stage={name} needs ckpt=PATH (a checkpoint of that stage)")
     expected = TASK_OF_STAGE.get(name)
     if name in ("bottleneck", "baseline"):
         meta = info(read_checkpoint(cfg.ckpt))

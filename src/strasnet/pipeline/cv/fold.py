@@ -36,6 +36,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from strasnet.data.backgrounds import IMAGE_SUFFIXES
 from strasnet.data.format import BACKGROUNDS_DIR, read_dataset
+from strasnet.errors import InputError, UsageError
 from strasnet.paths import CONF_DIR
 from strasnet.pipeline.cv.summary import day_order
 from strasnet.pipeline.multirun import override_key
@@ -92,7 +93,7 @@ def fold_backgrounds(root: Path, held_out_day: Any, out: Path) -> dict:
             shutil.copy2(f, out / f.name)
         used += 1
     if used == 0:
-        raise ValueError(f"dataset {root}: {BACKGROUNDS_DIR}/ holds no image outside day {held_out_day}")
+        raise InputError(f"dataset {root}: {BACKGROUNDS_DIR}/ holds no image outside day {held_out_day}")
     return {
         "source": str(source),
         "folder": str(out),
@@ -167,7 +168,7 @@ def run_fold(cfg: DictConfig) -> dict:
     """Train every stage for the fold ``cfg.data.fold`` and evaluate on the held-out day."""
     day = cfg.data.get("fold")
     if day is None:
-        raise ValueError("stage=cv_fold needs data.fold=<day> (strasnet cv sets it for every day)")
+        raise UsageError("stage=cv_fold needs data.fold=<day> (strasnet cv sets it for every day)")
     out = Path(cfg.paths.output_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
     root = Path(str(cfg.data.root)).resolve()
@@ -191,7 +192,7 @@ def run_fold(cfg: DictConfig) -> dict:
     methods = list(spec.get("methods") or REGRESSORS)
     unknown = [m for m in methods if m not in REGRESSORS]
     if unknown:
-        raise ValueError(f"stage.methods: {unknown} unknown; choose among {list(REGRESSORS)}")
+        raise UsageError(f"stage.methods: {unknown} unknown; choose among {list(REGRESSORS)}")
 
     # 1. the frozen stages (only the bottleneck needs them)
     backgrounds = None

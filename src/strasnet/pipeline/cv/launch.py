@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Sequence
 
 from strasnet.data.format import read_dataset
+from strasnet.errors import InputError, UsageError
 from strasnet.pipeline.multirun import override_key, split_override
 from strasnet.train import compose_config, hydra_config, hydra_overrides
 
@@ -33,7 +34,7 @@ def fold_days(root: str | Path) -> list:
     """The days of a dataset (frames.csv), one fold each."""
     days = read_dataset(root).days
     if len(days) < 2:
-        raise ValueError(f"dataset {root}: leave-one-day-out cross-validation needs 2 or more days, it has {days}")
+        raise InputError(f"dataset {root}: leave-one-day-out cross-validation needs 2 or more days, it has {days}")
     return days
 
 
@@ -45,7 +46,7 @@ def cv_args(args: Sequence[str]) -> list[str]:
     args = [a for a in args if a not in ("-m", "--multirun")]
     overrides = hydra_overrides(args)
     if any(override_key(o) == "stage" for o in overrides):
-        raise ValueError("strasnet cv runs stage=cv_fold itself; give no stage= override")
+        raise UsageError("strasnet cv runs stage=cv_fold itself; give no stage= override")
     out = ["-m", "stage=cv_fold", *args]
     if _value(overrides, "data.fold") is None:
         days = fold_days(resolve_data_root(overrides))

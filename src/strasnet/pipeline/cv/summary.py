@@ -14,6 +14,7 @@ import statistics
 from pathlib import Path
 from typing import Any
 
+from strasnet.errors import InputError
 from strasnet.evaluation.tables import IOU_KEY, LABELS, md_head, md_row, md_table, metric_columns
 from strasnet.pipeline.multirun import MultirunSummary, job_dirs
 from strasnet.report.multirun import cv_figure
@@ -57,7 +58,7 @@ def aggregate_cv(multirun_dir: str | Path) -> dict | None:
     for job, res in folds:
         day = str(res["cv"]["held_out_day"])
         if day in per_day:
-            raise ValueError(f"{multirun_dir}: two folds hold out day {day} ({per_day[day]['dir']}, {job})")
+            raise InputError(f"{multirun_dir}: two folds hold out day {day} ({per_day[day]['dir']}, {job})")
         per_day[day] = {
             "dir": str(job),
             "training_days": res["cv"].get("training_days"),

@@ -1,0 +1,163 @@
+"""What strasnet promises when things go wrong (docs/reliability.md), held by a corpus of bad
+inputs (tests/data/bad_inputs.yaml) run through the real command line in this process, and by
+fits killed on purpose (tests/test_resume.py).
+
+Every bad input must give: the exit code of the corpus, `error: ...` naming the culprit, no
+traceback, and no run folder or output left behind.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import shutil
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from strasnet.cli import main
+
+CORPUS = yaml.safe_load((Path(__file__).parent / "data" / "bad_inputs.yaml").read_text())
+SMOKE = ["experiment=smoke", "logger=csv", "~callbacks.rich_progress_bar", "~callbacks.rich_model_summary",
+         "trainer.max_epochs=1", "trainer.limit_train_batches=1", "trainer.limit_val_batches=1"]
+
+
+def strasnet(*args: str) -> tuple[int, str]:
+    """`strasnet ARGS` in this process: (exit code, stdout + stderr)."""
+    out, err = io.StringIO(), io.StringIO()
+    argv, sys.argv = sys.argv, ["strasnet", *args]
+    code = 0
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            main()
+    except SystemExit as e:
+        code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
+    finally:
+        sys.argv = argv
+    return code, out.getvalue() + err.getvalue()
+
+
+def assert_clean(code: int, text: str, expected: int, culprit: str) -> None:
+    assert code == expected, text[-3000:]
+    assert "Traceback" not in text, text[-3000:]
+    if expected:
+        assert culprit in text, text[-3000:]
+        errors = [ln for ln in text.splitlines() if ln.startswith("error:")]
+        assert len(errors) <= 1, text[-3000:]
+
+
+@pytest.fixture(scope="module")
+def good(tmp_path_factory):
+    sys.path.insert(0, str(Path(__file__).parent))
+    from conftest import write_random_dataset
+
+    root = tmp_path_factory.mktemp("good")
+    return {"ds": write_random_dataset(root / "ds", n=12), "ds1": write_random_dataset(root / "ds1", n=12, days=1),
+            "root": root}
+
+
+def edited_dataset(good_ds: Path, case: dict, dest: Path) -> Path:
+    shutil.copytree(good_ds, dest)
+    frames = dest / "frames.csv"
+    if "cell" in case:
+        row, col, value = case["cell"]
+        rows = list(csv.reader(frames.open(newline="")))
+        rows[row][rows[0].index(col)] = value
+        with frames.open("w", newline="") as f:
+            csv.writer(f).writerows(rows)
+    if "csv" in case:
+        lines = frames.read_text().splitlines()
+        frames.write_text("\n".join(lines[:-1] + [case["csv"]]))
+    if "file" in case:
+        rel, text = case["file"]
+        (dest / rel).unlink()
+        if text is not None:
+            (dest / rel).write_text(text)
+    if "split" in case:
+        src, to = case["split"]
+        rows = list(csv.reader(frames.open(newline="")))
+        j = rows[0].index("split")
+        for r in rows[1:]:
+            r[j] = to if r[j] == src else r[j]
+        with frames.open("w", newline="") as f:
+            csv.writer(f).writerows(rows)
+    return dest
+
+
+@pytest.mark.parametrize("case", CORPUS["datasets"], ids=[c["id"] for c in CORPUS["datasets"]])
+def test_a_bad_dataset_is_named_by_check_data_fit_and_test(good, tmp_path, case):
+    ds = edited_dataset(good["ds"], case, tmp_path / "ds")
+    code, text = strasnet("check-data", str(ds))
+    expected = case.get("check_data", 1)
+    assert code == expected and "Traceback" not in text, text[-3000:]
+    if expected:
+        assert case["culprit"] in text, text[-3000:]
+    run = tmp_path / "run"
+    code, text = strasnet("fit", "stage=baseline", f"data.root={ds}", f"hydra.run.dir={run}", *SMOKE)
+    assert_clean(code, text, case.get("fit", 1), case["culprit"])
+    if case.get("fit", 1):
+        assert not run.exists(), sorted(p.name for p in run.rglob("*"))  # no stub run folder
+    if "test" in case:
+        ckpt = next((run / "checkpoints").glob("best-*.ckpt"))
+        code, text = strasnet("test", "stage=baseline", f"ckpt={ckpt}", f"data.root={ds}",
+                              f"hydra.run.dir={tmp_path / 'test'}", *SMOKE)
+        assert_clean(code, text, case["test"], case["culprit"])
+        assert not (tmp_path / "test").exists()
+
+
+@pytest.fixture(scope="module")
+def checkpoints(good):
+    root = good["root"] / "ckpts"
+    for stage, extra in (("baseline", [f"data.root={good['ds']}"]),
+                         ("physical", ["data.train_size=16", "data.val_size=8", "data.test_size=8"])):
+        code, text = strasnet("fit", f"stage={stage}", f"hydra.run.dir={root / stage}", *SMOKE, *extra)
+        assert code == 0, text[-3000:]
+    good_ckpt = root / "baseline" / "checkpoints" / "last.ckpt"
+    made = {"missing": root / "missing.ckpt", "empty": root / "empty.ckpt", "truncated": root / "truncated.ckpt",
+            "text": root / "text.ckpt", "other-stage": root / "physical" / "checkpoints" / "last.ckpt"}
+    made["empty"].write_bytes(b"")
+    made["truncated"].write_bytes(good_ckpt.read_bytes()[:5000])
+    made["text"].write_text("epoch=3 step=12\n")
+    return made
+
+
+@pytest.mark.parametrize("case", CORPUS["checkpoints"], ids=[c["id"] for c in CORPUS["checkpoints"]])
+def test_a_bad_checkpoint_is_named_by_test_and_by_resume(good, checkpoints, tmp_path, case):
+    path = checkpoints[case["make"]]
+    for cmd, key in (("test", "ckpt"), ("fit", "resume")):
+        run = tmp_path / cmd
+        code, text = strasnet(cmd, "stage=baseline", f"{key}={path}", f"data.root={good['ds']}",
+                              f"hydra.run.dir={run}", *SMOKE)
+        assert_clean(code, text, 1, case["culprit"])
+        assert str(path.name) in text, text[-2000:]
+        assert not run.exists()
+
+
+@pytest.mark.parametrize("case", CORPUS["arguments"], ids=[c["id"] for c in CORPUS["arguments"]])
+def test_a_bad_argument_names_the_option(good, tmp_path, case):
+    busy = tmp_path / "busy"
+    busy.mkdir()
+    (busy / "keep.txt").write_text("mine")
+    file = tmp_path / "a-file"
+    file.write_text("not a folder")
+    names = {"out": str(tmp_path / "out"), "busy": str(busy), "file": str(file), "ds": str(good["ds"]),
+             "ds1": str(good["ds1"])}
+    args = [a.format(**names) for a in case["args"]]
+    if args[0] in ("fit", "test", "cv"):
+        args.append(f"hydra.run.dir={tmp_path / 'run'}")
+        if args[0] == "cv":
+            args[-1] = f"hydra.sweep.dir={tmp_path / 'run'}"
+    code, text = strasnet(*args)
+    assert_clean(code, text, case["code"], case["culprit"].format(**names))
+    left = sorted(p.name for p in tmp_path.iterdir())
+    assert left == ["a-file", "busy"], left  # no output, no run folder, no hidden temporary folder
+    assert sorted(p.name for p in busy.iterdir()) == ["keep.txt"]
+
+
+def test_debug_shows_the_traceback(good, tmp_path, monkeypatch):
+    monkeypatch.setenv("STRASNET_DEBUG", "1")
+    with pytest.raises(Exception, match="is not a folder"):
+        strasnet("fit", "stage=baseline", f"data.root={tmp_path / 'none'}", f"hydra.run.dir={tmp_path / 'run'}", *SMOKE)

@@ -11,8 +11,12 @@ from __future__ import annotations
 import contextlib
 import csv
 import io
+import os
 import shutil
+import signal
+import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -161,3 +165,36 @@ def test_debug_shows_the_traceback(good, tmp_path, monkeypatch):
     monkeypatch.setenv("STRASNET_DEBUG", "1")
     with pytest.raises(Exception, match="is not a folder"):
         strasnet("fit", "stage=baseline", f"data.root={tmp_path / 'none'}", f"hydra.run.dir={tmp_path / 'run'}", *SMOKE)
+
+
+def _generate(out: Path, frames: int) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[1] / "src"), "PYVISTA_OFF_SCREEN": "true"}
+    return subprocess.Popen([sys.executable, "-m", "strasnet.cli", "generate", str(out), "--frames", str(frames),
+                             "--size", "16x20", "--no-preview"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True, env=env)
+
+
+def _wait_for_frames(parent: Path, proc: subprocess.Popen) -> None:
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if any(len(list((t / "images").glob("*.png"))) >= 2 for t in parent.glob(".out.tmp-*")):
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"generate wrote no frame (rc={proc.poll()})")
+
+
+def test_sigterm_during_generate_leaves_nothing_and_sigkill_leftovers_are_cleaned(tmp_path):
+    proc = _generate(tmp_path / "out", 5000)
+    _wait_for_frames(tmp_path, proc)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143 and "error: interrupted by SIGTERM" in err and "Traceback" not in err, err
+    assert list(tmp_path.iterdir()) == []
+    proc = _generate(tmp_path / "out", 5000)
+    _wait_for_frames(tmp_path, proc)
+    proc.kill()
+    proc.communicate(timeout=60)
+    assert [p.name.split("-")[0] for p in tmp_path.iterdir()] == [".out.tmp"]  # what SIGKILL leaves
+    code, text = strasnet("generate", str(tmp_path / "out"), "--frames", "3", "--size", "16x20", "--no-preview")
+    assert code == 0, text
+    assert [p.name for p in tmp_path.iterdir()] == ["out"]  # the next writer removed it

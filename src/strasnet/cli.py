@@ -220,7 +220,9 @@ def debugging() -> bool:
 
 
 @app.callback()
-def _options(debug: bool = typer.Option(False, "--debug", help="Show the traceback of every error (or STRASNET_DEBUG=1).")) -> None:
+def _options(
+    debug: bool = typer.Option(False, "--debug", help="Show the traceback of every error (or STRASNET_DEBUG=1)."),
+) -> None:
     if debug:
         os.environ["STRASNET_DEBUG"] = "1"
 

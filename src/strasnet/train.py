@@ -10,9 +10,8 @@ Every stage runs through :func:`run_fit` / :func:`run_test`, from wherever it is
   :func:`run_stage` composes the stage's config with Hydra's compose API (:func:`compose_stage`)
   and runs it in a given folder (:func:`stage_job`), writing what a `strasnet fit` run writes.
 
-The composed configuration (``conf/config.yaml``) names a stage; the stage's config names its
-LightningModule (``stage.task``) and, through its defaults, its DataModule (``data``). Modules
-receive plain values and objects, never the whole config.
+The config (``conf/config.yaml``) names a stage, whose config names its LightningModule
+(``stage.task``) and DataModule (``data``); modules receive plain values, never the config.
 """
 
 from __future__ import annotations
@@ -21,7 +20,6 @@ import copy
 import json
 import logging
 import os
-import signal
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Callable, Iterator, Sequence
@@ -40,7 +38,7 @@ from lightning.pytorch.callbacks import ModelCheckpoint
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from strasnet.errors import UserError
-from strasnet.errors import Interrupted, signals_to_lightning
+from strasnet.errors import signals_to_lightning
 from strasnet.paths import CONF_DIR
 from strasnet.tasks.interrupt import Interruption, deferred, user_errors_of_run, write_json
 from strasnet.tasks.processes import InProcessDevicesError, refuse_child_processes  # noqa: F401 (re-exported)
@@ -128,7 +126,7 @@ def run_fit(cfg: DictConfig, in_process: bool = False) -> dict:
         "status": "interrupted" if interruption.signum else "finished",
         "output_dir": str(output_dir(cfg)),
         "best_ckpt": (best_cb.best_model_path or None) if best_cb else None,
-        "last_ckpt": _existing(ckpt_dir / LAST) if last_cb else None,
+        "last_ckpt": str(ckpt_dir / LAST) if last_cb and (ckpt_dir / LAST).is_file() else None,
         "monitor": cfg.stage.monitor,
         "best_score": _to_float(best_cb.best_model_score) if best_cb else None,
         "metrics": {k: _to_float(v) for k, v in trainer.callback_metrics.items()},
@@ -139,9 +137,7 @@ def run_fit(cfg: DictConfig, in_process: bool = False) -> dict:
     if trainer.is_global_zero:  # one summary per run, not one per DDP process
         write_json(output_dir(cfg) / "fit.json", summary)
     if interruption.signum:
-        raise Interrupted(interruption.signum, f"fit interrupted by {signal.Signals(interruption.signum).name} at "
-                          f"step {trainer.global_step}; {output_dir(cfg) / 'fit.json'} says where; continue with "
-                          f"`strasnet fit <same arguments> resume={output_dir(cfg)}`")
+        raise interruption.error(trainer.global_step, output_dir(cfg))
     log.info("fit done: %s", json.dumps({k: summary[k] for k in ("best_ckpt", "best_score")}))
     return summary
 
@@ -158,10 +154,6 @@ def run_test(cfg: DictConfig, in_process: bool = False) -> dict:
     trainer.test(task, datamodule=datamodule)
     results_path = output_dir(cfg) / "results.json"
     return json.loads(results_path.read_text()) if results_path.exists() else {}
-
-
-def _existing(path: Path) -> str | None:
-    return str(path) if path.is_file() else None
 
 
 def _to_float(v):

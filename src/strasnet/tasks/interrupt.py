@@ -42,6 +42,12 @@ class Interruption(L.Callback):
         elif isinstance(exception, KeyboardInterrupt):
             self.signum = int(signal.SIGINT)
 
+    def error(self, step: int, run_dir: Path) -> Interrupted:
+        """What the command stops with: the signal, the step reached and how to continue."""
+        name = signal.Signals(self.signum).name
+        return Interrupted(self.signum, f"fit interrupted by {name} at step {step}; {run_dir / 'fit.json'} says "
+                           f"where; continue with `strasnet fit <same arguments> resume={run_dir}`")
+
 
 def is_fresh(folder: Path) -> bool:
     """Nothing in ``folder`` but what Hydra wrote for this run (or no folder)."""

@@ -114,12 +114,14 @@ def check_bounds(values, cols, bounds, where: str, problems: list[Problem]) -> b
     ok = True
     for j, (v, col) in enumerate(zip(values, cols)):
         if abs(v) > FLOAT32_MAX:
-            problems.append(Problem(where, f"column {col}: {v:g} is not finite in float32 (|value| > {FLOAT32_MAX:.3g})"))
+            msg = f"column {col}: {v:g} is not finite in float32 (|value| > {FLOAT32_MAX:.3g})"
+            problems.append(Problem(where, msg))
             ok = False
         elif bounds is not None and not bounds[0][j] <= v <= bounds[1][j]:
             lo, hi, unit = bounds[0][j], bounds[1][j], bounds[2][j]
-            problems.append(Problem(where, f"column {col}: {v:g} {unit} is far outside the robot's range "
-                                    f"(allowed {lo:g} .. {hi:g} {unit}: the range widened by {RANGE_MARGIN:g} times its width on each side)"))
+            msg = (f"column {col}: {v:g} {unit} is far outside the robot's range (allowed {lo:g} .. {hi:g} {unit}: "
+                   f"the range widened by {RANGE_MARGIN:g} times its width on each side)")
+            problems.append(Problem(where, msg))
             ok = False
     return ok
 

@@ -38,6 +38,7 @@ from lightning.pytorch.callbacks import ModelCheckpoint
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from strasnet.errors import UserError
+from strasnet.data.order import SamplerEpoch
 from strasnet.errors import signals_to_lightning
 from strasnet.paths import CONF_DIR
 from strasnet.tasks.interrupt import Interruption, deferred, user_errors_of_run, write_json
@@ -79,7 +80,7 @@ def build_trainer(cfg: DictConfig, testing: bool = False, in_process: bool = Fal
     if testing:  # a test run saves no checkpoint
         callbacks = [c for c in callbacks if not isinstance(c, ModelCheckpoint)]
     else:  # resumable: random states in every checkpoint; the signal that stopped it
-        callbacks += [RandomState(), Interruption()]
+        callbacks += [RandomState(), Interruption(), SamplerEpoch()]
     extra = {} if cfg.trainer.get("plugins") else {"plugins": [AtomicCheckpointIO()]}
     trainer = hydra.utils.instantiate(cfg.trainer, callbacks=callbacks, logger=build_loggers(cfg) or False, **extra)
     if in_process:

@@ -7,12 +7,15 @@ loader's worker base seed, one ``randperm``, and a second when the epoch's itera
 exhausted), but rebuilt from the seed for the epoch it is told (``set_epoch``; Lightning calls
 it before every training epoch) instead of carried in a generator that a new fit seeds again.
 Pass ``loader_generator`` to the DataLoader: it is put where that epoch's base seed is drawn.
+Under DDP, Lightning wraps the sampler and sets the wrapper's epoch; :class:`SamplerEpoch` (a
+callback of every fit) sets the wrapped EpochSampler's too.
 """
 
 from __future__ import annotations
 
 from typing import Iterator
 
+import lightning as L
 import torch
 from torch.utils.data import Sampler
 
@@ -46,3 +49,22 @@ class EpochSampler(Sampler[int]):
 
     def __len__(self) -> int:
         return self.n
+
+
+def _inner_samplers(loaders) -> Iterator[EpochSampler]:
+    if isinstance(loaders, dict):
+        loaders = list(loaders.values())
+    for dl in loaders if isinstance(loaders, (list, tuple)) else [loaders]:
+        sampler = getattr(dl, "sampler", None)
+        inner = getattr(getattr(sampler, "dataset", None), "_sampler", None)  # Lightning's DistributedSamplerWrapper
+        if isinstance(inner, EpochSampler):
+            yield inner
+
+
+class SamplerEpoch(L.Callback):
+    """Before each training epoch (and before its iterator exists): the epoch of an EpochSampler
+    that Lightning wrapped for DDP, which it cannot see."""
+
+    def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        for sampler in _inner_samplers(trainer.train_dataloader):
+            sampler.set_epoch(trainer.current_epoch)

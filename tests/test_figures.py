@@ -93,11 +93,16 @@ def bottleneck_ckpt(tmp_path_factory) -> Path:
     torch.manual_seed(0)
     robot = default_robot().to_dict()
     inpaint = InpaintTask(robot, (32, 40), base=8, depth=2, w_perceptual=0.0)
-    torch.save({"hyper_parameters": dict(inpaint.hparams), "state_dict": inpaint.state_dict()}, tmp_path / "i.ckpt")
+    ickpt = {"hyper_parameters": dict(inpaint.hparams), "state_dict": inpaint.state_dict()}
+    inpaint.on_save_checkpoint(ickpt)
+    torch.save(ickpt, tmp_path / "i.ckpt")
     task = BottleneckTask(robot, (32, 40), inpaint_ckpt=str(tmp_path / "i.ckpt"),
                           regressor={"backbone": "resnet18", "cut": "layer1", "head_channels": 8, "head_hidden": [8, 8]},
                           decoder_base=4, decoder_depth=2, perceptual_weights=None)
-    torch.save({"hyper_parameters": dict(task.hparams), "state_dict": task.state_dict()}, tmp_path / "b.ckpt")
+    task.setup_fit()  # the frozen stages (beta from i.ckpt) travel inside the checkpoint
+    ckpt = {"hyper_parameters": dict(task.hparams), "state_dict": task.state_dict()}
+    task.on_save_checkpoint(ckpt)  # what it is (checkpoint["strasnet"]), as a Trainer's save writes it
+    torch.save(ckpt, tmp_path / "b.ckpt")
     return tmp_path / "b.ckpt"
 
 

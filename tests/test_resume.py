@@ -110,3 +110,20 @@ def test_a_fresh_fit_refuses_a_folder_with_another_fits_checkpoints(uninterrupte
     res = fit(f"data.root={ds}", f"hydra.run.dir={root / 'A'}")
     assert res.returncode == 1 and "already holds checkpoints of another fit" in res.stderr
     assert "resume=auto" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_sigterm_during_cv_stops_the_fold_cleanly(tmp_path):
+    from strasnet.data.generate import generate_dataset
+
+    data = generate_dataset(tmp_path / "data", frames=24, seed=11, size=(32, 40), days=3, progress=False)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(HERE.parent / "src"), str(HERE)])}
+    res = subprocess.run(
+        [sys.executable, "-m", "strasnet.cli", "cv", "data=invivo", f"data.root={data}", "experiment=smoke",
+         "trainer.max_epochs=1", "trainer.limit_train_batches=2", "trainer.limit_val_batches=1", "logger=csv",
+         "~callbacks.rich_progress_bar", "~callbacks.rich_model_summary", f"hydra.sweep.dir={tmp_path / 'cv'}",
+         "+callbacks.kill._target_=helpers.kill.KillAt", "+callbacks.kill.step=1", "+callbacks.kill.signum=15"],
+        capture_output=True, text=True, timeout=600, env=env)
+    assert res.returncode == 143 and "Traceback" not in res.stderr, res.stderr[-3000:]
+    assert "error: fit interrupted by SIGTERM at step 1" in res.stderr
+    (summary,) = list((tmp_path / "cv").rglob("fit.json"))
+    assert json.loads(summary.read_text())["status"] == "interrupted"

@@ -198,3 +198,16 @@ def test_sigterm_during_generate_leaves_nothing_and_sigkill_leftovers_are_cleane
     code, text = strasnet("generate", str(tmp_path / "out"), "--frames", "3", "--size", "16x20", "--no-preview")
     assert code == 0, text
     assert [p.name for p in tmp_path.iterdir()] == ["out"]  # the next writer removed it
+
+
+def test_a_multirun_starts_from_a_plain_shell(good, tmp_path):
+    """hydra.sweep.dir's default goes through paths.root_dir, which once needed Hydra's config
+    before the launcher had it: `strasnet fit -m` and `strasnet cv` failed unless given a folder."""
+    env = {k: v for k, v in os.environ.items() if k != "STRASNET_ROOT"}
+    env["PYTHONPATH"] = str(Path(__file__).parents[1] / "src")
+    res = subprocess.run([sys.executable, "-m", "strasnet.cli", "fit", "-m", "stage=baseline", f"data.root={good['ds']}",
+                          *SMOKE, "tolerance=0.1,0.2"], cwd=tmp_path, capture_output=True, text=True, env=env,
+                         timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    (sweep,) = list((tmp_path / "logs" / "fit" / "multiruns").iterdir())
+    assert (sweep / "0" / "fit.json").is_file() and (sweep / "1" / "fit.json").is_file()

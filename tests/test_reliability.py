@@ -211,3 +211,32 @@ def test_a_multirun_starts_from_a_plain_shell(good, tmp_path):
     assert res.returncode == 0, res.stderr[-3000:]
     (sweep,) = list((tmp_path / "logs" / "fit" / "multiruns").iterdir())
     assert (sweep / "0" / "fit.json").is_file() and (sweep / "1" / "fit.json").is_file()
+
+
+def test_a_programming_error_keeps_its_traceback():
+    from strasnet.cli import describe_error
+    from strasnet.data.format import DatasetError
+    from strasnet.errors import Interrupted, UsageError
+
+    assert describe_error(RuntimeError("a bug")) is None and describe_error(KeyError("x")) is None
+    assert describe_error(TypeError("a bug")) is None and describe_error(ValueError("a bug")) is None
+    assert describe_error(DatasetError("/d", "frames.csv row 3: bad")) == ("/d: frames.csv row 3: bad", 1)
+    assert describe_error(UsageError("--size 0x0: ...")) == ("--size 0x0: ...", 2)
+    assert describe_error(Interrupted(signal.SIGTERM))[1] == 143
+    assert describe_error(OSError(28, "No space left on device", "/full/x.png")) == (
+        "/full/x.png: No space left on device", 1)
+
+
+def test_a_full_disk_during_a_checkpoint_save_is_one_line_and_leaves_no_partial_file(good, tmp_path, monkeypatch):
+    import torch
+
+    def full(obj, f, *args, **kwargs):
+        f.write(b"partial")
+        raise OSError(28, "No space left on device", str(getattr(f, "name", "")))
+
+    monkeypatch.setattr(torch, "save", full)
+    run = tmp_path / "run"
+    code, text = strasnet("fit", "stage=baseline", f"data.root={good['ds']}", f"hydra.run.dir={run}", *SMOKE)
+    assert_clean(code, text, 1, "No space left on device")
+    assert not list(run.rglob("*.tmp-*")) and not list(run.rglob("*.ckpt"))
+    assert (run / "train.log").is_file() and (run / "csv" / "metrics.csv").is_file()  # training began: kept

@@ -28,6 +28,8 @@ from strasnet.errors import Interrupted, UsageError, UserError
 HYDRA_OWN = {".hydra", "train.log"}
 # User errors of a single run's task, raised again by the caller once Hydra has returned.
 deferred: list[BaseException] = []
+# Whether the current run's training began (its folder is then kept whatever happens).
+training_started = [False]
 
 
 class Interruption(L.Callback):
@@ -35,6 +37,9 @@ class Interruption(L.Callback):
 
     def __init__(self) -> None:
         self.signum: int | None = None
+
+    def on_train_start(self, trainer, pl_module) -> None:
+        training_started[0] = True  # from here on, the run folder holds the run's work
 
     def on_exception(self, trainer, pl_module, exception: BaseException) -> None:
         if isinstance(exception, SIGTERMException):
@@ -68,18 +73,19 @@ def as_user_error(e: BaseException) -> BaseException | None:
 
 @contextmanager
 def user_errors_of_run(folder: Path, single_run: bool) -> Iterator[None]:
-    """Around the task of a Hydra run: on a user error, remove ``folder`` if it held nothing but
-    Hydra's files when the run started (no stub run folder), and, in a single run (not a
+    """Around the task of a Hydra run: on a user error before training began, remove ``folder``
+    if it held nothing but Hydra's files when the run started (no stub run folder; a full disk
+    after some epochs keeps the folder and what it holds), and, in a single run (not a
     multirun job), keep the error in :data:`deferred` for the caller to raise once Hydra has
     returned (Hydra would print its own "Error executing job" line above the one-line message)."""
-    fresh = is_fresh(folder)
+    fresh, training_started[0] = is_fresh(folder), False
     try:
         yield
     except BaseException as e:
         err = as_user_error(e)
         if err is None:
             raise
-        if fresh and folder.exists() and not isinstance(err, Interrupted):
+        if fresh and not training_started[0] and folder.exists() and not isinstance(err, Interrupted):
             for handler in logging.getLogger().handlers:  # train.log: closed before removal
                 if isinstance(handler, logging.FileHandler) and Path(handler.baseFilename).parent == folder:
                     handler.close()

@@ -138,7 +138,7 @@ def run_fit(cfg: DictConfig, in_process: bool = False) -> dict:
     if trainer.is_global_zero:  # one summary per run, not one per DDP process
         write_json(output_dir(cfg) / "fit.json", summary)
     if interruption.signum:
-        raise interruption.error(trainer.global_step, output_dir(cfg))
+        raise interruption.error(trainer.global_step, output_dir(cfg), in_process)
     log.info("fit done: %s", json.dumps({k: summary[k] for k in ("best_ckpt", "best_score")}))
     return summary
 

@@ -47,11 +47,13 @@ class Interruption(L.Callback):
         elif isinstance(exception, KeyboardInterrupt):
             self.signum = int(signal.SIGINT)
 
-    def error(self, step: int, run_dir: Path) -> Interrupted:
-        """What the command stops with: the signal, the step reached and how to continue."""
+    def error(self, step: int, run_dir: Path, in_process: bool = False) -> Interrupted:
+        """What the command stops with: the signal, the step reached and how to continue (a stage
+        of a multi-stage job: its job is run again)."""
         name = signal.Signals(self.signum).name
+        how = "" if in_process else f"; continue with `strasnet fit <same arguments> resume={run_dir}`"
         return Interrupted(self.signum, f"fit interrupted by {name} at step {step}; {run_dir / 'fit.json'} says "
-                           f"where; continue with `strasnet fit <same arguments> resume={run_dir}`")
+                           f"where{how}")
 
 
 def is_fresh(folder: Path) -> bool:

@@ -10,9 +10,8 @@ Every stage runs through :func:`run_fit` / :func:`run_test`, from wherever it is
   :func:`run_stage` composes the stage's config with Hydra's compose API (:func:`compose_stage`)
   and runs it in a given folder (:func:`stage_job`), writing what a `strasnet fit` run writes.
 
-The composed configuration (``conf/config.yaml``) names a stage; the stage's config names its
-LightningModule (``stage.task``) and, through its defaults, its DataModule (``data``). Modules
-receive plain values and objects, never the whole config.
+The config (``conf/config.yaml``) names a stage, whose config names its LightningModule
+(``stage.task``) and DataModule (``data``); modules receive plain values, never the config.
 """
 
 from __future__ import annotations
@@ -38,9 +37,15 @@ from hydra.types import RunMode
 from lightning.pytorch.callbacks import ModelCheckpoint
 from omegaconf import DictConfig, OmegaConf, open_dict
 
+from strasnet.data.order import SamplerEpoch
+from strasnet.errors import UserError, signals_to_lightning
 from strasnet.inference.model_file import export_model
 from strasnet.paths import CONF_DIR
+from strasnet.tasks.interrupt import Interruption, deferred, user_errors_of_run, write_json
+from strasnet.tasks.processes import InProcessDevicesError, refuse_child_processes  # noqa: F401 (re-exported)
 from strasnet.tasks.registry import build_test_task, task_kwargs
+from strasnet.tasks.resume import (LAST, AtomicCheckpointIO, RandomState, keep_csv_history, prepare_checkpoint_dir,
+                                   resume_checkpoint)
 from strasnet.tasks.regression import RegressionTask
 
 MODEL_FILE = "model.pt"  # next to checkpoints/ in a regressor's run folder: `strasnet export` of best_ckpt
@@ -52,10 +57,6 @@ HYDRA_ARGS = dict(version_base=VERSION_BASE, config_path=str(CONF_DIR), config_n
 # The root config of each entry point; a stage run's hydra.job.name (its log: <run>/train.log).
 CONFIG_NAMES = {"fit": "config", "test": "test"}
 JOB_NAME = "train"
-
-
-class InProcessDevicesError(ValueError):
-    """More than one device for a run that shares its process, with no launcher starting the others."""
 
 
 def build_callbacks(cfg: DictConfig) -> list:
@@ -81,27 +82,13 @@ def build_trainer(cfg: DictConfig, testing: bool = False, in_process: bool = Fal
     callbacks = build_callbacks(cfg)
     if testing:  # a test run saves no checkpoint
         callbacks = [c for c in callbacks if not isinstance(c, ModelCheckpoint)]
-    trainer = hydra.utils.instantiate(cfg.trainer, callbacks=callbacks, logger=build_loggers(cfg) or False)
+    else:  # resumable: random states in every checkpoint; the signal that stopped it
+        callbacks += [RandomState(), Interruption(), SamplerEpoch()]
+    extra = {} if cfg.trainer.get("plugins") else {"plugins": [AtomicCheckpointIO()]}
+    trainer = hydra.utils.instantiate(cfg.trainer, callbacks=callbacks, logger=build_loggers(cfg) or False, **extra)
     if in_process:
         refuse_child_processes(trainer)
     return trainer
-
-
-def refuse_child_processes(trainer: L.Trainer) -> None:
-    """Stop a run that shares its process with other runs (a stage of `strasnet demo`, of the
-    protocol or of a cv fold; a job of `strasnet fit -m`) if Lightning would start processes.
-
-    Lightning's subprocess launcher starts ranks > 0 by re-running this process's command line,
-    which here is the whole job or multirun, not the run. Processes started by someone else
-    (torchrun, SLURM's srun) each run the same job, and every stage's trainer joins.
-    """
-    env = getattr(trainer.strategy, "cluster_environment", None)
-    if trainer.num_devices > 1 and not (env is not None and env.creates_processes_externally):
-        raise InProcessDevicesError(
-            f"trainer.devices={trainer.num_devices} in a run that shares its process (a stage of demo, protocol "
-            "or cv fold; a job of fit -m): Lightning would re-run the whole command in every process; run it "
-            "alone with `strasnet fit`, or start the processes with torchrun / srun (docs/results.md)"
-        )
 
 
 def output_dir(cfg: DictConfig) -> Path:
@@ -113,30 +100,51 @@ def output_dir(cfg: DictConfig) -> Path:
 def run_fit(cfg: DictConfig, in_process: bool = False) -> dict:
     """Train the configured stage; returns the run summary also written to ``fit.json``.
 
+    ``resume=PATH|auto`` (or ``ckpt=PATH``) continues a fit from its checkpoint, with the same
+    result as the uninterrupted fit (docs/reliability.md). SIGTERM / SIGINT stop it at the next
+    step: fit.json says ``"status": "interrupted"`` and :class:`Interrupted` is raised.
     ``in_process``: other runs share this process (see :func:`refuse_child_processes`)."""
     L.seed_everything(cfg.seed, workers=True)
     datamodule = build_datamodule(cfg)
+    if hasattr(datamodule, "check_split"):  # a broken dataset or an empty val split: before anything
+        datamodule.check_split("fit")
     task = build_task(cfg, datamodule)
     trainer = build_trainer(cfg, in_process=in_process)
-    trainer.fit(task, datamodule=datamodule, ckpt_path=cfg.get("ckpt"))
     best_cb = next((c for c in trainer.checkpoint_callbacks if c.monitor), None)
     last_cb = next((c for c in trainer.checkpoint_callbacks if not c.monitor), None)
+    ckpt_dir = Path(last_cb.dirpath) if last_cb and last_cb.dirpath else output_dir(cfg) / "checkpoints"
+    asked = "resume" if cfg.get("resume") else "ckpt"
+    resume_from = resume_checkpoint(cfg.get(asked), ckpt_dir, type(task).__name__, f"{asked} of stage={cfg.stage.name}")
+    if trainer.is_global_zero:
+        prepare_checkpoint_dir(ckpt_dir, resume_from, resuming=bool(cfg.get("resume")))
+        keep_csv_history(trainer, resume_from)
+    interruption = next(c for c in trainer.callbacks if isinstance(c, Interruption))
+    try:
+        with signals_to_lightning():
+            trainer.fit(task, datamodule=datamodule, ckpt_path=resume_from)
+    except SystemExit:  # Lightning's SIGTERMException, or its sys.exit(1) after a KeyboardInterrupt
+        if interruption.signum is None:
+            raise
     summary = {
         "stage": cfg.stage.name,
+        "status": "interrupted" if interruption.signum else "finished",
         "output_dir": str(output_dir(cfg)),
         "best_ckpt": (best_cb.best_model_path or None) if best_cb else None,
-        "last_ckpt": (last_cb.best_model_path or None) if last_cb else None,
+        "last_ckpt": str(ckpt_dir / LAST) if last_cb and (ckpt_dir / LAST).is_file() else None,
         "monitor": cfg.stage.monitor,
         "best_score": _to_float(best_cb.best_model_score) if best_cb else None,
         "metrics": {k: _to_float(v) for k, v in trainer.callback_metrics.items()},
         "epochs": trainer.current_epoch,
         "global_step": trainer.global_step,
+        "resumed_from": str(resume_from) if resume_from else None,
         "model_file": None,
     }
     if trainer.is_global_zero:  # one summary per run, not one per DDP process
         if isinstance(task, RegressionTask) and summary["best_ckpt"]:  # the product of a regressor's fit
             summary["model_file"] = str(export_model(summary["best_ckpt"], output_dir(cfg) / MODEL_FILE))
-        (output_dir(cfg) / "fit.json").write_text(json.dumps(summary, indent=2))
+        write_json(output_dir(cfg) / "fit.json", summary)
+    if interruption.signum:
+        raise interruption.error(trainer.global_step, output_dir(cfg), in_process)
     log.info("fit done: %s", json.dumps({k: summary[k] for k in ("best_ckpt", "best_score")}))
     return summary
 
@@ -145,6 +153,8 @@ def run_test(cfg: DictConfig, in_process: bool = False) -> dict:
     """Evaluate on the test split; the task writes results.json / results.md to the run folder."""
     L.seed_everything(cfg.seed, workers=True)
     datamodule = build_datamodule(cfg)
+    if hasattr(datamodule, "check_split"):
+        datamodule.check_split("test")
     task = build_test_task(cfg, datamodule)
     task.results_dir = output_dir(cfg)
     trainer = build_trainer(cfg, testing=True, in_process=in_process)
@@ -167,13 +177,14 @@ def _in_multirun() -> bool:
 
 @hydra.main(**HYDRA_ARGS)
 def fit_main(cfg: DictConfig) -> float | None:
-    summary = run_fit(cfg, in_process=_in_multirun())
-    return summary["best_score"]  # Hydra sweepers (Optuna) optimise this value
+    with user_errors_of_run(Path(HydraConfig.get().runtime.output_dir), single_run=not _in_multirun()):
+        return run_fit(cfg, in_process=_in_multirun())["best_score"]  # what Hydra sweepers (Optuna) optimise
 
 
 @hydra.main(**{**HYDRA_ARGS, "config_name": CONFIG_NAMES["test"]})
 def test_main(cfg: DictConfig) -> None:
-    run_test(cfg, in_process=_in_multirun())
+    with user_errors_of_run(Path(HydraConfig.get().runtime.output_dir), single_run=not _in_multirun()):
+        run_test(cfg, in_process=_in_multirun())
 
 
 RUNS = {"fit": run_fit, "test": run_test}
@@ -192,6 +203,8 @@ def hydra_command(task_function: Callable[[DictConfig], object], config_name: st
     with env_override({"HYDRA_FULL_ERROR": "1"}):
         _run_hydra(args=parser.parse_args(list(args)), args_parser=parser, task_function=task_function,
                    config_path=str(CONF_DIR), config_name=config_name)
+    if deferred:
+        raise deferred.pop()
 
 
 def hydra_overrides(args: Sequence[str]) -> list[str]:

@@ -18,12 +18,13 @@ from typing import Any
 
 import torch
 
+from strasnet.errors import UserError
 from strasnet.models.regressor import Regressor
 
 INPUT, OUTPUT = "image", "k_hat_norm"
 
 
-class OnnxUnavailable(ImportError):
+class OnnxUnavailable(UserError, ImportError):
     """ONNX export or runtime asked for, its packages not installed (names the extra)."""
 
 

@@ -22,7 +22,7 @@ import os
 import subprocess
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import torch
 import yaml
@@ -119,13 +119,19 @@ def model_from_checkpoint(ckpt_path: str | Path) -> dict[str, Any]:
 def export_model(ckpt_path: str | Path, out: str | Path) -> Path:
     """Write the model file of ``ckpt_path`` to ``out`` (written under a temporary name, then
     renamed: a failed export leaves nothing)."""
-    out = Path(out)
     content = model_from_checkpoint(ckpt_path)
+    return atomic_save(out, lambda tmp: torch.save(content, tmp))
+
+
+def atomic_save(out: str | Path, save: Callable[[str], object]) -> Path:
+    """``save(tmp)`` writes a hidden temporary file beside ``out``, which is then renamed to
+    ``out``: a failed or killed write leaves neither a partial ``out`` nor the temporary file."""
+    out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
     os.close(fd)
     try:
-        torch.save(content, tmp)
+        save(tmp)
         os.replace(tmp, out)
     finally:
         if os.path.exists(tmp):

@@ -11,14 +11,13 @@ metadata.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import torch
 
 from strasnet.errors import UserError
+from strasnet.inference.model_file import atomic_save
 from strasnet.models.regressor import Regressor
 
 INPUT, OUTPUT = "image", "k_hat_norm"
@@ -40,7 +39,6 @@ def export_onnx(psi: Regressor, content: dict[str, Any], out: str | Path, opset:
     renamed."""
     _require("onnxscript")
     onnx = _require("onnx")
-    out = Path(out)
     h, w = content["image_size"]
     example = torch.rand(2, 3, h, w)
     batch = torch.export.Dim("batch", min=1, max=1024)
@@ -52,16 +50,7 @@ def export_onnx(psi: Regressor, content: dict[str, Any], out: str | Path, opset:
     for key, value in meta.items():
         entry = model.metadata_props.add()
         entry.key, entry.value = key, value
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
-    os.close(fd)
-    try:
-        onnx.save_model(model, tmp)
-        os.replace(tmp, out)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return out
+    return atomic_save(out, lambda tmp: onnx.save_model(model, tmp))
 
 
 def onnx_session(path: str | Path):

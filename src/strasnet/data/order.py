@@ -6,6 +6,10 @@ seeded by ``seed`` gives over consecutive full epochs of one fit (per epoch, fro
 loader's worker base seed, one ``randperm``, and a second when the epoch's iterator is
 exhausted), but rebuilt from the seed for the epoch it is told (``set_epoch``; Lightning calls
 it before every training epoch) instead of carried in a generator that a new fit seeds again.
+That old stream is reproduced when every epoch's iterator runs to its end (a last, partial
+batch); when the training frames divide into whole batches, Lightning ended an epoch without
+exhausting the iterator and the old stream drew one permutation fewer, so such fits (the demo's)
+see another order than before from their second epoch on.
 Pass ``loader_generator`` to the DataLoader: it is put where that epoch's base seed is drawn.
 Under DDP, Lightning wraps the sampler and sets the wrapper's epoch; :class:`SamplerEpoch` (a
 callback of every fit) sets the wrapped EpochSampler's too.

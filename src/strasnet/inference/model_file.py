@@ -18,17 +18,16 @@ plain dictionary that ``torch.load(..., weights_only=True)`` reads with no other
 from __future__ import annotations
 
 import hashlib
-import os
 import subprocess
-import tempfile
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import torch
 import yaml
 
 import strasnet
 from strasnet.models.regressor import Regressor, build_regressor
+from strasnet.paths import write_atomically
 from strasnet.robot.config import Robot, robot_from_dict
 from strasnet.tasks.checkpoint import CheckpointError, describe, info, read_checkpoint, sub_state
 
@@ -120,23 +119,7 @@ def export_model(ckpt_path: str | Path, out: str | Path) -> Path:
     """Write the model file of ``ckpt_path`` to ``out`` (written under a temporary name, then
     renamed: a failed export leaves nothing)."""
     content = model_from_checkpoint(ckpt_path)
-    return atomic_save(out, lambda tmp: torch.save(content, tmp))
-
-
-def atomic_save(out: str | Path, save: Callable[[str], object]) -> Path:
-    """``save(tmp)`` writes a hidden temporary file beside ``out``, which is then renamed to
-    ``out``: a failed or killed write leaves neither a partial ``out`` nor the temporary file."""
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
-    os.close(fd)
-    try:
-        save(tmp)
-        os.replace(tmp, out)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return out
+    return write_atomically(out, lambda tmp: torch.save(content, tmp))
 
 
 def load_model(path: str | Path) -> tuple[Regressor, Robot, dict[str, Any]]:

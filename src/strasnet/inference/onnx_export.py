@@ -17,7 +17,7 @@ from typing import Any
 import torch
 
 from strasnet.errors import UserError
-from strasnet.inference.model_file import atomic_save
+from strasnet.paths import write_atomically
 from strasnet.models.regressor import Regressor
 
 INPUT, OUTPUT = "image", "k_hat_norm"
@@ -50,7 +50,7 @@ def export_onnx(psi: Regressor, content: dict[str, Any], out: str | Path, opset:
     for key, value in meta.items():
         entry = model.metadata_props.add()
         entry.key, entry.value = key, value
-    return atomic_save(out, lambda tmp: onnx.save_model(model, tmp))
+    return write_atomically(out, lambda tmp: onnx.save_model(model, str(tmp)))
 
 
 def onnx_session(path: str | Path):

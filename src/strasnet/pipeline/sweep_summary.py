@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from strasnet.evaluation.tables import md_head
+from strasnet.paths import write_atomically
 from strasnet.pipeline.multirun import MultirunSummary, job_dirs, split_override
 from strasnet.pipeline.sweep import GT_PREFIX, RECONSTRUCTION, finite, mean_gt_iou, read_run, run_joints
 from strasnet.robot.config import JointSpace
@@ -197,9 +198,7 @@ def write_sweep_summary(multirun_dir: str | Path) -> dict | None:
     root = Path(multirun_dir)
     joints = next((j for r in summary["runs"] if (j := run_joints(Path(r["dir"]))) is not None), None)
     for name, text in ((SWEEP_JSON, json.dumps(summary, indent=2)), (SWEEP_MD, sweep_markdown(summary, joints))):
-        tmp = root / f".{name}.tmp"
-        tmp.write_text(text)
-        tmp.replace(root / name)
+        write_atomically(root / name, lambda tmp: tmp.write_text(text))
     return summary
 
 

@@ -20,6 +20,7 @@ from lightning.pytorch.loggers import TensorBoardLogger
 from torchvision.utils import make_grid
 
 import strasnet
+from strasnet.paths import write_atomically
 from strasnet.robot.config import Robot, robot_from_dict
 
 # Version of the checkpoint layout written under the "strasnet" key (tasks/checkpoint.py reads 1
@@ -92,8 +93,5 @@ class BaseTask(L.LightningModule):
         if self.results_dir is None or not self.trainer.is_global_zero:
             return
         out = Path(self.results_dir)
-        out.mkdir(parents=True, exist_ok=True)
         for name, text in (("results.json", json.dumps(results, indent=2)), ("results.md", markdown)):
-            tmp = out / f".{name}.tmp"
-            tmp.write_text(text)
-            tmp.replace(out / name)
+            write_atomically(out / name, lambda tmp: tmp.write_text(text))

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import shutil
 import signal
 from contextlib import contextmanager
@@ -23,6 +22,7 @@ from hydra.errors import InstantiationException
 from lightning.pytorch.utilities.exceptions import SIGTERMException
 
 from strasnet.errors import Interrupted, UsageError, UserError
+from strasnet.paths import write_atomically
 
 # What Hydra writes into a run folder before the task runs.
 HYDRA_OWN = {".hydra", "train.log"}
@@ -102,8 +102,6 @@ def user_errors_of_run(folder: Path, single_run: bool) -> Iterator[None]:
 
 def write_json(path: Path, data: dict) -> None:
     """``data`` as JSON at ``path``, written to a temporary name and renamed."""
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(data, indent=2))
-    os.replace(tmp, path)
+    write_atomically(path, lambda tmp: tmp.write_text(json.dumps(data, indent=2)))
 
 

@@ -16,9 +16,7 @@
 from __future__ import annotations
 
 import csv
-import os
 import random
-import uuid
 from pathlib import Path
 from typing import Any
 
@@ -28,10 +26,10 @@ import torch
 from lightning.pytorch.loggers import CSVLogger
 from lightning.pytorch.plugins.io import TorchCheckpointIO
 
+from strasnet.paths import TMP_MARK, write_atomically
 from strasnet.tasks.checkpoint import CheckpointError, expect_task, info, read_checkpoint
 
 LAST = "last.ckpt"
-TMP_MARK = ".tmp-"
 
 
 class RandomState(L.Callback):
@@ -73,21 +71,10 @@ def _python_state(state) -> tuple:
 
 
 class AtomicCheckpointIO(TorchCheckpointIO):
-    """Write to ``<name>.tmp-<pid>-<hex>`` in the same folder, fsync, rename over ``<name>``."""
+    """Write to a temporary file in the same folder, fsync, rename over the checkpoint's name."""
 
     def save_checkpoint(self, checkpoint: dict[str, Any], path, storage_options=None) -> None:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f"{path.name}{TMP_MARK}{os.getpid()}-{uuid.uuid4().hex[:8]}")
-        try:
-            with open(tmp, "wb") as f:
-                torch.save(checkpoint, f)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            tmp.unlink(missing_ok=True)
-            raise
+        write_atomically(path, lambda tmp: torch.save(checkpoint, tmp))
 
 
 def resume_checkpoint(resume: str | None, ckpt_dir: Path, task: str = "", asked: str = "resume") -> Path | None:

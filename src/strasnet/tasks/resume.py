@@ -74,7 +74,11 @@ class AtomicCheckpointIO(TorchCheckpointIO):
     """Write to a temporary file in the same folder, fsync, rename over the checkpoint's name."""
 
     def save_checkpoint(self, checkpoint: dict[str, Any], path, storage_options=None) -> None:
-        write_atomically(path, lambda tmp: torch.save(checkpoint, tmp))
+        def write(tmp: Path) -> None:
+            with open(tmp, "wb") as f:  # an open file, as Lightning's own TorchCheckpointIO hands torch.save
+                torch.save(checkpoint, f)
+
+        write_atomically(path, write)
 
 
 def resume_checkpoint(resume: str | None, ckpt_dir: Path, task: str = "", asked: str = "resume") -> Path | None:

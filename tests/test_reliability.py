@@ -8,9 +8,7 @@ traceback, and no run folder or output left behind.
 
 from __future__ import annotations
 
-import contextlib
 import csv
-import io
 import os
 import shutil
 import signal
@@ -22,28 +20,11 @@ from pathlib import Path
 import pytest
 import yaml
 
-from strasnet.cli import main
+from helpers.cli import strasnet
 
 CORPUS = yaml.safe_load((Path(__file__).parent / "data" / "bad_inputs.yaml").read_text())
 SMOKE = ["experiment=smoke", "logger=csv", "~callbacks.rich_progress_bar", "~callbacks.rich_model_summary",
          "trainer.max_epochs=1", "trainer.limit_train_batches=1", "trainer.limit_val_batches=1"]
-
-
-def strasnet(*args: str) -> tuple[int, str]:
-    """`strasnet ARGS` in this process: (exit code, stdout + stderr)."""
-    out, err = io.StringIO(), io.StringIO()
-    argv, sys.argv = sys.argv, ["strasnet", *args]
-    sigterm = signal.getsignal(signal.SIGTERM)  # main() installs its own
-    code = 0
-    try:
-        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-            main()
-    except SystemExit as e:
-        code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
-    finally:
-        sys.argv = argv
-        signal.signal(signal.SIGTERM, sigterm)
-    return code, out.getvalue() + err.getvalue()
 
 
 def assert_clean(code: int, text: str, expected: int, culprit: str) -> None:

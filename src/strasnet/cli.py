@@ -168,6 +168,59 @@ def export(
         typer.echo(f"wrote {export_onnx(psi, content, onnx)}")
 
 
+FILTERS = {"none": "none", "one-euro": "one_euro", "kalman": "kalman"}
+
+
+@app.command(context_settings=HYDRA_CONTEXT)
+def predict(
+    ctx: typer.Context,
+    model: Path = typer.Argument(..., help="A model file (strasnet export, or <run>/model.pt of a fit)."),
+    source: Path = typer.Argument(..., metavar="INPUT", help="An image, a folder of images, a video or a dataset folder."),
+    out: Path = typer.Option(..., "--out", help="Folder for predictions.csv and predictions.json."),
+    overlay: Optional[Path] = typer.Option(
+        None, "--overlay", help="Also draw the predictions over every frame: a video (.mp4) or a folder of PNGs."
+    ),
+    ks: Optional[Path] = typer.Option(
+        None, "--ks", help="Measured joints (CSV: frame or image, ks_<joint>...) drawn and logged beside the predictions."
+    ),
+    ensemble: list[Path] = typer.Option(
+        [], "--ensemble", help="More model files of the same robot and size (repeat): the std is their spread."
+    ),
+    filter_name: Optional[str] = typer.Option(None, "--filter", help="Temporal filter: none, one-euro (default), kalman."),
+    backend: Optional[str] = typer.Option(None, "--backend", help="auto (default), float32, bf16, bf16-cl or onnx."),
+    float32: bool = typer.Option(False, "--float32", help="Run psi in float32 (the same as --backend float32)."),
+    batch: Optional[int] = typer.Option(None, "--batch", min=1, help="Frames per psi call (default 16; 1: lowest latency)."),
+    fps: Optional[float] = typer.Option(None, "--fps", help="Frame rate of image folders (default 25)."),
+    split: Optional[str] = typer.Option(None, "--split", help="Only this split of a dataset folder."),
+    tta: Optional[int] = typer.Option(None, "--tta", min=0, help="Photometric test-time augmentations per frame."),
+) -> None:
+    """Joints of every frame, physical units: `strasnet predict MODEL INPUT --out DIR [KEY=VALUE ...]`.
+
+    Writes DIR/predictions.csv (raw, filtered, std, fit score per frame) and DIR/predictions.json
+    (provenance, frames per second of each part, errors against k / k_s on a dataset). Options of
+    conf/predict.yaml and the filter follow as KEY=VALUE, e.g. `filter.min_cutoff=0.5`."""
+    from strasnet.inference.predict import run_predict
+    from strasnet.train import compose_config
+
+    if filter_name is not None and filter_name not in FILTERS:
+        raise typer.BadParameter(f"--filter must be one of {', '.join(FILTERS)}, got '{filter_name}'")
+    if split is not None and split not in ("train", "val", "test"):
+        raise typer.BadParameter(f"--split must be train, val or test, got '{split}'")
+    if float32 and backend not in (None, "float32"):
+        raise typer.BadParameter(f"--float32 and --backend {backend} contradict each other")
+    options = {"backend": "float32" if float32 else backend, "batch": batch, "fps": fps, "split": split, "tta": tta}
+    overrides = [f"filter={FILTERS[filter_name]}"] if filter_name else []
+    overrides += [f"{k}={v}" for k, v in options.items() if v is not None]
+    cfg = compose_config("predict", [*overrides, *ctx.args])
+    summary = run_predict([model, *ensemble], source, out, cfg, overlay=overlay, ks=ks)
+    for note in summary["notes"]:
+        typer.echo(f"note: {note}")
+    speed = summary["speed"]
+    typer.echo(f"{summary['frames']} frames, {speed['frames_per_s']} frames/s overall ({summary['backend']}); "
+               f"wrote {out / 'predictions.csv'} and {out / 'predictions.json'}"
+               + (f" and {summary['outputs']['overlay']}" if summary["outputs"]["overlay"] else ""))
+
+
 @app.command()
 def report(
     results_dir: Path = typer.Argument(..., help="A test run (results.json), a sweep or a cv multirun folder."),

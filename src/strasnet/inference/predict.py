@@ -1,0 +1,184 @@
+"""`strasnet predict MODEL INPUT --out DIR`: joints of every frame of a video, folder, image or dataset.
+
+The loop, one batch of frames at a time (``batch``; 1 for the lowest latency)::
+
+    decode -> preprocess (resize to the model's size, [0, 1] tensors) -> psi (:class:`Predictor`:
+    ensemble / augmentation, fit score) -> temporal filter (frame by frame, reset at a new clip
+    or a gap) -> drawing (overlay at the frame's own size) -> encoding (mp4 or PNGs)
+
+Each part is timed; predictions.json gives the measured frames per second of each. Frames of
+another size than the model's are resized to it (cv2.INTER_AREA), and the overlay is drawn with
+the model's camera scaled to the frame (``Camera.resized``): the output says so. The outputs
+(predictions.csv, predictions.json, the overlay) are written whole or not at all.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import defaultdict
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+from strasnet.data.ks_table import read_ks_table
+from strasnet.errors import UserError
+from strasnet.inference.filters import make_filter
+from strasnet.inference.overlay_output import OverlayOutput
+from strasnet.inference.predict_output import PredictionLog
+from strasnet.inference.predictor import Predictor
+from strasnet.inference.sources import Frame, FrameSource, open_source
+
+PARTS = ("decode", "preprocess", "psi", "fit_score", "filter", "drawing", "encoding")
+
+
+class Clock:
+    """Seconds spent in each part of the loop."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = defaultdict(float)
+
+    @contextmanager
+    def part(self, name: str) -> Iterator[None]:
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.seconds[name] += time.perf_counter() - t0
+
+    def report(self, frames: int, wall_s: float) -> dict[str, Any]:
+        parts = {p: {"seconds": round(self.seconds[p], 4),
+                     "frames_per_s": round(frames / self.seconds[p], 2) if self.seconds[p] > 0 else None}
+                 for p in PARTS if p in self.seconds}
+        return {"parts": parts, "wall_s": round(wall_s, 3), "frames_per_s": round(frames / wall_s, 2) if wall_s else None}
+
+
+def to_tensor(frames: list[np.ndarray], size: tuple[int, int]) -> torch.Tensor:
+    """(B, 3, H, W) float32 in [0, 1] of RGB uint8 frames, resized to ``size`` (H, W) when needed."""
+    h, w = size
+    out = np.empty((len(frames), h, w, 3), dtype=np.uint8)
+    for i, f in enumerate(frames):
+        out[i] = f if f.shape[:2] == (h, w) else cv2.resize(f, (w, h), interpolation=cv2.INTER_AREA)
+    return torch.from_numpy(out).permute(0, 3, 1, 2).float().div_(255.0)
+
+
+def _batches(source: FrameSource, size: int, clock: Clock) -> Iterator[list[Frame]]:
+    it = iter(source)
+    while True:
+        batch: list[Frame] = []
+        with clock.part("decode"):
+            for frame in it:
+                batch.append(frame)
+                if len(batch) == size:
+                    break
+        if not batch:
+            return
+        yield batch
+
+
+def _size_note(frame_size: tuple[int, int], model_size: tuple[int, int]) -> str | None:
+    if tuple(frame_size) == tuple(model_size):
+        return None
+    (fh, fw), (mh, mw) = frame_size, model_size
+    aspect = "" if abs(fh / fw - mh / mw) < 1e-3 else " (another aspect ratio: the camera is scaled per axis)"
+    return (f"frames are {fh} x {fw}, the model's {mh} x {mw}: frames resized to {mh} x {mw} for psi, the "
+            f"camera scaled to {fh} x {fw} for the overlay{aspect}")
+
+
+def _check_robot(source: FrameSource, predictor: Predictor) -> None:
+    if source.robot is not None and tuple(source.robot.joints.names) != tuple(predictor.robot.joints.names):
+        raise UserError(f"{source.path}: the dataset's joints {list(source.robot.joints.names)} are not the "
+                        f"model's {list(predictor.robot.joints.names)}")
+
+
+def _progress() -> Progress:
+    return Progress(TextColumn("[bold]predict"), BarColumn(), MofNCompleteColumn(),
+                    TextColumn("{task.fields[fps]:.1f} frames/s"), TimeRemainingColumn(), transient=False)
+
+
+def run_predict(models: list[str | Path], input_path: str | Path, out: str | Path, cfg: DictConfig,
+                overlay: str | Path | None = None, ks: str | Path | None = None,
+                quiet: bool = False) -> dict[str, Any]:
+    """Predict every frame of ``input_path``; writes ``out``/predictions.csv and predictions.json
+    (and the overlay) and returns the JSON's content."""
+    out = Path(out)
+    if cfg.batch < 1:
+        raise UserError(f"batch must be >= 1, got {cfg.batch}")
+    source = open_source(input_path, fps=cfg.fps, split=cfg.split)
+    predictor = Predictor(list(models), backend=cfg.backend, tta=cfg.tta, fit_score=cfg.fit_score,
+                          seed=cfg.seed, onnx=cfg.onnx)
+    _check_robot(source, predictor)
+    robot, names = predictor.robot, list(predictor.robot.joints.names)
+    table = read_ks_table(ks, robot) if ks is not None else None
+    filt_cfg = OmegaConf.to_container(cfg.filter, resolve=True)
+    filt = make_filter(filt_cfg.pop("name"), filt_cfg, len(names))
+    log = PredictionLog(robot, has_std=predictor.runners.__len__() > 1 or predictor.tta > 0)
+    drawer = OverlayOutput(overlay, robot, cfg.overlay, fps=source.fps or cfg.fps or 25.0) if overlay else None
+    clock, notes = Clock(), []
+    start, last_clip, last_t = time.perf_counter(), None, None
+    progress = _progress()
+    task = progress.add_task("predict", total=source.count, fps=0.0)
+    try:
+        with progress if not quiet else _Quiet():
+            for batch in _batches(source, int(cfg.batch), clock):
+                with clock.part("preprocess"):
+                    if not notes and (note := _size_note(batch[0].rgb.shape[:2], predictor.image_size)):
+                        notes.append(note)
+                    x = to_tensor([f.rgb for f in batch], predictor.image_size)
+                with clock.part("psi"):
+                    k, std, k_norm = predictor.joints(x)
+                with clock.part("fit_score"):
+                    fit = predictor.fit(x, k_norm)
+                for i, frame in enumerate(batch):
+                    frame_ks = frame.ks if frame.ks is not None else (table.lookup(frame.index, frame.name) if table else None)
+                    with clock.part("filter"):
+                        if frame.clip != last_clip:
+                            filt.reset()
+                        last_clip, last_t = frame.clip, frame.time_s
+                        smooth = filt.update(frame.time_s, k[i], None if std is None else std[i])
+                    log.add(frame, k[i], smooth, None if std is None else std[i],
+                            None if fit is None else float(fit[i]), frame_ks)
+                    if drawer is not None:
+                        drawer.add(frame.rgb, k[i] if cfg.overlay.draw == "raw" else smooth, frame_ks, clock)
+                progress.update(task, advance=len(batch), fps=log.count / max(time.perf_counter() - start, 1e-9))
+        if log.count == 0:
+            raise UserError(f"{source.path}: no frames could be read")
+        written = drawer.close() if drawer is not None else None
+    except BaseException:
+        if drawer is not None:
+            drawer.abort()
+        raise
+    wall = time.perf_counter() - start
+    summary = {
+        "models": predictor.models,
+        "model": {k_: predictor.content.get(k_) for k_ in ("method", "tolerance", "image_size", "joints")},
+        "provenance": predictor.content.get("provenance", {}),
+        "input": {**source.describe(), "frame_size": list(batch[0].rgb.shape[:2]) if log.count else None},
+        "frames": log.count,
+        "notes": notes,
+        "backend": predictor.backend,
+        "batch": int(cfg.batch),
+        "uncertainty": predictor.uncertainty(),
+        "fit_score": "reconstruction loss under the predicted joints" if predictor.scorer else None,
+        "filter": {"name": filt.name if hasattr(filt, "name") else cfg.filter.name, **filt_cfg},
+        "speed": clock.report(log.count, wall),
+        "errors": log.errors(),
+        "outputs": {"csv": str(out / "predictions.csv"), "json": str(out / "predictions.json"),
+                    "overlay": str(written) if written else None},
+    }
+    log.write(out, summary)
+    return summary
+
+
+class _Quiet:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False

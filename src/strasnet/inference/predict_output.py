@@ -1,0 +1,106 @@
+"""What `strasnet predict` writes: predictions.csv (a row per frame) and predictions.json.
+
+predictions.csv, one row per frame in input order, physical units in the header::
+
+    frame, name, time_s, clip,
+    <joint>_<unit>            the raw prediction (e.g. left_t_mm, left_r_deg, left_b_mm), every joint
+    <joint>_filtered_<unit>   the temporally filtered value (= raw with --filter none)
+    <joint>_std_<unit>        the per-frame standard deviation (empty without ensemble / augmentation)
+    fit_score                 the reconstruction loss under the predicted joints (empty without decoder)
+    ks_<joint>_<unit>         the measured joints, when the input has them (dataset, --ks)
+
+On a dataset with ground truth the JSON's ``errors`` give, per joint, the mean absolute error of
+the raw and the filtered prediction against k, and against k_s, beside raw k_s against k.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from strasnet.inference.sources import Frame
+from strasnet.paths import write_atomically
+from strasnet.robot.config import Robot
+
+
+def _cell(v: float | None) -> str:
+    return "" if v is None or not np.isfinite(v) else f"{v:.6g}"
+
+
+class PredictionLog:
+    """Rows of predictions.csv, kept in memory until the end (a few hundred bytes a frame)."""
+
+    def __init__(self, robot: Robot, has_std: bool):
+        self.names = list(robot.joints.names)
+        self.units = list(robot.joints.units)
+        self.has_std = has_std
+        self.rows: list[dict[str, Any]] = []
+        self.any_ks = False
+        self.pairs: dict[str, list[np.ndarray]] = {"raw": [], "filtered": [], "ks": [], "k": []}
+
+    @property
+    def count(self) -> int:
+        return len(self.rows)
+
+    def columns(self, suffix: str) -> list[str]:
+        mid = f"_{suffix}" if suffix else ""
+        return [f"{n}{mid}_{u}" for n, u in zip(self.names, self.units)]
+
+    def header(self) -> list[str]:
+        head = ["frame", "name", "time_s", "clip", *self.columns(""), *self.columns("filtered"), *self.columns("std"),
+                "fit_score"]
+        if self.any_ks:
+            head += [f"ks_{c}" for c in self.columns("")]
+        return head
+
+    def add(self, frame: Frame, raw: np.ndarray, filtered: np.ndarray, std: np.ndarray | None,
+            fit: float | None, ks: np.ndarray | None) -> None:
+        row: dict[str, Any] = {"frame": frame.index, "name": frame.name, "time_s": f"{frame.time_s:.6f}",
+                               "clip": frame.clip or "", "fit_score": _cell(fit)}
+        row.update(zip(self.columns(""), map(_cell, raw)))
+        row.update(zip(self.columns("filtered"), map(_cell, filtered)))
+        row.update(zip(self.columns("std"), map(_cell, std) if std is not None else [""] * len(raw)))
+        if ks is not None:
+            self.any_ks = True
+            row.update(zip([f"ks_{c}" for c in self.columns("")], map(_cell, ks)))
+        self.rows.append(row)
+        nan = np.full(len(raw), np.nan)
+        for key, v in (("raw", raw), ("filtered", filtered), ("k", frame.k), ("ks", ks)):
+            self.pairs[key].append(np.asarray(v if v is not None else nan, dtype=float))
+
+    def errors(self) -> dict[str, Any] | None:
+        """MAE per joint (physical units) against k and k_s on the frames that have them; None when
+        no frame has either."""
+        v = {key: np.stack(vals) for key, vals in self.pairs.items()} if self.rows else {}
+        out: dict[str, Any] = {}
+        for ref in ("k", "ks"):
+            if not v or np.isnan(v[ref]).all(axis=1).all():
+                continue
+            have = ~np.isnan(v[ref]).any(axis=1)
+            out[f"frames_with_{ref}"] = int(have.sum())
+            for key in ("raw", "filtered") + (("ks",) if ref == "k" else ()):
+                if np.isnan(v[key][have]).any():
+                    continue
+                mae = np.abs(v[key][have] - v[ref][have]).mean(axis=0)
+                out[f"{key}_vs_{ref}"] = {n: round(float(e), 4) for n, e in zip(self.names, mae)}
+        return {"units": dict(zip(self.names, self.units)), **out} if out else None
+
+    def write_csv(self, path: Path) -> Path:
+        header = self.header()
+
+        def write(tmp: Path) -> None:
+            with open(tmp, "w", newline="", encoding="utf-8") as f:
+                w = csv.DictWriter(f, fieldnames=header, restval="")
+                w.writeheader()
+                w.writerows(self.rows)
+
+        return write_atomically(path, write)
+
+    def write(self, out: Path, summary: dict[str, Any]) -> None:
+        """predictions.csv, then predictions.json (the JSON last: its presence means both are whole)."""
+        self.write_csv(out / "predictions.csv")
+        write_atomically(out / "predictions.json", lambda tmp: tmp.write_text(json.dumps(summary, indent=2) + "\n"))

@@ -154,15 +154,18 @@ def export(
     onnx: Optional[Path] = typer.Option(
         None, "--onnx", help="Also write psi as ONNX (dynamic batch; needs pip install -e '.[onnx]')."
     ),
+    with_decoder: bool = typer.Option(
+        False, "--with-decoder", help="Also carry rho, beta, phi and L_r's network (bottleneck only), for the fit score."
+    ),
 ) -> None:
     """One self-contained model file for inference: psi, robot, camera, joints, method, provenance.
 
     It loads with torch.load(..., weights_only=True) and nothing else; every regressor's fit also
-    writes one as <run>/model.pt."""
+    writes one as <run>/model.pt. --with-decoder adds what the per-frame fit score needs."""
     from strasnet.inference.model_file import export_model, load_model
     from strasnet.inference.onnx_export import export_onnx
 
-    typer.echo(f"wrote {export_model(ckpt, out)}")
+    typer.echo(f"wrote {export_model(ckpt, out, with_decoder=with_decoder)}")
     if onnx is not None:
         psi, _, content = load_model(out)
         typer.echo(f"wrote {export_onnx(psi, content, onnx)}")

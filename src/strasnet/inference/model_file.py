@@ -12,7 +12,11 @@ plain dictionary that ``torch.load(..., weights_only=True)`` reads with no other
 - ``method`` (``ours`` / ``bsup_ks`` / ``bsup_soft_ks``) and ``tolerance`` (normalised units);
 - ``provenance``: strasnet version, git revision (when the code is a git checkout), the task's
   hyper-parameters, the training run's composed config (its ``.hydra/config.yaml``), and the
-  SHA-256 of the training dataset's frames.csv (when that file is still there).
+  SHA-256 of the training dataset's frames.csv (when that file is still there);
+- ``decoder`` (only with ``--with-decoder``, a BottleneckTask's file): rho, beta, phi and the
+  reconstruction loss's feature network, architecture and weights, for the fit score
+  (:mod:`strasnet.inference.decoder_part`). An optional key: files without it are the same
+  version 1 as before and every reader of version 1 reads files with it.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ import strasnet
 from strasnet.models.regressor import Regressor, build_regressor
 from strasnet.paths import write_atomically
 from strasnet.robot.config import Robot, robot_from_dict
+from strasnet.inference.decoder_part import decoder_from_checkpoint
 from strasnet.tasks.checkpoint import CheckpointError, describe, info, read_checkpoint, sub_state
 
 MODEL_FORMAT = "strasnet-model"
@@ -75,8 +80,9 @@ def _dataset(ckpt: dict) -> dict:
     return {"root": str(root), "frames_csv_sha256": file_sha256(frames)}
 
 
-def model_from_checkpoint(ckpt_path: str | Path) -> dict[str, Any]:
-    """The model file's content for a BaselineTask / BottleneckTask checkpoint."""
+def model_from_checkpoint(ckpt_path: str | Path, with_decoder: bool = False) -> dict[str, Any]:
+    """The model file's content for a BaselineTask / BottleneckTask checkpoint; ``with_decoder``
+    adds the ``decoder`` part (a BottleneckTask's only, else a one-line error)."""
     ckpt_path = Path(ckpt_path)
     ckpt = read_checkpoint(ckpt_path)
     meta = info(ckpt)
@@ -88,6 +94,7 @@ def model_from_checkpoint(ckpt_path: str | Path) -> dict[str, Any]:
     h, w = (int(v) for v in meta["image_size"])
     cam = robot.camera.resized(h, w)
     joints = robot.joints
+    decoder = {"decoder": decoder_from_checkpoint(ckpt, ckpt_path)} if with_decoder else {}
     return {
         "format": MODEL_FORMAT,
         "version": MODEL_VERSION,
@@ -112,13 +119,14 @@ def model_from_checkpoint(ckpt_path: str | Path) -> dict[str, Any]:
             "training_config": _training_config(ckpt_path),
             "training_dataset": _dataset(ckpt),
         },
+        **decoder,
     }
 
 
-def export_model(ckpt_path: str | Path, out: str | Path) -> Path:
+def export_model(ckpt_path: str | Path, out: str | Path, with_decoder: bool = False) -> Path:
     """Write the model file of ``ckpt_path`` to ``out`` (written under a temporary name, then
-    renamed: a failed export leaves nothing)."""
-    content = model_from_checkpoint(ckpt_path)
+    renamed: a failed export leaves nothing); ``with_decoder``: see :func:`model_from_checkpoint`."""
+    content = model_from_checkpoint(ckpt_path, with_decoder)
     return write_atomically(out, lambda tmp: torch.save(content, tmp))
 
 

@@ -1,0 +1,103 @@
+"""The fit score: how well the predicted joints explain the frame (the autoencoder checks itself).
+
+For a frame x and the regressor's joints k_hat, the bottleneck's own reconstruction path (paper,
+section II) rebuilds the frame from the joints alone::
+
+    x_b   = beta(x, k_s)          the frame with the instruments of k_s inpainted away
+    m_hat = rho(k_hat)            the instruments the joints say are there
+    x_hat = phi(m_hat, x_b)       those instruments painted back onto x_b
+    score = L_r(x_hat, x)         per frame: lower = the joints fit the frame better
+
+The score is exactly the training's reconstruction loss L_r (the perceptual loss with the fit's
+own feature network Gamma, or the pixel loss of a fit with ``perceptual_backbone=none``),
+evaluated per frame instead of averaged over a batch: the mean of the scores of a batch is the
+batch's L_r. Gamma's weights travel in the model file's decoder part (the weights the fit used),
+so the score needs no ImageNet file offline and is not silently a different loss from training.
+
+Without measured joints (``ks=None``, e.g. a user's video) beta is fed the prediction k_hat
+itself: the hole is then cut where the prediction puts the instruments. A wrong prediction
+still scores badly (the real instruments stay in x_b where the hole missed them, and phi paints
+instruments where the frame has background), but less sharply than with k_s, whose hole covers
+the real instruments; a score computed with k_s and one without are not comparable.
+
+Scores are deterministic: beta's ``uncertainty`` expansion samples k_s noise from a fixed seed.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torch import nn
+
+from strasnet.inference.decoder_part import build_decoder
+from strasnet.losses.perceptual import PerceptualLoss
+from strasnet.robot.config import Robot, robot_from_dict
+
+SEED = 0  # of beta's k_s samples (expansion 'uncertainty')
+
+
+def per_frame_loss(loss: PerceptualLoss, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """``loss(pred, target)`` for every frame on its own: (B, 3, H, W) x 2 -> (B,); its mean over
+    the batch is ``loss(pred, target)`` (every frame has the same number of feature values)."""
+    if pred.shape != target.shape:
+        raise ValueError(f"per_frame_loss: pred {tuple(pred.shape)} and target {tuple(target.shape)} differ")
+    fa, fb = loss.features(pred), loss.features(target)
+    l1 = loss.extractor is None and loss.pixel == "l1"
+    total = pred.new_zeros(pred.shape[0])
+    for w, a, b in zip(loss.layer_weights, fa, fb):
+        d = (a - b).abs() if l1 else (a - b).square()  # (B, C_l, H_l, W_l)
+        total = total + w * d.flatten(1).mean(1)
+    return total
+
+
+class FitScorer(nn.Module):
+    """``score(x, k_hat_norm, ks=None) -> (B,)``: the reconstruction loss of every frame under
+    its predicted joints. Built from a model file's content with :meth:`from_model`, or from
+    the parts (any rho, beta, phi and loss with the bottleneck's interfaces)."""
+
+    def __init__(self, robot: Robot, rho: nn.Module, beta: nn.Module, phi: nn.Module, loss: PerceptualLoss):
+        super().__init__()
+        self.robot = robot
+        self.rho, self.beta, self.phi, self.loss = rho, beta, phi, loss
+        self.register_buffer("lower", torch.as_tensor(robot.joints.lower, dtype=torch.float32), persistent=False)
+        self.register_buffer("upper", torch.as_tensor(robot.joints.upper, dtype=torch.float32), persistent=False)
+        self.eval().requires_grad_(False)
+
+    @classmethod
+    def from_model(cls, content: dict[str, Any], where: str = "") -> "FitScorer":
+        """From a model file's content (``load_model(path)[2]``) that carries the decoder part;
+        otherwise a one-line error saying how to write one."""
+        robot = robot_from_dict(content["robot"])
+        return cls(robot, *build_decoder(content, robot, where))
+
+    def train(self, mode: bool = True) -> "FitScorer":
+        return super().train(False)  # frozen: BatchNorm statistics are the fit's
+
+    def denormalise(self, k_norm: torch.Tensor) -> torch.Tensor:
+        return self.lower + k_norm * (self.upper - self.lower)
+
+    @torch.no_grad()
+    def reconstruct(self, x: torch.Tensor, k_hat_norm: torch.Tensor, ks: torch.Tensor | None = None):
+        """(x_b, m_hat, x_hat) of frames x (B, 3, H, W) in [0, 1] under joints k_hat_norm (B, n)
+        normalised; ``ks`` (B, n) physical units, or None to feed beta k_hat (module docstring)."""
+        n = self.lower.numel()
+        if x.dim() != 4 or x.shape[1] != 3:
+            raise ValueError(f"FitScorer: x must be (B, 3, H, W) in [0, 1], got {tuple(x.shape)}")
+        if k_hat_norm.shape != (x.shape[0], n):
+            raise ValueError(f"FitScorer: k_hat_norm must be ({x.shape[0]}, {n}), got {tuple(k_hat_norm.shape)}")
+        k_hat_norm = k_hat_norm.to(x)
+        ks = self.denormalise(k_hat_norm) if ks is None else ks.to(x)
+        with torch.random.fork_rng(devices=[x.device] if x.is_cuda else []):
+            torch.manual_seed(SEED)
+            x_b, _ = self.beta(x, ks)  # (B, 3, H, W)
+        m_hat = self.rho(k_hat_norm)  # (B, I, H, W)
+        x_hat = self.phi(m_hat, x_b)  # (B, 3, H, W)
+        return x_b, m_hat, x_hat
+
+    @torch.no_grad()
+    def score(self, x: torch.Tensor, k_hat_norm: torch.Tensor, ks: torch.Tensor | None = None) -> torch.Tensor:
+        """(B,) L_r of each frame's reconstruction; lower = better fit."""
+        _, _, x_hat = self.reconstruct(x, k_hat_norm, ks)
+        return per_frame_loss(self.loss, x_hat, x)
+

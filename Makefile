@@ -39,5 +39,14 @@ bench-speed: install
 bench-accuracy: install
 	$(PY) -m strasnet.bench.accuracy --seeds $(or $(SEED),0 1) --work outputs/bench-accuracy --out reports
 
+# Uncertainty scores (ensemble std, TTA std, fit score) against the true per-frame error on a
+# dataset with ground-truth k: reports/bench-uncertainty.{json,md}.
+#   make bench-uncertainty MODELS="seed0/model.pt seed1/model.pt" DATA=outputs/bench-accuracy/data
+# A model file written with `strasnet export CKPT OUT.pt --with-decoder` adds the fit score.
+.PHONY: bench-uncertainty
+bench-uncertainty: install
+	@test -n "$(MODELS)" -a -n "$(DATA)" || { echo 'usage: make bench-uncertainty MODELS="a.pt [b.pt ...]" DATA=DATASET [SPLIT=test]' >&2; exit 2; }
+	$(PY) -m strasnet.bench.uncertainty --models $(MODELS) --data $(DATA) --split $(or $(SPLIT),test) --out reports
+
 clean:
 	rm -rf outputs logs

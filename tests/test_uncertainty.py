@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import shutil
+import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -96,3 +98,53 @@ def test_models_that_do_not_match_are_refused_in_one_line(tiny_runs, tmp_path):
         Ensemble([good, tmp_path / "ranges.pt"])
     with pytest.raises(UsageError, match="one model file and no TTA give no spread"):
         Ensemble([good])
+
+
+# ---------------------------------------------------------------- the measurement
+
+
+def _ranks(v):
+    return np.argsort(np.argsort(v)).astype(float)
+
+
+def test_the_measurement_against_hand_computed_statistics(tiny_runs, tmp_path):
+    from strasnet.bench.uncertainty import measure
+    from strasnet.bench.uncertainty_report import write_report
+    from strasnet.inference.model_file import export_model
+
+    export_model(tiny_runs["ours"]["best_ckpt"], tmp_path / "ours.pt", with_decoder=True)
+    models = [tmp_path / "ours.pt", _model(tiny_runs, "bsup_soft_ks")]
+    report = measure(models, tiny_runs["data"], split="train", batch_size=8)
+    pf = report["per_frame"]
+    assert report["frames"] == 16 and len(pf["fit_score"]) == 16 and set(report["scores"]) == set(
+        ["ensemble_std", "tta_std", "fit_score_ks", "fit_score"])
+    # the error the first model's scores are judged against: mean |k_hat - k| over joints, normalised
+    psi, robot, _ = load_model(tmp_path / "ours.pt")
+    from strasnet.data.format.reader import read_dataset
+
+    ds = read_dataset(tiny_runs["data"])
+    rec = ds.select(split="train", has_k=True)[0]
+    x = torch.from_numpy(ds.read_image(rec)).permute(2, 0, 1)[None].float() / 255
+    with torch.no_grad():
+        k_hat = psi(x)[0].numpy()
+    assert np.allclose(pf["error_single"][0], np.abs(k_hat - robot.joints.normalise(rec.k)), atol=1e-5)
+    for name, row in report["scores"].items():
+        error = np.mean(pf["error_ensemble" if name == "ensemble_std" else "error_single"], axis=1)
+        score = np.asarray(pf[name])
+        score = score.mean(1) if score.ndim == 2 else score
+        rho = np.corrcoef(_ranks(score), _ranks(error))[0, 1]  # Spearman: Pearson of the ranks (no ties)
+        assert row["spearman"] == pytest.approx(rho, abs=1e-6), name
+        trusted = error[np.argsort(score, kind="stable")[:13]].mean()  # ceil(0.8 * 16) = 13 frames
+        assert row["error_trusted"] == pytest.approx(trusted) and row["error_all"] == pytest.approx(error.mean())
+        assert row["error_oracle"] <= min(row["error_trusted"], row["error_all"]) + 1e-12
+    paths = write_report(report, tmp_path / "reports")
+    assert [p.name for p in paths] == ["bench-uncertainty.json", "bench-uncertainty.md"]
+    assert "| `fit_score_ks` | first model |" in paths[1].read_text()
+
+
+def test_make_bench_uncertainty_passes_models_and_data():
+    root = Path(__file__).parent.parent
+    res = subprocess.run(["make", "-n", "bench-uncertainty", "MODELS=a.pt b.pt", "DATA=d", f"VENV={root / 'nowhere'}"],
+                         cwd=root, capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    assert "-m strasnet.bench.uncertainty --models a.pt b.pt --data d --split test --out reports" in res.stdout

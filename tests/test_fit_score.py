@@ -60,6 +60,8 @@ def test_with_decoder_round_trip_from_the_file_alone(tiny_runs, tmp_path):
     assert torch.equal(x_b, expected.x_b) and torch.equal(m_hat, expected.m_hat) and torch.equal(x_hat, expected.x_hat)
     scores = scorer.score(x, k_hat, ks)
     assert scores.shape == (3,) and torch.allclose(scores.mean(), expected_lr, rtol=1e-5, atol=0)
+    with pytest.raises(ValueError, match=r"must be \(B, 3, 32, 40\)"):
+        scorer.score(torch.rand(1, 3, 64, 80), k_hat[:1])
 
 
 def test_gamma_travels_in_the_file_and_no_imagenet_file_is_read(tmp_path, monkeypatch):

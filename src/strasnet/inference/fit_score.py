@@ -82,8 +82,10 @@ class FitScorer(nn.Module):
         """(x_b, m_hat, x_hat) of frames x (B, 3, H, W) in [0, 1] under joints k_hat_norm (B, n)
         normalised; ``ks`` (B, n) physical units, or None to feed beta k_hat (module docstring)."""
         n = self.lower.numel()
-        if x.dim() != 4 or x.shape[1] != 3:
-            raise ValueError(f"FitScorer: x must be (B, 3, H, W) in [0, 1], got {tuple(x.shape)}")
+        size = (self.beta.renderer.height, self.beta.renderer.width)
+        if x.dim() != 4 or x.shape[1] != 3 or tuple(x.shape[-2:]) != size:
+            raise ValueError(f"FitScorer: x must be (B, 3, {size[0]}, {size[1]}) in [0, 1] (the model's size), "
+                             f"got {tuple(x.shape)}")
         if k_hat_norm.shape != (x.shape[0], n):
             raise ValueError(f"FitScorer: k_hat_norm must be ({x.shape[0]}, {n}), got {tuple(k_hat_norm.shape)}")
         k_hat_norm = k_hat_norm.to(x)

@@ -12,9 +12,8 @@ onnx: null             # the ONNX file for backend=onnx (strasnet export ... --o
 batch: 16              # frames per psi call; 1 gives the lowest latency
 fps: null              # frame rate of image folders and untimed datasets (default 25)
 split: null            # a dataset's split to predict (train | val | test); null: every frame
-tta: 0                 # photometric test-time augmentations per frame (adds the std columns)
+tta: false             # photometric test-time augmentation (8 views a frame; fills the std columns)
 fit_score: auto        # auto: when the model file carries the decoder | on | off
-seed: 0                # of the augmentations
 
 overlay:
   draw: filtered       # which prediction the overlay draws: filtered | raw

@@ -195,7 +195,9 @@ def predict(
     batch: Optional[int] = typer.Option(None, "--batch", min=1, help="Frames per psi call (default 16; 1: lowest latency)."),
     fps: Optional[float] = typer.Option(None, "--fps", help="Frame rate of image folders (default 25)."),
     split: Optional[str] = typer.Option(None, "--split", help="Only this split of a dataset folder."),
-    tta: Optional[int] = typer.Option(None, "--tta", min=0, help="Photometric test-time augmentations per frame."),
+    tta: Optional[bool] = typer.Option(
+        None, "--tta/--no-tta", help="Photometric test-time augmentation: the std of 8 views (or of the ensemble's)."
+    ),
 ) -> None:
     """Joints of every frame, physical units: `strasnet predict MODEL INPUT --out DIR [KEY=VALUE ...]`.
 
@@ -213,7 +215,7 @@ def predict(
         raise typer.BadParameter(f"--float32 and --backend {backend} contradict each other")
     options = {"backend": "float32" if float32 else backend, "batch": batch, "fps": fps, "split": split, "tta": tta}
     overrides = [f"filter={FILTERS[filter_name]}"] if filter_name else []
-    overrides += [f"{k}={v}" for k, v in options.items() if v is not None]
+    overrides += [f"{k}={str(v).lower() if isinstance(v, bool) else v}" for k, v in options.items() if v is not None]
     cfg = compose_config("predict", [*overrides, *ctx.args])
     summary = run_predict([model, *ensemble], source, out, cfg, overlay=overlay, ks=ks)
     for note in summary["notes"]:

@@ -111,25 +111,25 @@ def run_predict(models: list[str | Path], input_path: str | Path, out: str | Pat
     if cfg.batch < 1:
         raise UserError(f"batch must be >= 1, got {cfg.batch}")
     source = open_source(input_path, fps=cfg.fps, split=cfg.split)
-    predictor = Predictor(list(models), backend=cfg.backend, tta=cfg.tta, fit_score=cfg.fit_score,
-                          seed=cfg.seed, onnx=cfg.onnx)
+    predictor = Predictor(list(models), backend=cfg.backend, tta=cfg.tta, fit_score=cfg.fit_score, onnx=cfg.onnx)
     _check_robot(source, predictor)
     robot, names = predictor.robot, list(predictor.robot.joints.names)
     table = read_ks_table(ks, robot) if ks is not None else None
     filt_cfg = OmegaConf.to_container(cfg.filter, resolve=True)
     filt = make_filter(filt_cfg.pop("name"), filt_cfg, len(names))
-    log = PredictionLog(robot, has_std=predictor.runners.__len__() > 1 or predictor.tta > 0)
+    log = PredictionLog(robot, has_std=predictor.has_std)
     drawer = OverlayOutput(overlay, robot, cfg.overlay, fps=source.fps or cfg.fps or 25.0) if overlay else None
     clock, notes = Clock(), []
-    start, last_clip, last_t = time.perf_counter(), None, None
+    start, last_clip, frame_size = time.perf_counter(), None, None
     progress = _progress()
     task = progress.add_task("predict", total=source.count, fps=0.0)
     try:
         with progress if not quiet else _Quiet():
             for batch in _batches(source, int(cfg.batch), clock):
                 with clock.part("preprocess"):
-                    if not notes and (note := _size_note(batch[0].rgb.shape[:2], predictor.image_size)):
-                        notes.append(note)
+                    if frame_size is None:
+                        frame_size = tuple(batch[0].rgb.shape[:2])
+                        notes += [n for n in [_size_note(frame_size, predictor.image_size)] if n]
                     x = to_tensor([f.rgb for f in batch], predictor.image_size)
                 with clock.part("psi"):
                     k, std, k_norm = predictor.joints(x)
@@ -140,7 +140,7 @@ def run_predict(models: list[str | Path], input_path: str | Path, out: str | Pat
                     with clock.part("filter"):
                         if frame.clip != last_clip:
                             filt.reset()
-                        last_clip, last_t = frame.clip, frame.time_s
+                        last_clip = frame.clip
                         smooth = filt.update(frame.time_s, k[i], None if std is None else std[i])
                     log.add(frame, k[i], smooth, None if std is None else std[i],
                             None if fit is None else float(fit[i]), frame_ks)
@@ -159,7 +159,7 @@ def run_predict(models: list[str | Path], input_path: str | Path, out: str | Pat
         "models": predictor.models,
         "model": {k_: predictor.content.get(k_) for k_ in ("method", "tolerance", "image_size", "joints")},
         "provenance": predictor.content.get("provenance", {}),
-        "input": {**source.describe(), "frame_size": list(batch[0].rgb.shape[:2]) if log.count else None},
+        "input": {**source.describe(), "frame_size": list(frame_size)},
         "frames": log.count,
         "notes": notes,
         "backend": predictor.backend,

@@ -1,13 +1,15 @@
 """Frames -> joints in physical units, their spread and the fit score: the model side of `predict`.
 
 :class:`Predictor` holds one or more model files (an ensemble: seeds or cross-validation folds of
-one method, checked to share robot, joints and image size), each run through the fastest measured
-path of :mod:`strasnet.inference.runtime` (``backend``), optional photometric test-time
-augmentation and, when the first model file carries the decoder, the fit score. For a batch of
-frames already at the model's size it gives:
+one method, checked to share robot, joints and image size by
+:func:`strasnet.inference.uncertainty.load_members`), each run through the path of
+:mod:`strasnet.inference.runtime` chosen by ``backend``, optional photometric test-time
+augmentation (:class:`~strasnet.inference.uncertainty.PhotometricTTA`) and, when the first model
+file carries the decoder, the fit score (:class:`~strasnet.inference.fit_score.FitScorer`). For a
+batch of frames already at the model's size it gives:
 
 - ``k`` (B, n): the mean over members (and augmentations) in the robot's units;
-- ``std`` (B, n): their standard deviation, or None with one member and no augmentation;
+- ``std`` (B, n): their sample standard deviation, or None with one member and no augmentation;
 - ``fit`` (B,): the reconstruction loss of each frame under its predicted joints, or None.
 """
 
@@ -19,76 +21,71 @@ from typing import Any
 import numpy as np
 import torch
 
+from strasnet.errors import UsageError, UserError
 from strasnet.inference.fit_score import FitScorer
-from strasnet.inference.model_file import load_model
 from strasnet.inference.runtime import make_runner
-from strasnet.inference.uncertainty import check_compatible, photometric_views
-from strasnet.robot.config import Robot
+from strasnet.inference.uncertainty import Ensemble, load_members
+
+FIT_SCORE = ("auto", "on", "off")
 
 
 class Predictor:
-    """Normalised images (B, 3, H, W) in [0, 1] at ``image_size`` -> physical joints."""
+    """Images (B, 3, H, W) in [0, 1] at ``image_size`` -> physical joints, std, fit score."""
 
-    def __init__(self, models: list[str | Path], backend: str = "auto", tta: int = 0, fit_score: str = "auto",
-                 seed: int = 0, onnx: str | Path | None = None):
-        if not models:
-            raise ValueError("Predictor: no model file")
-        loaded = [load_model(m) for m in models]
-        check_compatible([(Path(m), content) for m, (_, _, content) in zip(models, loaded)])
-        psi, robot, content = loaded[0]
-        self.content: dict[str, Any] = content
-        self.robot: Robot = robot
-        self.image_size: tuple[int, int] = tuple(int(v) for v in content["image_size"])  # (H, W)
-        j = content["joints"]
-        self.lower = torch.tensor(j["lower"], dtype=torch.float32)
-        self.span = torch.tensor(j["upper"], dtype=torch.float32) - self.lower
-        self.runners = [make_runner(p, self.image_size, backend=backend, onnx_path=onnx if i == 0 else None)
-                        for i, (p, _, _) in enumerate(loaded)]
-        self.tta = int(tta)
-        if self.tta < 0:
-            raise ValueError(f"tta must be >= 0, got {tta}")
-        self.generator = torch.Generator().manual_seed(seed)
-        self.scorer = self._scorer(fit_score, Path(models[0]))
-        self.models = [str(m) for m in models]
+    def __init__(self, models: list[str | Path], backend: str = "auto", tta: bool = False, fit_score: str = "auto",
+                 onnx: str | Path | None = None):
+        members = load_members(models)
+        first = members[0]
+        self.content: dict[str, Any] = first.content
+        self.robot = first.robot
+        self.image_size: tuple[int, int] = tuple(int(v) for v in self.content["image_size"])  # (H, W)
+        self.runners = [make_runner(m.psi, self.image_size, backend=backend, onnx_path=onnx if i == 0 else None)
+                        for i, m in enumerate(members)]
+        self.ensemble = Ensemble(members, tta=bool(tta) or None, runners=self.runners) if len(members) > 1 or tta else None
+        joints = self.robot.joints
+        self.lower = torch.as_tensor(joints.lower, dtype=torch.float32)
+        self.span = torch.as_tensor(joints.upper, dtype=torch.float32) - self.lower
+        self.scorer = self._scorer(fit_score, first.path)
+        self.models = [m.path for m in members]
 
-    def _scorer(self, fit_score: str, path: Path) -> FitScorer | None:
-        if fit_score not in ("auto", "on", "off"):
-            raise ValueError(f"fit_score must be auto, on or off, got {fit_score!r}")
+    def _scorer(self, fit_score: str, path: str) -> FitScorer | None:
+        if fit_score not in FIT_SCORE:
+            raise UsageError(f"fit_score must be one of {', '.join(FIT_SCORE)}, got {fit_score!r}")
         has = "decoder" in self.content
         if fit_score == "on" and not has:
-            from strasnet.errors import UserError
-
             raise UserError(f"{path}: the model file carries no decoder for the fit score "
                             "(export it with `strasnet export CKPT OUT.pt --with-decoder`)")
-        return FitScorer.from_model(self.content) if has and fit_score != "off" else None
+        return FitScorer.from_model(self.content, where=path) if has and fit_score != "off" else None
 
     @property
     def backend(self) -> str:
         return self.runners[0].name
 
+    @property
+    def has_std(self) -> bool:
+        return self.ensemble is not None
+
     def uncertainty(self) -> str:
         """How ``std`` is made, in words."""
-        parts = []
-        if len(self.runners) > 1:
-            parts.append(f"ensemble of {len(self.runners)} model files")
-        if self.tta:
-            parts.append(f"{self.tta} photometric test-time augmentations")
-        return " x ".join(parts) if parts else "none (one model file, no augmentation): std left empty"
+        if self.ensemble is None:
+            return "none (one model file, no augmentation): the std columns are empty"
+        parts = [f"ensemble of {len(self.runners)} model files"] if len(self.runners) > 1 else []
+        if self.ensemble.tta is not None:
+            parts.append(f"{len(self.ensemble.tta)} photometric views per frame (test-time augmentation)")
+        return "sample std over " + " x ".join(parts)
 
-    def physical(self, k_norm: torch.Tensor) -> torch.Tensor:
-        return self.lower + k_norm.float() * self.span
-
+    @torch.inference_mode()
     def joints(self, x: torch.Tensor) -> tuple[np.ndarray, np.ndarray | None, torch.Tensor]:
-        """(mean k (B, n), std (B, n) or None, mean normalised k (B, n)) of images (B, 3, H, W)."""
-        views = [x] + (photometric_views(x, self.tta, self.generator) if self.tta else [])
-        outs = torch.stack([run(v) for run in self.runners for v in views])  # (M, B, n) normalised
-        mean_norm = outs.mean(0)
-        k = self.physical(mean_norm)
-        std = (outs.std(0, correction=0) * self.span) if outs.shape[0] > 1 else None
-        return k.numpy(), (std.numpy() if std is not None else None), mean_norm
+        """(k (B, n), std (B, n) or None, normalised k (B, n)) of images (B, 3, H, W)."""
+        if self.ensemble is None:
+            k_norm = self.runners[0](x).float()
+            return (self.lower + k_norm * self.span).numpy(), None, k_norm
+        k_norm, std = self.ensemble.predict_norm(x)
+        return (self.lower + k_norm * self.span).numpy(), (std * self.span).numpy(), k_norm
 
-    def fit(self, x: torch.Tensor, k_norm: torch.Tensor) -> np.ndarray | None:
+    @torch.inference_mode()
+    def fit(self, x: torch.Tensor, k_norm: torch.Tensor, ks: torch.Tensor | None = None) -> np.ndarray | None:
         """(B,) fit score of each frame, or None without a decoder."""
         if self.scorer is None:
             return None
-        return self.scorer.score(x, k_norm).float().numpy()
+        return self.scorer.score(x, k_norm, ks).float().numpy()

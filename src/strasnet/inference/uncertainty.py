@@ -134,11 +134,16 @@ class Ensemble:
     Args:
         models: model files (or loaded :class:`Member`); at least two unless ``tta`` is given.
         tta: a :class:`PhotometricTTA`, ``True`` for its default variants, or ``None``.
+        runners: one callable per member in place of its psi (``strasnet.inference.runtime``:
+            bf16, ONNX Runtime, ...); each takes and gives what psi does.
     """
 
     def __init__(self, models: Sequence[str | Path | Member], tta: PhotometricTTA | bool | None = None,
-                 device: str | torch.device = "cpu"):
+                 device: str | torch.device = "cpu", runners: Sequence | None = None):
         self.members = load_members(models)
+        self.runners = list(runners) if runners is not None else [m.psi for m in self.members]
+        if len(self.runners) != len(self.members):
+            raise ValueError(f"Ensemble: {len(self.runners)} runners for {len(self.members)} members")
         self.tta = PhotometricTTA() if tta is True else (tta or None)
         if len(self.members) < 2 and self.tta is None:
             raise UsageError("uncertainty: one model file and no TTA give no spread; give two or more model files "
@@ -161,7 +166,7 @@ class Ensemble:
         views = self.tta(x) if self.tta is not None else x[None]  # (T, B, 3, H, W)
         t, b = views.shape[:2]
         flat = views.reshape(t * b, *views.shape[2:])
-        return torch.stack([m.psi(flat).float().reshape(t, b, -1) for m in self.members])
+        return torch.stack([run(flat).float().reshape(t, b, -1) for run in self.runners])
 
     def predict_norm(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(mean, std), each (B, n) in normalised joint units."""

@@ -4,8 +4,9 @@ either whole or as it was (:func:`write_atomically`)."""
 
 import os
 import uuid
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterator
 
 from omegaconf import OmegaConf
 
@@ -20,23 +21,33 @@ CONF_DIR = Path(os.environ.get("STRASNET_CONF", Path(__file__).resolve().parents
 TMP_MARK = ".tmp-"
 
 
-def write_atomically(path: str | os.PathLike, write: Callable[[Path], object]) -> Path:
-    """``write(tmp)`` fills a hidden temporary file beside ``path``, which is flushed to disk and
-    renamed over ``path``: a failed or killed write leaves ``path`` as it was (and, unless killed
-    with SIGKILL, no temporary file)."""
+@contextmanager
+def atomic_file(path: str | os.PathLike, keep_suffix: bool = False) -> Iterator[Path]:
+    """The temporary file behind :func:`write_atomically`, for writers that stream (a video):
+    the ``with`` body fills the yielded hidden path beside ``path``; on a clean exit it is flushed
+    to disk and renamed over ``path``, on an exception removed. ``keep_suffix`` ends the
+    temporary name with ``path``'s suffix (for libraries that choose a format by extension)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}{TMP_MARK}{os.getpid()}-{uuid.uuid4().hex[:8]}")
+    suffix = path.suffix if keep_suffix else ""
+    tmp = path.with_name(f".{path.name}{TMP_MARK}{os.getpid()}-{uuid.uuid4().hex[:8]}{suffix}")
     try:
-        write(tmp)
+        yield tmp
         with open(tmp, "rb+") as f:
             os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
-    return path
 
+
+def write_atomically(path: str | os.PathLike, write: Callable[[Path], object]) -> Path:
+    """``write(tmp)`` fills a hidden temporary file beside ``path``, which is flushed to disk and
+    renamed over ``path``: a failed or killed write leaves ``path`` as it was (and, unless killed
+    with SIGKILL, no temporary file)."""
+    with atomic_file(path) as tmp:
+        write(tmp)
+    return Path(path)
 
 if not OmegaConf.has_resolver("strasnet.cwd"):
     OmegaConf.register_new_resolver("strasnet.cwd", os.getcwd, use_cache=False)

@@ -93,6 +93,7 @@ class DatasetWriter:
         self._frames: set[int] = set()
         self._day_type: type | None = None
         self._tmp: Path | None = None
+        self._extra: list[dict[str, str]] = []  # extra frames.csv columns of each record
 
     # context manager ---------------------------------------------------------------
     def __enter__(self) -> "DatasetWriter":
@@ -138,6 +139,15 @@ class DatasetWriter:
         target.write_bytes(data)
         return rel
 
+    def file_path(self, rel: str) -> Path:
+        """Where an extra file ``rel`` (e.g. ``clips/clip_000.mp4``) goes, for a writer that
+        streams into it; it becomes part of the dataset on commit (and goes on abort)."""
+        if self._tmp is None:
+            raise RuntimeError("DatasetWriter.file_path outside its `with` block (or after commit)")
+        target = resolve_inside(self._tmp, rel)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        return target
+
     # frames ------------------------------------------------------------------------
     def add(
         self,
@@ -148,11 +158,14 @@ class DatasetWriter:
         k: Sequence[float] | np.ndarray | None = None,
         masks: np.ndarray | None = None,
         frame: int | None = None,
+        extra: Mapping[str, Any] | None = None,
     ) -> int:
         """Write one frame; returns its frame id (the next integer unless ``frame`` is given).
 
         ``image`` (H, W, 3) uint8 RGB; ``ks``/``k`` (n,) physical joints in the robot's order;
-        ``masks`` (I, H, W) bool, one per instrument in the robot's order.
+        ``masks`` (I, H, W) bool, one per instrument in the robot's order. ``extra``: more
+        ``frames.csv`` columns of this frame (e.g. a sequence's ``time`` and ``clip``), written
+        after the standard ones; a row without one of them gets an empty cell.
         """
         if self._tmp is None:
             raise RuntimeError("DatasetWriter.add outside its `with` block (or after commit)")
@@ -178,6 +191,7 @@ class DatasetWriter:
         if frame < 0 or frame in self._frames:
             raise ValueError(f"frame id {frame} is negative or already used")
         mask_arr = None if masks is None else self._masks(masks)
+        extra_cells = self._extra_cells(extra)
 
         image_rel = f"{IMAGES_DIR}/{frame:06d}.png"
         (self._tmp / image_rel).write_bytes(encode_png(cv2.cvtColor(image, cv2.COLOR_RGB2BGR)))
@@ -190,6 +204,7 @@ class DatasetWriter:
                 mask_rels.append(rel)
             mask_rels = tuple(mask_rels)
         self._frames.add(frame)
+        self._extra.append(extra_cells)
         self.records.append(
             FrameRecord(
                 frame, image_rel, day, split, ks_arr, k_arr, mask_rels, row=len(self.records) + 1
@@ -206,6 +221,14 @@ class DatasetWriter:
         if not np.all(np.isfinite(arr)):
             raise ValueError(f"{what} must be finite, got {arr.tolist()}")
         return arr
+
+    def _extra_cells(self, extra) -> dict[str, str]:
+        cells = {}
+        for name, value in (extra or {}).items():
+            if name in frame_columns(self.robot) or not isinstance(name, str) or not name or "," in name:
+                raise ValueError(f"extra column {name!r} is a standard column or not a plain name")
+            cells[name] = _fmt(value) if isinstance(value, (float, np.floating)) else str(value)
+        return cells
 
     def _day(self, day):
         if isinstance(day, (bool, np.bool_)) or not isinstance(day, (int, np.integer, str)):
@@ -253,17 +276,19 @@ class DatasetWriter:
         )
         with_k = any(r.has_k for r in self.records)
         with_masks = any(r.has_masks for r in self.records)
-        header = frame_columns(self.robot, with_k, with_masks)
+        extra_cols = list(dict.fromkeys(c for cells in self._extra for c in cells))
+        header = frame_columns(self.robot, with_k, with_masks) + extra_cols
         buf = io.StringIO()
         out = csv.writer(buf, lineterminator="\n")
         out.writerow(header)
         n, n_inst = self.robot.n_joints, len(self.robot.instruments)
-        for r in self.records:
+        for r, cells in zip(self.records, self._extra):
             row = [str(r.frame), r.image, str(r.day), r.split] + [_fmt(v) for v in r.ks]
             if with_k:
                 row += [_fmt(v) for v in r.k] if r.k is not None else [""] * n
             if with_masks:
                 row += list(r.masks) if r.masks is not None else [""] * n_inst
+            row += [cells.get(c, "") for c in extra_cols]
             out.writerow(row)
         (self._tmp / FRAMES_FILE).write_text(buf.getvalue(), encoding="utf-8")
         self._move_into_place()

@@ -23,7 +23,7 @@ import typer
 from strasnet.data.generate import generate_dataset
 from strasnet.data.preview import write_preview
 from strasnet.data.validate import KIND_REQUIREMENTS, check_data_report
-from strasnet.errors import Interrupted, UserError, raise_on_sigterm
+from strasnet.errors import Interrupted, UsageError, UserError, raise_on_sigterm
 from strasnet.robot.config import default_robot, load_robot
 
 app = typer.Typer(
@@ -52,24 +52,42 @@ def _parse_size(size: str) -> tuple[int, int]:
 @app.command()
 def generate(
     out: Path = typer.Argument(..., help="Folder to create (must not exist or be empty)."),
-    frames: int = typer.Option(120, "--frames", "-n", min=1, help="Number of frames."),
+    frames: Optional[int] = typer.Option(None, "--frames", "-n", min=1, help="Number of frames (default 120)."),
     seed: int = typer.Option(0, "--seed", help="Seed: the same seed gives the same bytes."),
     size: str = typer.Option("96x128", "--size", help="Image size HxW."),
-    days: int = typer.Option(1, "--days", min=1, help="Recording days (for leave-one-day-out CV)."),
+    days: Optional[int] = typer.Option(None, "--days", min=1, help="Recording days (for leave-one-day-out CV; default 1)."),
     backgrounds: Optional[Path] = typer.Option(
         None, "--backgrounds", help="Folder of background-only images (default: procedural tissue)."
     ),
     robot: Optional[Path] = typer.Option(None, "--robot", help="Robot YAML (default: conf/robot/stras.yaml)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
     preview: bool = typer.Option(True, "--preview/--no-preview", help="Write OUT/preview.png."),
+    sequence: bool = typer.Option(False, "--sequence", help="Clips of smooth motion in time order, with "
+                                  "time / clip columns and OUT/clips/clip_NNN.mp4 (one day per clip)."),
+    clips: int = typer.Option(2, "--clips", help="--sequence: number of clips."),
+    seconds: float = typer.Option(4.0, "--seconds", help="--sequence: length of each clip in s."),
+    fps: float = typer.Option(25.0, "--fps", help="--sequence: frames per second."),
+    noise_tau: float = typer.Option(0.0, "--noise-tau", help="--sequence: correlation time of the k_s noise "
+                                    "in s (Ornstein-Uhlenbeck; 0: independent per frame)."),
 ) -> None:
     """Generate a semi-synthetic dataset: sample k, render, blend onto backgrounds, add k_s noise."""
     h, w = _parse_size(size)
     rob = load_robot(robot) if robot else default_robot()
-    root = generate_dataset(
-        out, frames=frames, seed=seed, size=(h, w), days=days, backgrounds=backgrounds,
-        robot=rob, overwrite=overwrite,
-    )
+    if sequence:
+        from strasnet.data.sequence import generate_sequence  # PyAV: only when asked for
+
+        if frames is not None or days is not None:
+            raise UsageError("--sequence makes --clips x --seconds x --fps frames, one day per clip: "
+                             "drop --frames / --days")
+        root = generate_sequence(out, clips=clips, seconds=seconds, fps=fps, noise_tau=noise_tau, seed=seed,
+                                 size=(h, w), backgrounds=backgrounds, robot=rob, overwrite=overwrite)
+        frames = clips * int(round(seconds * fps))
+    else:
+        frames = 120 if frames is None else frames
+        root = generate_dataset(
+            out, frames=frames, seed=seed, size=(h, w), days=days or 1, backgrounds=backgrounds,
+            robot=rob, overwrite=overwrite,
+        )
     if preview:
         write_preview(root, root / "preview.png")
     typer.echo(f"wrote {frames} frames to {root}")

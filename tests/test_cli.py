@@ -81,7 +81,9 @@ def test_missing_stage_is_a_clear_error():
 def test_every_option_of_every_group_composes(group):
     for option in sorted((CONF_DIR / group).glob("*.yaml")):
         extra = [] if group == "stage" else ["stage=physical"]
-        cfg = _compose([*extra, f"{group}={option.stem}"])
+        # filter: a group of strasnet predict's config, not of fit's: appended here
+        plus = "+" if group == "filter" else ""
+        cfg = _compose([*extra, f"{plus}{group}={option.stem}"])
         assert cfg is not None
 
 

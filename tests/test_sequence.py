@@ -113,7 +113,8 @@ def test_filters_reduce_the_white_ks_noise_of_a_sequence(sequence):
     res = measure_filters(sequence)
     assert set(res) == {"none", "one_euro", "kalman"}
     for joint, m in res["none"].items():
-        assert m["mae_filtered"] == m["mae_raw"]
+        assert m["mae_filtered"] == m["mae_raw"] and m["lag_noise_free_s"] == 0.0
+    assert all(m["lag_noise_free_s"] > 0 for m in res["one_euro"].values())  # a causal smoother runs late
     ratio = np.mean([m["mae_filtered"] / m["mae_raw"] for m in res["kalman"].values()])
     assert ratio < 0.95
 

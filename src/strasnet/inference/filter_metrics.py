@@ -81,7 +81,10 @@ def measure_filters(root: str | Path, configs: Mapping[str, Mapping] | None = No
 
     ``configs``: label -> a conf/filter mapping (``name`` + parameters); default the three of
     conf/filter. MAE is over all frames; the lag is the mean of the clips' lags, each clip
-    weighted by its frames. The filters get no per-frame std (k_s has none)."""
+    weighted by its frames. The lag of noisy input is itself noisy (the residual noise moves the
+    best shift), so ``lag_noise_free_s`` is also given: the lag of the same filter fed k itself,
+    i.e. what the filter costs on this motion alone. The filters get no per-frame std (k_s has
+    none)."""
     data = read_dataset(root)
     seq = read_sequence_columns(root)
     by_id = {r.frame: r for r in data.records}
@@ -96,16 +99,19 @@ def measure_filters(root: str | Path, configs: Mapping[str, Mapping] | None = No
     for label, cfg in configs.items():
         filt = make_filter(cfg.get("name", label), cfg, len(names), kinds)
         filtered = apply_filter(filt, seq.time, ks, clips=seq.clip)
-        per_clip = []
+        clean = apply_filter(filt, seq.time, k, clips=seq.clip)
+        per_clip, per_clip_clean = [], []
         for c in np.unique(seq.clip):
             sel = seq.clip == c
             per_clip.append((sel.sum(), filter_metrics(seq.time[sel], k[sel], ks[sel], filtered[sel], names)))
+            per_clip_clean.append(filter_metrics(seq.time[sel], k[sel], k[sel], clean[sel], names))
         weight = np.array([w for w, _ in per_clip], float)
         results[label] = {
             name: {
                 "mae_raw": float(np.mean(np.abs(ks[:, j] - k[:, j]))),
                 "mae_filtered": float(np.mean(np.abs(filtered[:, j] - k[:, j]))),
                 "lag_s": float(np.average([m[name]["lag_s"] for _, m in per_clip], weights=weight)),
+                "lag_noise_free_s": float(np.average([m[name]["lag_s"] for m in per_clip_clean], weights=weight)),
             }
             for j, name in enumerate(names)
         }
@@ -119,5 +125,6 @@ def filter_table(results: Mapping, units: Sequence[str] | None = None) -> str:
         for j, (name, m) in enumerate(joints.items()):
             unit = f" {units[j]}" if units else ""
             rows.append([label, name, f"{m['mae_raw']:.3g}{unit}", f"{m['mae_filtered']:.3g}{unit}",
-                         f"{1000 * m['lag_s']:.0f} ms"])
-    return "\n".join(md_table(["filter", "joint", "MAE raw", "MAE filtered", "lag"], rows))
+                         f"{1000 * m['lag_s']:.0f} ms", f"{1000 * m['lag_noise_free_s']:.0f} ms"])
+    head = ["filter", "joint", "MAE raw", "MAE filtered", "lag", "lag, noise-free input"]
+    return "\n".join(md_table(head, rows))

@@ -152,3 +152,14 @@ def test_generate_sequence_through_the_cli(tmp_path):
     res = runner.invoke(app, ["generate", str(tmp_path / "x"), "--sequence", "--frames", "5"])
     message, code = describe_error(res.exception)
     assert code == 2 and "drop --frames" in message and not (tmp_path / "x").exists()
+
+
+def test_the_same_arguments_give_the_same_frames(tmp_path):
+    roots = [generate_sequence(tmp_path / name / "seq", clips=1, seconds=0.12, fps=FPS, noise_tau=0.3, seed=7,
+                               size=(32, 40), progress=False) for name in ("a", "b")]
+    assert (roots[0] / "frames.csv").read_bytes() == (roots[1] / "frames.csv").read_bytes()
+    for png in sorted((roots[0] / "images").glob("*.png")):
+        assert png.read_bytes() == (roots[1] / "images" / png.name).read_bytes()
+    other = generate_sequence(tmp_path / "c" / "seq", clips=1, seconds=0.12, fps=FPS, noise_tau=0.3, seed=8,
+                              size=(32, 40), progress=False)
+    assert (other / "frames.csv").read_bytes() != (roots[0] / "frames.csv").read_bytes()

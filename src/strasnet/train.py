@@ -47,6 +47,7 @@ from strasnet.tasks.registry import build_test_task, task_kwargs
 from strasnet.tasks.resume import (LAST, AtomicCheckpointIO, RandomState, keep_csv_history, prepare_checkpoint_dir,
                                    resume_checkpoint)
 from strasnet.tasks.regression import RegressionTask
+from strasnet.tasks.bottleneck import BottleneckTask
 
 MODEL_FILE = "model.pt"  # next to checkpoints/ in a regressor's run folder: `strasnet export` of best_ckpt
 
@@ -141,7 +142,9 @@ def run_fit(cfg: DictConfig, in_process: bool = False) -> dict:
     }
     if trainer.is_global_zero:  # one summary per run, not one per DDP process
         if isinstance(task, RegressionTask) and summary["best_ckpt"]:  # the product of a regressor's fit
-            summary["model_file"] = str(export_model(summary["best_ckpt"], output_dir(cfg) / MODEL_FILE))
+            # the bottleneck's file also carries rho, beta and phi: `predict` gives its fit score
+            summary["model_file"] = str(export_model(summary["best_ckpt"], output_dir(cfg) / MODEL_FILE,
+                                                     with_decoder=isinstance(task, BottleneckTask)))
         write_json(output_dir(cfg) / "fit.json", summary)
     if interruption.signum:
         raise interruption.error(trainer.global_step, output_dir(cfg), in_process)

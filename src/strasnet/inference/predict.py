@@ -116,10 +116,15 @@ def run_predict(models: list[str | Path], input_path: str | Path, out: str | Pat
     robot, names = predictor.robot, list(predictor.robot.joints.names)
     table = read_ks_table(ks, robot) if ks is not None else None
     filt_cfg = OmegaConf.to_container(cfg.filter, resolve=True)
-    filt = make_filter(filt_cfg.pop("name"), filt_cfg, len(names))
+    notes = []
+    if source.kind == "dataset" and source.fps is not None and filt_cfg["name"] != "none":
+        notes.append(f"{source.path} has no time column: its frames are not a sequence, so no temporal filter "
+                     f"(the filtered columns repeat the raw ones)")
+        filt_cfg = {"name": "none"}
+    filt = make_filter(filt_cfg["name"], filt_cfg, len(names), kinds=robot.joints.kinds)
     log = PredictionLog(robot, has_std=predictor.has_std)
     drawer = OverlayOutput(overlay, robot, cfg.overlay, fps=source.fps or cfg.fps or 25.0) if overlay else None
-    clock, notes = Clock(), []
+    clock = Clock()
     start, last_clip, frame_size = time.perf_counter(), None, None
     progress = _progress()
     task = progress.add_task("predict", total=source.count, fps=0.0)
@@ -166,7 +171,8 @@ def run_predict(models: list[str | Path], input_path: str | Path, out: str | Pat
         "batch": int(cfg.batch),
         "uncertainty": predictor.uncertainty(),
         "fit_score": "reconstruction loss under the predicted joints" if predictor.scorer else None,
-        "filter": {"name": filt.name if hasattr(filt, "name") else cfg.filter.name, **filt_cfg},
+        "filter": filt_cfg,
+        "filter_metrics": log.filter_metrics(),
         "speed": clock.report(log.count, wall),
         "errors": log.errors(),
         "outputs": {"csv": str(out / "predictions.csv"), "json": str(out / "predictions.json"),

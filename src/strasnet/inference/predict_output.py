@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from strasnet.inference.filter_metrics import filter_metrics
 from strasnet.inference.sources import Frame
 from strasnet.paths import write_atomically
 from strasnet.robot.config import Robot
@@ -40,6 +41,8 @@ class PredictionLog:
         self.has_std = has_std
         self.rows: list[dict[str, Any]] = []
         self.any_ks = False
+        self.times: list[float] = []
+        self.clips: list[str | None] = []
         self.pairs: dict[str, list[np.ndarray]] = {"raw": [], "filtered": [], "ks": [], "k": []}
 
     @property
@@ -68,6 +71,8 @@ class PredictionLog:
             self.any_ks = True
             row.update(zip([f"ks_{c}" for c in self.columns("")], map(_cell, ks)))
         self.rows.append(row)
+        self.times.append(frame.time_s)
+        self.clips.append(frame.clip)
         nan = np.full(len(raw), np.nan)
         for key, v in (("raw", raw), ("filtered", filtered), ("k", frame.k), ("ks", ks)):
             self.pairs[key].append(np.asarray(v if v is not None else nan, dtype=float))
@@ -88,6 +93,28 @@ class PredictionLog:
                 mae = np.abs(v[key][have] - v[ref][have]).mean(axis=0)
                 out[f"{key}_vs_{ref}"] = {n: round(float(e), 4) for n, e in zip(self.names, mae)}
         return {"units": dict(zip(self.names, self.units)), **out} if out else None
+
+    def filter_metrics(self) -> dict[str, Any] | None:
+        """Raw and filtered MAE against k and the filter's lag (s) per joint, per clip of 3 or more
+        frames with k (:func:`strasnet.inference.filter_metrics.filter_metrics`), and their mean
+        weighted by frames; None without ground truth."""
+        if not self.rows or np.isnan(np.stack(self.pairs["k"])).any():
+            return None
+        v = {key: np.stack(vals) for key, vals in self.pairs.items()}
+        clips = np.array([str(c) for c in self.clips])
+        per_clip, weights = {}, []
+        for c in dict.fromkeys(clips):
+            sel = clips == c
+            if sel.sum() >= 3:
+                per_clip[c] = filter_metrics(np.array(self.times)[sel], v["k"][sel], v["raw"][sel], v["filtered"][sel],
+                                             names=self.names)
+                weights.append(sel.sum())
+        if not per_clip:
+            return None
+        w = np.array(weights, float) / sum(weights)
+        mean = {n: {m: round(float(sum(wi * pc[n][m] for wi, pc in zip(w, per_clip.values()))), 4)
+                    for m in ("mae_raw", "mae_filtered", "lag_s")} for n in self.names}
+        return {"mean_over_clips": mean, "clips": len(per_clip), "units": dict(zip(self.names, self.units))}
 
     def write_csv(self, path: Path) -> Path:
         header = self.header()

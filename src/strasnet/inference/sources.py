@@ -18,7 +18,6 @@ folder or video, a frame that is not 3-channel 8-bit.
 
 from __future__ import annotations
 
-import csv
 import re
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -28,6 +27,7 @@ import cv2
 import numpy as np
 
 from strasnet.data.format import read_dataset
+from strasnet.data.sequence import read_sequence_columns
 from strasnet.data.video import read_video, video_info
 from strasnet.errors import UserError
 from strasnet.robot.config import Robot
@@ -132,11 +132,14 @@ def _video_source(path: Path) -> FrameSource:
     return FrameSource(path, "video", count, fps, size, "the video's timestamps", _frames=frames)
 
 
-def _extra_columns(root: Path, names: tuple[str, ...]) -> dict[int, dict[str, str]]:
-    """``frame -> {column: cell}`` for optional columns of frames.csv the reader ignores."""
-    with open(root / "frames.csv", newline="", encoding="utf-8") as f:
-        rows = list(csv.DictReader(f))
-    return {int(r["frame"]): {c: r[c] for c in names if c in r and r[c] not in (None, "")} for r in rows}
+def _sequence_columns(root: Path) -> dict[int, tuple[float, str]]:
+    """``frame -> (time s, clip)`` of a sequence dataset (``strasnet generate --sequence``); empty
+    for a dataset without these columns."""
+    try:
+        seq = read_sequence_columns(root)
+    except UserError:
+        return {}
+    return {int(f): (float(t), str(c)) for f, c, t in zip(seq.frame, seq.clip, seq.time)}
 
 
 def _dataset_source(path: Path, fps: float, split: str | None) -> FrameSource:
@@ -144,16 +147,14 @@ def _dataset_source(path: Path, fps: float, split: str | None) -> FrameSource:
     records = sorted(ds.select(split=split) if split else ds.records, key=lambda r: r.frame)
     if not records:
         raise PredictInputError(f"{path}: no frames{f' in split {split!r}' if split else ''}")
-    extra = _extra_columns(path, ("time", "clip"))
-    timed = all("time" in extra.get(r.frame, {}) for r in records)
+    seq = _sequence_columns(path)
+    timed = bool(seq) and all(r.frame in seq for r in records)
     note = "the dataset's time column" if timed else f"frames in frame order at {fps:g} frames/s (--fps)"
 
     def frames():
         for i, r in enumerate(records):
-            cells = extra.get(r.frame, {})
-            t = float(cells["time"]) if timed else i / fps
-            rgb = ds.read_image(r)
-            yield Frame(i, t, str(r.frame), rgb, ks=r.ks, k=r.k, clip=cells.get("clip", str(r.day)))
+            t, clip = seq[r.frame] if timed else (i / fps, str(r.day))
+            yield Frame(i, t, str(r.frame), ds.read_image(r), ks=r.ks, k=r.k, clip=clip)
 
     h, w = ds.image_size
     return FrameSource(path, "dataset", len(records), None if timed else fps, (h, w), note, robot=ds.robot,

@@ -1,6 +1,9 @@
 """The main job on the embedded default (`make demo`): the protocol of
 :mod:`strasnet.pipeline.protocol` with ``experiment=demo`` (a small semi-synthetic dataset, both
-frozen stages, both baselines and the bottleneck), then the Table II-style result of all of them."""
+frozen stages, both baselines and the bottleneck), the Table II-style result of all of them, and
+then what a user does with the trained model: a generated clip at the endoscope's 570 x 760
+(``strasnet generate --sequence``), ``strasnet predict`` of the bottleneck's model file on it,
+``overlay.mp4`` and ``predictions.csv`` in the demo folder."""
 
 from __future__ import annotations
 
@@ -8,8 +11,15 @@ from pathlib import Path
 
 from rich.table import Table
 
+from strasnet.data.sequence import generate_sequence
 from strasnet.evaluation.tables import LABELS, metric_columns
+from strasnet.inference.predict import run_predict
 from strasnet.pipeline.protocol import console, run_protocol
+from strasnet.train import compose_config
+
+# The demo's clip: one of 4 s at 25 frames/s at STRAS's own image size, k_s noise correlated over
+# 0.2 s (a measurement drifts a little from frame to frame, as a cable-driven robot's does).
+CLIP = {"clips": 1, "seconds": 4.0, "fps": 25.0, "noise_tau": 0.2, "size": (570, 760)}
 
 
 def print_table(results: dict, title: str) -> None:
@@ -33,4 +43,25 @@ def run_demo(out: Path, frames: int | None = None, size: tuple[int, int] | None 
     h, w = results["image_size"]
     print_table(results, f"strasnet demo: {results['dataset']} test split, {h} x {w}")
     console.print(f"results: {out / 'results.json'} and {out / 'results.md'}")
+    results["predict"] = predict_clip(out, results["model_files"]["ours"], seed)
     return results
+
+
+def predict_clip(out: Path, model: str, seed: int) -> dict:
+    """Generate the demo's clip in ``out``/sequence and predict it with ``model``: writes
+    ``out``/predictions.csv, predictions.json and overlay.mp4; returns the summary."""
+    console.rule("[bold]predict on a generated clip")
+    clip = generate_sequence(out / "sequence", seed=seed + 1000, overwrite=True, progress=False, **CLIP)
+    summary = run_predict([model], clip, out, compose_config("predict", []), overlay=out / "overlay.mp4")
+    speed = summary["speed"]
+    console.print(f"predicted {summary['frames']} frames of {clip} at {speed['frames_per_s']} frames/s "
+                  f"({summary['backend']}); wrote {out / 'predictions.csv'} and {out / 'overlay.mp4'}")
+    for note in summary["notes"]:
+        console.print(f"note: {note}")
+    metrics = summary.get("filter_metrics")
+    if metrics:
+        joints = metrics["mean_over_clips"]
+        console.print("filter " + summary["filter"]["name"] + ": MAE raw -> filtered against k, lag: " + ", ".join(
+            f"{j} {m['mae_raw']:.2f} -> {m['mae_filtered']:.2f} {metrics['units'][j]} ({1e3 * m['lag_s']:.0f} ms)"
+            for j, m in joints.items()))
+    return summary

@@ -130,6 +130,7 @@ def run_protocol(
     results["physical_module"] = {"iou": phys_test.get("iou"), "instruments": phys_test.get("instruments")}
     fits = {"physical": physical, "inpaint": inpaint, **methods}
     results["epochs"] = {k: s.get("epochs") for k, s in fits.items()}
+    results["model_files"] = {k: s.get("model_file") for k, s in methods.items()}
     results["best_epochs"] = {k: _best_epoch(s) for k, s in fits.items()}
     results["wall_s"] = {k: round(v, 1) for k, v in wall.items()}
     (out / "results.json").write_text(json.dumps(results, indent=2))

@@ -168,6 +168,35 @@ def export(
         typer.echo(f"wrote {export_onnx(psi, content, onnx)}")
 
 
+@app.command("check-calibration")
+def check_calibration(
+    frames: Path = typer.Option(..., "--frames", help="Folder of frames (sorted file names: frame 0, 1, ...)."),
+    ks: Path = typer.Option(..., "--ks", help="CSV of recorded joints: frame or image, ks_<joint> (a frames.csv too)."),
+    robot: Optional[Path] = typer.Option(None, "--robot", help="Robot YAML to check (default: conf/robot/stras.yaml)."),
+    masks: Optional[Path] = typer.Option(None, "--masks", help="Masks: <stem>_<instrument>.png or <stem>.png."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Write overlays/<stem>.png and calibration.json here."),
+    columns: str = typer.Option("ks", "--columns", help="Joint columns: ks (measured) or k (exact, a dataset's truth)."),
+    distortion: bool = typer.Option(False, "--distortion/--no-distortion", help="Project through the lens model."),
+    max_offset: Optional[float] = typer.Option(None, "--max-offset", help="Warn above this mean edge offset [px]."),
+    limit: Optional[int] = typer.Option(None, "--limit", min=1, help="Only the first N frames."),
+) -> None:
+    """Project the instruments from recorded joints onto your frames: outside fraction, edge offset
+    against masks, overlays. Exit 0 when the numbers agree, 3 with a warning when they say the
+    camera, an exit or a joint sign is wrong (docs/own-robot.md)."""
+    from strasnet.data.ks_table import read_ks_table
+    from strasnet.inference.calibration import check_calibration as run_check, describe
+
+    if columns not in ("ks", "k"):
+        raise typer.BadParameter(f"--columns must be ks or k, got '{columns}'")
+    rob = load_robot(robot) if robot else default_robot()
+    table = read_ks_table(ks, rob, prefix=f"{columns}_")
+    report = run_check(rob, frames, table, masks_dir=masks, out_dir=out, distortion=distortion,
+                       max_offset_px=max_offset, limit=limit, noisy=columns == "ks")
+    for line in describe(report, frames, table, out):
+        typer.echo(line)
+    raise typer.Exit(code=3 if report.warnings else 0)
+
+
 @app.command()
 def report(
     results_dir: Path = typer.Argument(..., help="A test run (results.json), a sweep or a cv multirun folder."),

@@ -49,9 +49,9 @@ class KsTable:
     values: np.ndarray
     frames: list[int] | None = None
     images: list[str] | None = None
-    _by_frame: dict[int, int] = field(default_factory=dict, repr=False)
-    _by_name: dict[str, int] = field(default_factory=dict, repr=False)
-    _by_base: dict[str, int | None] = field(default_factory=dict, repr=False)
+    _by_frame: dict[int, int] = field(default_factory=dict, init=False, repr=False)
+    _by_name: dict[str, int] = field(default_factory=dict, init=False, repr=False)
+    _by_base: dict[str, int | None] = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.frames is not None:

@@ -7,7 +7,7 @@ multirun with sweepers, launchers and the multirun callbacks, `--cfg job`, `hydr
 ``sys.argv`` stays the real command line: Lightning's DDP launcher re-runs it for ranks > 0
 (`strasnet fit ... hydra.run.dir=<run> hydra.output_subdir=null`).
 
-`fit`, `test`, `cv`, `report` and `demo` import their modules (torch, Lightning, matplotlib) when
+`fit`, `test`, `cv`, `report`, `demo` and `check-calibration` import their modules (torch, Lightning, matplotlib) when
 they run: at module level they would make `strasnet --help` take about 5 s instead of 0.3 s.
 """
 
@@ -184,7 +184,8 @@ def check_calibration(
     against masks, overlays. Exit 0 when the numbers agree, 3 with a warning when they say the
     camera, an exit or a joint sign is wrong (docs/own-robot.md)."""
     from strasnet.data.ks_table import read_ks_table
-    from strasnet.inference.calibration import check_calibration as run_check, describe
+    from strasnet.inference.calibration import check_calibration as run_check
+    from strasnet.inference.calibration_report import describe
 
     if columns not in ("ks", "k"):
         raise typer.BadParameter(f"--columns must be ks or k, got '{columns}'")

@@ -52,15 +52,19 @@ def _distance_to(edges: np.ndarray) -> np.ndarray:
 def edge_offset(projected: np.ndarray, mask: np.ndarray, valid: np.ndarray | None = None) -> float:
     """Symmetric mean distance [px] between the visible edges of two (H, W) bool masks.
 
-    nan when neither has a visible edge; when only one has, the image diagonal (as far as
-    anything can be: one instrument where the other shows none).
+    nan when either has no visible edge (see :func:`unmatched`: an instrument one of them shows
+    and the other does not has no offset inside the image).
     """
     a, b = visible_edges(projected, valid), visible_edges(mask, valid)
-    if not a.any() and not b.any():
-        return math.nan
     if not a.any() or not b.any():
-        return float(math.hypot(*mask.shape))
+        return math.nan
     return 0.5 * float(_distance_to(b)[a].mean() + _distance_to(a)[b].mean())
+
+
+def unmatched(projected: np.ndarray, mask: np.ndarray, valid: np.ndarray | None = None) -> bool:
+    """Whether exactly one of the two masks has visible edges (an instrument projected out of
+    the image that the frame shows, or the reverse)."""
+    return bool(visible_edges(projected, valid).any()) != bool(visible_edges(mask, valid).any())
 
 
 def iou(a: np.ndarray, b: np.ndarray) -> float:

@@ -168,5 +168,5 @@ def test_drawing_a_full_frame_takes_milliseconds(robot):
         t0 = time.perf_counter()
         draw_instruments(image, k, robot, distortion=True)
         times.append(time.perf_counter() - t0)
-    # measured ~10 ms on one loaded core; the bound leaves room for a busy machine
+    # measured ~12 ms (masks alone ~7 ms) on one core of a loaded 2-core machine; room for a busier one
     assert np.median(times) < 0.08, times

@@ -7,8 +7,8 @@ multirun with sweepers, launchers and the multirun callbacks, `--cfg job`, `hydr
 ``sys.argv`` stays the real command line: Lightning's DDP launcher re-runs it for ranks > 0
 (`strasnet fit ... hydra.run.dir=<run> hydra.output_subdir=null`).
 
-`fit`, `test`, `cv`, `report`, `demo` and `check-calibration` import their modules (torch, Lightning, matplotlib) when
-they run: at module level they would make `strasnet --help` take about 5 s instead of 0.3 s.
+`fit`, `test`, `cv`, `report`, `demo` and `check-calibration` import their modules (torch,
+Lightning, matplotlib) when they run: at module level they would make `strasnet --help` take about 5 s instead of 0.3 s.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Overlays: the instruments of joints k drawn over a frame with OpenCV, and their masks.
 
-Fast (a few ms per frame at 570 x 760, no OpenGL): the exact images of the capsules of
+Fast (at 570 x 760 about 7 ms for the masks, 12 ms for a whole overlay, on one loaded core; no OpenGL): the exact images of the capsules of
 ``outline.py`` are rasterised by :func:`rasterise` (a pixel is in when its centre is), so the
 masks are the soft renderer's without distortion and within a pixel's sliver of it with
 (tests/test_overlay.py: IoU 1.000 / 0.996 at 96 x 128 and 192 x 256; the VTK reference is
@@ -148,10 +148,14 @@ def draw_instruments(
     out = image.copy()
     if silhouette or outline:
         masks = masks_of_outlines(outlines, camera, distortion)
-        if silhouette and alpha > 0:
-            union = masks.any(0)
-            blend = (1 - alpha) * out[union].astype(np.float32) + alpha * np.float32(color)
-            out[union] = np.clip(np.round(blend), 0, 255).astype(np.uint8)
+        union = masks.any(0)
+        if silhouette and alpha > 0 and union.any():
+            rows, cols = np.flatnonzero(union.any(1)), np.flatnonzero(union.any(0))
+            box = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))  # the silhouettes' bounding box
+            sub = out[box]
+            paint = np.empty_like(sub)
+            paint[:] = color
+            np.copyto(sub, cv2.addWeighted(sub, 1 - alpha, paint, alpha, 0.0), where=union[box][..., None])
         if outline:
             for m in masks:
                 contours, _ = cv2.findContours(m.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)

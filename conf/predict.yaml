@@ -17,6 +17,8 @@ fit_score: auto        # auto: when the model file carries the decoder | on | of
 
 overlay:
   draw: filtered       # which prediction the overlay draws: filtered | raw
-  predicted_color: [40, 230, 60]
-  ks_color: [255, 60, 220]
+  predicted_color: [40, 230, 90]   # green (strasnet.render.overlay.PREDICTED_COLOR)
+  ks_color: [255, 150, 20]         # orange: the measured k_s
   alpha: 0.35          # opacity of the predicted silhouette (k_s: half of it)
+  distortion: false    # draw through the camera's lens model (real endoscope frames); the
+                       # generator's images are rendered without it

@@ -51,8 +51,10 @@ class OverlayOutput:
         c = self.cfg
         img = rgb.copy()
         if ks is not None:
-            img = draw_instruments(img, ks, self.robot, self.camera, color=tuple(c.ks_color), alpha=float(c.alpha) / 2)
-        img = draw_instruments(img, k, self.robot, self.camera, color=tuple(c.predicted_color), alpha=float(c.alpha))
+            img = draw_instruments(img, ks, self.robot, self.camera, color=tuple(c.ks_color), alpha=float(c.alpha) / 2,
+                                   distortion=bool(c.distortion))
+        img = draw_instruments(img, k, self.robot, self.camera, color=tuple(c.predicted_color), alpha=float(c.alpha),
+                               distortion=bool(c.distortion))
         labels = [("predicted", tuple(c.predicted_color))] + ([("measured k_s", tuple(c.ks_color))] if ks is not None else [])
         return draw_legend(img, labels)
 

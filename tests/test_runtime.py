@@ -1,0 +1,165 @@
+"""psi's runners (strasnet.inference.runtime): every backend gives float32's joints within its
+tolerance on a tiny regressor whose outputs really vary, ``auto`` keeps a backend it measured and
+that agrees, and the mistakes (unknown backend, wrong size, no onnxruntime) are one-line errors."""
+
+from __future__ import annotations
+
+import sys
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from strasnet.errors import UserError
+from strasnet.inference import runtime
+from strasnet.inference.onnx_export import OnnxUnavailable, export_onnx
+from strasnet.inference.runtime import TOLERANCE, RunnerError, cpu_bf16_flags, make_runner
+from strasnet.models.regressor import build_regressor
+from strasnet.robot.config import default_robot
+
+pytestmark = pytest.mark.filterwarnings("ignore")
+SIZE = (32, 40)
+TRUNKS = {
+    "resnet18": {"backbone": "resnet18", "cut": "layer1", "head_channels": 8, "head_hidden": [8, 8]},
+    "efficientnet_lite0": {"backbone": "efficientnet_lite0", "cut": "block1", "weights": None,
+                           "head_channels": 8, "head_hidden": [8, 8]},
+}
+
+
+def images(n: int, seed: int = 1) -> torch.Tensor:
+    """(n, 3, H, W) in [0, 1]: a colour per image plus a smooth pattern (unlike uniform noise,
+    whose pooled features hardly differ from image to image)."""
+    g = torch.Generator().manual_seed(seed)
+    colour = torch.rand(n, 3, 1, 1, generator=g)
+    pattern = F.interpolate(torch.rand(n, 3, 4, 5, generator=g), size=SIZE, mode="bilinear")
+    return (0.6 * colour + 0.4 * pattern).clamp(0, 1)
+
+
+def tiny_psi(trunk: str) -> torch.nn.Module:
+    """A random psi made to behave like a trained one: batch-norm statistics taken from the images
+    (so activations are normalised), last layers scaled so that each joint spreads with std 0.2
+    around 0.5 over the images, like real normalised joints."""
+    torch.manual_seed(0)
+    psi = build_regressor(TRUNKS[trunk], default_robot())
+    x = images(16)
+    for m in psi.modules():
+        if isinstance(m, torch.nn.BatchNorm2d):
+            m.momentum = None  # cumulative average
+    with torch.no_grad():
+        psi.train()
+        psi(x)
+        psi.eval()
+        out = psi(x)  # (16, n)
+        for i, head in enumerate(psi.heads.values()):
+            head.fc[-1].weight.mul_((0.2 / out[:, 3 * i: 3 * i + 3].std(0))[:, None])
+        out = psi(x)
+        for i, head in enumerate(psi.heads.values()):
+            head.fc[-1].bias.add_(0.5 - out[:, 3 * i: 3 * i + 3].mean(0))
+    return psi.requires_grad_(False)
+
+
+@pytest.fixture(scope="module", params=list(TRUNKS))
+def psi(request):
+    return tiny_psi(request.param)
+
+
+@pytest.mark.parametrize("backend", ["float32", "float32-cl", "bf16", "bf16-cl", "bf16-model-cl"])
+def test_every_torch_backend_agrees_with_float32(psi, backend):
+    x = images(8, seed=2)  # other images than the ones the statistics came from
+    with torch.no_grad():
+        ref = psi(x)  # (8, n)
+    assert ref.std(0).min() > 0.1  # the joints really vary: agreeing is not trivial
+    before = {k: v.clone() for k, v in psi.state_dict().items()}
+    runner = make_runner(psi, SIZE, backend)
+    out = runner(x)
+    assert out.dtype == torch.float32 and out.device.type == "cpu" and out.shape == ref.shape
+    diff = float((out - ref).abs().max())
+    assert diff <= TOLERANCE[backend], (runner.name, diff)
+    if backend.startswith("bf16"):
+        assert diff > 1e-4  # bf16 arithmetic did run (float32 agrees to ~1e-6)
+    assert runner.name == runtime.NAMES[backend]
+    # psi itself is left as it was: float32, NCHW, same weights
+    assert all(torch.equal(before[k], v) for k, v in psi.state_dict().items())
+    assert all(p.dtype == torch.float32 and p.is_contiguous() for p in psi.parameters())  # NCHW, not channels_last
+
+
+def test_onnx_backend_agrees_with_float32(tmp_path):
+    pytest.importorskip("onnxruntime")
+    pytest.importorskip("onnxscript")
+    psi = tiny_psi("resnet18")
+    content = {"image_size": list(SIZE), "method": "ours", "tolerance": 0.0, "joints": {}}
+    path = export_onnx(psi, content, tmp_path / "psi.onnx")
+    x = images(5, seed=3)  # a batch the export never saw (dynamic batch)
+    runner = make_runner(psi, SIZE, "onnx", onnx_path=path)
+    with torch.no_grad():
+        assert float((runner(x) - psi(x)).abs().max()) <= TOLERANCE["onnx"]
+    assert runner.name == "onnxruntime"
+    auto = make_runner(psi, SIZE, "auto", onnx_path=path)  # the ONNX file is one of auto's candidates
+    assert "onnx" in auto.probe["measured"]
+
+
+def test_auto_keeps_the_fastest_backend_that_agrees(monkeypatch):
+    psi = tiny_psi("resnet18")
+    monkeypatch.setattr(runtime, "native_bf16", lambda device="cpu": True)  # try the bf16 paths too
+    runner = make_runner(psi, SIZE, "auto", probe_runs=3)
+    probe = runner.probe
+    assert set(probe["measured"]) == {"float32", "float32-cl", "bf16-cl", "bf16-model-cl"}
+    assert probe["chosen"] == runner.backend and runner.backend in runtime.BACKENDS and runner.backend != "auto"
+    chosen = probe["measured"][runner.backend]
+    assert chosen["accepted"] and chosen["max_abs_diff"] <= TOLERANCE[runner.backend]
+    accepted = [m["ms"] for m in probe["measured"].values() if m["accepted"]]
+    assert chosen["ms"] == min(accepted) and probe["measured"]["float32"]["max_abs_diff"] == 0.0
+    x = images(4, seed=4)
+    with torch.no_grad():
+        assert float((runner(x) - psi(x)).abs().max()) <= TOLERANCE[runner.backend]
+
+
+def test_auto_without_native_bf16_leaves_bf16_out_and_says_why(monkeypatch):
+    monkeypatch.setattr(runtime, "native_bf16", lambda device="cpu": False)
+    runner = make_runner(tiny_psi("resnet18"), SIZE, "auto")
+    assert set(runner.probe["measured"]) == {"float32", "float32-cl"}
+    assert "no native bf16" in runner.probe["skipped"]["bf16-cl"] and "onnx" in runner.probe["skipped"]
+
+
+def test_onnx_without_onnxruntime_is_a_clear_error(monkeypatch, tmp_path):
+    monkeypatch.setitem(sys.modules, "onnxruntime", None)  # `import onnxruntime` now fails
+    psi = tiny_psi("resnet18")
+    (tmp_path / "psi.onnx").write_bytes(b"")
+    with pytest.raises(OnnxUnavailable, match=r"onnxruntime is not installed: pip install -e '\.\[onnx\]'") as e:
+        make_runner(psi, SIZE, "onnx", onnx_path=tmp_path / "psi.onnx")
+    assert isinstance(e.value, UserError) and "\n" not in str(e.value)
+    runner = make_runner(psi, SIZE, "auto", onnx_path=tmp_path / "psi.onnx")  # auto goes on without it
+    assert "onnxruntime is not installed" in runner.probe["skipped"]["onnx"]
+
+
+def test_mistakes_are_one_line_errors(tmp_path):
+    psi = tiny_psi("resnet18")
+    with pytest.raises(RunnerError, match="backend 'int4' unknown; choose one of float32, float32-cl"):
+        make_runner(psi, SIZE, "int4")
+    with pytest.raises(RunnerError, match=r"images must be \(B, 3, 32, 40\), got \(1, 3, 64, 80\)"):
+        make_runner(psi, SIZE, "float32")(torch.rand(1, 3, 64, 80))
+    with pytest.raises(RunnerError, match="no such file"):
+        make_runner(psi, SIZE, "onnx", onnx_path=tmp_path / "missing.onnx")
+    if not torch.cuda.is_available():
+        with pytest.raises(RunnerError, match="CUDA is not available"):
+            make_runner(psi, SIZE, "float32", device="cuda")
+
+
+def test_cpu_bf16_flags_reads_cpuinfo(tmp_path):
+    info = tmp_path / "cpuinfo"
+    info.write_text("processor\t: 0\nflags\t\t: fpu avx512f avx512_bf16 amx_tile amx_bf16\n")
+    assert cpu_bf16_flags(info) == ["avx512_bf16", "amx_bf16"]
+    info.write_text("flags\t\t: fpu avx512f avx512_vnni\n")
+    assert cpu_bf16_flags(info) == [] and cpu_bf16_flags(tmp_path / "none") == []
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
+@pytest.mark.parametrize("backend", ["float32", "bf16", "bf16-cl", "auto"])
+def test_cuda_backends_agree_with_float32(backend):
+    psi = tiny_psi("resnet18")
+    x = images(8, seed=2)
+    runner = make_runner(psi, SIZE, backend, device="cuda")
+    with torch.no_grad():
+        ref = psi(x)
+    assert runner.name.startswith("cuda-") and runner.device.type == "cuda"
+    assert float((runner(x) - ref).abs().max()) <= TOLERANCE[runner.backend]

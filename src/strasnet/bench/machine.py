@@ -1,10 +1,11 @@
 """Facts about the machine a benchmark ran on, for its report: the CPU's model, the load, the
-devices torch sees and the versions of the libraries that matter."""
+devices torch sees, the versions of the libraries that matter, and what else was running."""
 
 from __future__ import annotations
 
 import os
 import platform
+import time
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
@@ -53,3 +54,37 @@ def versions(packages: tuple[str, ...] = PACKAGES) -> dict[str, str]:
         except PackageNotFoundError:
             out[name] = "not installed"
     return out
+
+
+def _cpu_ticks() -> dict[int, tuple[str, int]]:
+    """(name, user + system clock ticks) of every process in /proc, by pid."""
+    out = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            text = stat.read_text()
+        except OSError:  # the process ended meanwhile
+            continue
+        name = text[text.index("(") + 1: text.rindex(")")]
+        fields = text[text.rindex(")") + 2:].split()
+        out[int(stat.parent.name)] = (name, int(fields[11]) + int(fields[12]))  # utime, stime
+    return out
+
+
+def busy_processes(interval_s: float = 0.5, top: int = 5, min_percent: float = 5.0) -> list[dict] | None:
+    """What else was running: the ``top`` processes (not this one) using at least ``min_percent`` %
+    of one core over ``interval_s`` seconds, busiest first (None where there is no /proc)."""
+    if not Path("/proc/self/stat").is_file():
+        return None
+    before = _cpu_ticks()
+    time.sleep(interval_s)
+    after = _cpu_ticks()
+    hz = os.sysconf("SC_CLK_TCK")
+    me = os.getpid()
+    busy = []
+    for pid, (name, ticks) in after.items():
+        if pid == me or pid not in before:
+            continue
+        percent = 100.0 * (ticks - before[pid][1]) / hz / interval_s
+        if percent >= min_percent:
+            busy.append({"pid": pid, "name": name, "cpu_percent": round(percent, 1)})
+    return sorted(busy, key=lambda p: -p["cpu_percent"])[:top]

@@ -3,12 +3,18 @@
 ``python -m strasnet.bench.speed`` (``make bench-speed``) writes ``reports/bench-speed.json`` and
 ``reports/bench-speed.md`` and prints the tables. What is measured, and why so:
 
-- psi as deployed: eval mode, ``torch.inference_mode``, float32, the images already on the device.
-  *Latency* is batch 1 (one endoscope frame as it arrives, the paper's "about 30 ms per image on
-  one V100"); *throughput* is images per second at batch 16 (a recorded video evaluated offline).
-  The regressors are the configs of ``conf/regressor/`` (the paper's ResNet-50 cut after layer2,
-  ResNet-18, EfficientNet-Lite0), built with random weights: the arithmetic does not depend on
-  them, and no weights file is needed.
+- psi as deployed: eval mode, ``torch.inference_mode``, through the runners of
+  :mod:`strasnet.inference.runtime` (backends float32, float32-cl, bf16, bf16-cl, bf16-model-cl,
+  onnx), the images already on the device. *Latency* is batch 1 (one endoscope frame as it
+  arrives, the paper's "about 30 ms per image on one V100"); *throughput* is images per second at
+  batch 16 (a recorded video evaluated offline). The regressors are the configs of
+  ``conf/regressor/`` (the paper's ResNet-50 cut after layer2, EfficientNet-Lite0; ResNet-18 on
+  request), built with random weights: the arithmetic does not depend on them, and no weights
+  file is needed. Each row has psi's GFLOP per frame (``FlopCounterMode``), the GFLOP/s reached
+  and its fraction of the machine's float32 and bf16 GEMM rates (2048 x 2048, timed in the same
+  run, :mod:`strasnet.bench.speed_psi`), and the largest |difference| of its normalised joints to
+  float32's (random weights and image: indicative of bf16's cost, not a trained model's error).
+  The goals of issue 11 are checked at the end (:mod:`strasnet.bench.speed_goals`).
 - the analytic soft renderer (``render/soft.py``): time per batch of 16 random joint vectors,
   forward alone (evaluation: hard masks, IoU) and forward + backward to k (training: the
   bottleneck needs d m / d k).
@@ -21,10 +27,12 @@ to ``warmup_s`` seconds (CUDA kernels, cuDNN's algorithm search, the allocator's
 then up to ``runs`` timed calls, stopping early once ``budget_s`` seconds have been spent (at least
 one call): the median is what is reported, robust to the spikes other people's jobs cause on a
 shared machine, and the number of calls behind it is reported too. On CUDA every call is
-bracketed by ``torch.cuda.synchronize``. A full CPU run takes about two minutes on two idle cores.
+bracketed by ``torch.cuda.synchronize``. A full CPU run takes about six minutes on two shared cores;
+``--quick`` (the goals' rows at batch 1) about a minute; ``--backends``, ``--sizes``,
+``--regressors``, ``--parts`` and ``--latency-only`` pick rows.
 
-Here: the run over devices, parts and sizes, and the command line. What is timed is in
-:mod:`strasnet.bench.speed_parts`, the report in :mod:`strasnet.bench.speed_report`, the machine's
+Here: the run over devices, parts, sizes and backends, and the command line. What is timed is in
+:mod:`strasnet.bench.speed_psi` and :mod:`strasnet.bench.speed_parts`, the report in :mod:`strasnet.bench.speed_report`, the machine's
 facts in :mod:`strasnet.bench.machine`.
 """
 
@@ -35,38 +43,43 @@ import os
 import platform
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from strasnet.bench.machine import available_devices, cpu_model, device_name, load_averages
+from strasnet.bench.machine import available_devices, busy_processes, cpu_model, device_name, load_averages
+from strasnet.bench.speed_goals import bench_loop, check_goals
 from strasnet.bench.speed_parts import (
     BATCH,
     bench_reference_renderer,
-    bench_regressor,
     bench_soft_renderer,
     opengl_renderer,
     regressor_spec,
 )
+from strasnet.bench.speed_psi import bench_psi, build_psi, gemm_rates, gflop_per_frame
 from strasnet.bench.speed_report import to_markdown, write_reports
+from strasnet.inference.runtime import BACKENDS, cpu_bf16_flags
 from strasnet.paths import CONF_DIR
 from strasnet.robot.config import Robot, default_robot
 
-SIZES: tuple[tuple[int, int], ...] = ((570, 760), (96, 128), (64, 80))  # (height, width)
-REGRESSORS = ("resnet50", "resnet18", "efficientnet_lite0")  # conf/regressor/<name>.yaml
+SIZES: tuple[tuple[int, int], ...] = ((570, 760), (128, 160), (64, 80))  # (height, width)
+REGRESSORS = ("resnet50", "efficientnet_lite0")  # conf/regressor/<name>.yaml; resnet18 on request
+PSI_BACKENDS = ("float32", "float32-cl", "bf16", "bf16-cl", "bf16-model-cl", "onnx")
 PARTS = ("regressors", "soft", "reference")
 PAPER_MS = 30.0  # paper, section IV: about 30 ms per image on one V100
-SCHEMA = 1
+SCHEMA = 2
 
 
 def machine_info(devices: Sequence[str]) -> dict[str, Any]:
-    """The report's ``machine`` block: CPU, threads, torch and CUDA, devices, platform, load."""
+    """The report's ``machine`` block: CPU (and its native bf16 units), threads, torch and CUDA,
+    devices, platform, load, and the other processes busy when the run started."""
     return {
         "cpu": cpu_model(),
         "cpu_count": os.cpu_count(),
+        "cpu_bf16": cpu_bf16_flags(),
         "torch_threads": torch.get_num_threads(),
         "torch": torch.__version__,
         "cuda": torch.version.cuda,
@@ -74,6 +87,7 @@ def machine_info(devices: Sequence[str]) -> dict[str, Any]:
         "python": platform.python_version(),
         "platform": platform.platform(),
         "load_average": load_averages(),
+        "busy_processes": busy_processes(),
     }
 
 
@@ -84,18 +98,27 @@ def run_benchmark(
     devices: Sequence[str] | None = None,
     parts: Sequence[str] = PARTS,
     batch: int = BATCH,
-    runs: int = 30,
-    budget_s: float = 4.0,
+    runs: int = 20,
+    budget_s: float = 2.0,
     warmup_s: float = 0.5,
+    backends: Sequence[str] = PSI_BACKENDS,
+    max_call_s: float = 20.0,
+    loops: Sequence[Mapping[str, Any]] = (),
     robot: Robot | None = None,
     conf_dir: Path = CONF_DIR,
     log: Callable[[str], None] | None = None,
     command: str | None = None,
 ) -> dict[str, Any]:
-    """Every measurement asked for, as one JSON-ready dict (see ``reports/bench-speed.json``)."""
+    """Every measurement asked for, as one JSON-ready dict (see ``reports/bench-speed.json``).
+
+    ``loops``: whole loops to time, each a mapping of :func:`strasnet.bench.speed_goals.bench_loop`'s
+    arguments (``name``, ``run``, ``frames``, ``size``, optionally ``backend``, ``device``)."""
     bad = [p for p in parts if p not in PARTS]
     if bad:
         raise ValueError(f"bench-speed: parts {bad} unknown; choose from {list(PARTS)}")
+    bad = [b for b in backends if b not in BACKENDS or b == "auto"]
+    if bad:
+        raise ValueError(f"bench-speed: backends {bad} unknown; choose from {list(PSI_BACKENDS)}")
     devices = list(devices) if devices is not None else available_devices()
     for d in devices:
         if torch.device(d).type == "cuda" and not torch.cuda.is_available():
@@ -116,33 +139,54 @@ def run_benchmark(
             **timing,
             "batch": batch,
             "sizes": [list(s) for s in sizes],
-            "dtype": "float32",
+            "backends": list(backends),
+            "max_call_s": max_call_s,
             "cudnn_benchmark": bool(torch.backends.cudnn.benchmark),
         },
         "paper_ms_per_image": PAPER_MS,
+        "gemm": {},
         "regressors": [],
+        "loops": [],
         "soft_renderer": [],
         "reference_renderer": [],
     }
     for device in devices:
+        if specs:
+            gemm = result["gemm"][device] = gemm_rates(device, **timing)
+            log(f"GEMM {device}: " + ", ".join(f"{k} {v['gflop_per_s']:.0f} GFLOP/s" for k, v in gemm.items()))
         for name, spec in specs.items():
+            net = build_psi(name, spec, robot).to(device)
             for size in sizes:
-                row = bench_regressor(name, spec, robot, size, device, batch, **timing)
-                result["regressors"].append(row)
-                log(f"psi {name:>18} {device:>4} {size[0]}x{size[1]}: {row['latency_ms']:.1f} ms, "
-                    f"{row['throughput_images_per_s']:.1f} images/s at batch {batch}")
+                gflop = gflop_per_frame(net, size, device)
+                for backend in backends:
+                    if backend == "onnx" and torch.device(device).type != "cpu":
+                        continue  # ONNX Runtime: CPU provider only
+                    row = bench_psi(name, spec, net, size, device, backend, gflop, gemm, batch, max_call_s, **timing)
+                    result["regressors"].append(row)
+                    thr = row["throughput_images_per_s"]
+                    log(f"psi {name:>18} {row['runner']:>24} {device:>4} {size[0]}x{size[1]}: "
+                        f"{row['latency_ms']:.1f} ms ({row['frames_per_s']:.1f} frames/s, "
+                        f"{100 * row['fraction_of_bf16_gemm']:.0f} % of bf16 GEMM), "
+                        + (f"{thr:.1f} images/s at batch {batch}" if thr else row["batch_skipped"])
+                        + f", max |d| {row['max_abs_diff_vs_float32']:.1e}")
+            del net
         if "soft" in parts:
             for size in sizes:
                 row = bench_soft_renderer(robot, size, device, batch, **timing)
                 result["soft_renderer"].append(row)
                 log(f"soft renderer {device:>4} {size[0]}x{size[1]} batch {row['batch']}: "
                     f"{row['forward_ms']:.1f} ms forward, {row['forward_backward_ms']:.1f} ms forward+backward")
+    for loop in loops:
+        row = bench_loop(**loop)
+        result["loops"].append(row)
+        log(f"loop {row['name']} {row['height']}x{row['width']}: {row['frames_per_s']:.1f} frames/s")
     if "reference" in parts:
         result["machine"]["opengl"] = opengl_renderer()
         for size in sizes:
             row = bench_reference_renderer(robot, size, **timing)
             result["reference_renderer"].append(row)
             log(f"reference renderer {size[0]}x{size[1]}: {row['frames_per_s']:.1f} frames/s")
+    result["goals"] = check_goals(result)
     result["machine"]["load_average_end"] = load_averages()
     result["wall_s"] = time.perf_counter() - t_start
     return result
@@ -163,35 +207,51 @@ def _csv(text: str) -> list[str]:
     return [v.strip() for v in text.split(",") if v.strip()]
 
 
+# --quick: the rows of the goals alone, for a check in about a minute
+QUICK = {"sizes": [(570, 760)], "parts": ["regressors"], "backends": ["float32-cl", "bf16-cl", "onnx"],
+         "budget_s": 1.0, "latency_only": True}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m strasnet.bench.speed", description=__doc__.split("\n\n")[0])
     p.add_argument("--sizes", type=lambda t: [parse_size(v) for v in _csv(t)],
-                   default=list(SIZES), help="HxW,HxW,... (default 570x760,96x128,64x80)")
+                   default=None, help="HxW,HxW,... (default 570x760,128x160,64x80)")
     p.add_argument("--regressors", type=_csv, default=list(REGRESSORS),
-                   help="names of conf/regressor/*.yaml (default resnet50,resnet18,efficientnet_lite0)")
+                   help="names of conf/regressor/*.yaml (default resnet50,efficientnet_lite0; resnet18 too)")
+    p.add_argument("--backends", type=_csv, default=None,
+                   help=f"psi's backends (default {','.join(PSI_BACKENDS)})")
     p.add_argument("--devices", type=_csv, default=None, help="cpu,cuda (default: cpu, and cuda when available)")
-    p.add_argument("--parts", type=_csv, default=list(PARTS), help="regressors,soft,reference (default all)")
+    p.add_argument("--parts", type=_csv, default=None, help="regressors,soft,reference (default all)")
     p.add_argument("--batch", type=int, default=BATCH, help="throughput and soft-renderer batch (default 16)")
-    p.add_argument("--runs", type=int, default=30, help="most timed calls per measurement (default 30)")
-    p.add_argument("--budget-s", type=float, default=4.0, help="seconds of timed calls per measurement (default 4)")
+    p.add_argument("--latency-only", action="store_true", help="psi at batch 1 only (no throughput calls)")
+    p.add_argument("--max-call-s", type=float, default=20.0,
+                   help="leave out a throughput call expected to take longer (default 20 s)")
+    p.add_argument("--quick", action="store_true",
+                   help="the goals' rows only: 570x760, float32-cl / bf16-cl / onnx, batch 1, 1 s each")
+    p.add_argument("--runs", type=int, default=20, help="most timed calls per measurement (default 20)")
+    p.add_argument("--budget-s", type=float, default=None, help="seconds of timed calls per measurement (default 2)")
     p.add_argument("--warmup-s", type=float, default=0.5, help="seconds of warm-up calls, at least one (default 0.5)")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     p.add_argument("--out", default="reports", help="folder of bench-speed.json / .md (default reports)")
     args = p.parse_args(argv)
+    preset = QUICK if args.quick else {}
+    pick = lambda key, default: getattr(args, key) if getattr(args, key) is not None else preset.get(key, default)  # noqa: E731
     if args.threads is not None:
         torch.set_num_threads(args.threads)
     cudnn_was = torch.backends.cudnn.benchmark
     torch.backends.cudnn.benchmark = True  # fixed sizes: let cuDNN pick its fastest algorithms
     try:
         result = run_benchmark(
-            sizes=args.sizes,
+            sizes=pick("sizes", list(SIZES)),
             regressors=args.regressors,
             devices=args.devices,
-            parts=args.parts,
+            parts=pick("parts", list(PARTS)),
             batch=args.batch,
             runs=args.runs,
-            budget_s=args.budget_s,
+            budget_s=pick("budget_s", 2.0),
             warmup_s=args.warmup_s,
+            backends=pick("backends", list(PSI_BACKENDS)),
+            max_call_s=0.0 if (args.latency_only or preset.get("latency_only")) else args.max_call_s,
             log=lambda msg: print(msg, file=sys.stderr, flush=True),
             command=" ".join(["python -m strasnet.bench.speed", *(sys.argv[1:] if argv is None else argv)]),
         )

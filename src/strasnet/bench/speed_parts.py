@@ -1,6 +1,6 @@
-"""What the speed benchmark times: the regressor psi (latency at batch 1, throughput at a batch),
-the analytic soft renderer (forward, forward + backward to k) and the VTK reference renderer
-(frames per second); each returns one JSON-ready row."""
+"""What the speed benchmark times besides psi (:mod:`strasnet.bench.speed_psi`): the analytic soft
+renderer (forward, forward + backward to k) and the VTK reference renderer (frames per second),
+each one JSON-ready row; and where psi's configurations come from (``conf/regressor/``)."""
 
 from __future__ import annotations
 
@@ -15,7 +15,6 @@ import yaml
 from strasnet.bench.machine import load_average
 from strasnet.bench.timing import time_calls
 from strasnet.data.generate import default_supersample
-from strasnet.models.regressor import Regressor
 from strasnet.paths import CONF_DIR
 from strasnet.render import offscreen  # sets VTK's OpenGL back end before VTK is imported
 from strasnet.render.reference import ReferenceRenderer
@@ -40,53 +39,6 @@ def regressor_spec(name: str, conf_dir: Path = CONF_DIR) -> dict[str, Any]:
         spec["head_hidden"] = tuple(spec["head_hidden"])
     spec["weights"] = None  # speed does not depend on the values; no file is needed
     return spec
-
-
-def bench_regressor(
-    name: str,
-    spec: dict[str, Any],
-    robot: Robot,
-    size: tuple[int, int],
-    device: str,
-    batch: int = BATCH,
-    **timing: Any,
-) -> dict[str, Any]:
-    """Latency (batch 1) and throughput (``batch``) of one regressor at one size on one device."""
-    try:
-        net = Regressor(n_instruments=len(robot.instruments), instrument_names=robot.instrument_names, **spec)
-    except TypeError as err:
-        raise ValueError(f"bench-speed: conf/regressor/{name}.yaml: {err}") from err
-    load = load_average()
-    net = net.eval().to(device)
-    n_params = sum(p.numel() for p in net.parameters())
-    h, w = size
-    g = torch.Generator().manual_seed(0)
-    with torch.inference_mode():
-        one = torch.rand(1, 3, h, w, generator=g).to(device)  # (1, 3, H, W)
-        lat = time_calls(lambda: net(one), device, **timing)
-        many = torch.rand(batch, 3, h, w, generator=g).to(device)  # (B, 3, H, W)
-        thr = time_calls(lambda: net(many), device, **timing)
-    del net, one, many
-    if torch.device(device).type == "cuda":
-        torch.cuda.empty_cache()
-    return {
-        "name": name,
-        "backbone": spec.get("backbone", "resnet50"),
-        "cut": spec.get("cut"),
-        "parameters_M": n_params / 1e6,
-        "device": device,
-        "height": h,
-        "width": w,
-        "latency_ms": lat["median_ms"],
-        "latency_min_ms": lat["min_ms"],
-        "latency_runs": lat["runs"],
-        "frames_per_s": 1e3 / lat["median_ms"],
-        "batch": batch,
-        "batch_ms": thr["median_ms"],
-        "batch_runs": thr["runs"],
-        "throughput_images_per_s": batch * 1e3 / thr["median_ms"],
-        "load_1min": load,
-    }
 
 
 def bench_soft_renderer(

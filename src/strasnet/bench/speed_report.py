@@ -1,5 +1,5 @@
-"""The speed benchmark's report: ``bench-speed.md`` (the machine, then one table per part that
-was run) beside ``bench-speed.json`` (the result dict as it is)."""
+"""The speed benchmark's report: ``bench-speed.md`` (the machine and its GEMM rates, the goals,
+then one table per part that was run) beside ``bench-speed.json`` (the result dict as it is)."""
 
 from __future__ import annotations
 
@@ -13,6 +13,10 @@ from strasnet.evaluation.tables import md_table
 
 def _size(row: dict[str, Any]) -> str:
     return f"{row['height']} x {row['width']}"
+
+
+def _num(value: float | None, fmt: str = ".1f") -> str:
+    return "-" if value is None else format(value, fmt)
 
 
 def _load(row: dict[str, Any]) -> str:
@@ -35,6 +39,13 @@ def machine_lines(result: dict[str, Any]) -> list[str]:
         f"- torch {m['torch']} (built for CUDA {m['cuda'] or 'none'}), Python {m['python']}, {m['platform']}",
         "- devices: " + "; ".join(f"{d}: {name}" for d, name in m["devices"].items()),
     ]
+    flags = m.get("cpu_bf16")
+    if flags is not None:
+        lines.append("- native bf16 on the CPU: " + (", ".join(flags) if flags else
+                     "none (no avx512_bf16 / amx_bf16 in /proc/cpuinfo: torch emulates bf16 on it)"))
+    for device, rates in (result.get("gemm") or {}).items():
+        lines.append(f"- {device} GEMM {rates['float32']['n']} x {rates['float32']['n']}, measured in this run: "
+                     + ", ".join(f"{k} {v['gflop_per_s']:.0f} GFLOP/s" for k, v in rates.items()))
     if "opengl" in m:
         lines.append(f"- OpenGL (reference renderer): {m['opengl']}")
     if load:
@@ -44,32 +55,74 @@ def machine_lines(result: dict[str, Any]) -> list[str]:
             "1-minute load when each row started, this benchmark's own threads included (about the thread "
             "count once it runs): a value well above the core count means other jobs shared the cores"
         )
+    busy = m.get("busy_processes")
+    if busy is not None:
+        lines.append("- other processes busy at the start (% of one core over 0.5 s): "
+                     + (", ".join(f"{p['name']} ({p['pid']}) {p['cpu_percent']:.0f} %" for p in busy) or "none"))
     lines += [
         f"- timing: warm-up >= 1 call and {s['warmup_s']} s, then the median of up to {s['runs']} calls "
-        f"within {s['budget_s']} s (at least one); {s['dtype']}",
+        f"within {s['budget_s']} s (at least one); "
+        + (f"a throughput call expected to take over {s['max_call_s']:g} s is left out" if s["max_call_s"] > 0
+           else "batch 1 only (no throughput calls)"),
         "",
     ]
     return lines
 
 
-def regressor_lines(result: dict[str, Any]) -> list[str]:
-    """The table of psi: latency and throughput per regressor, device and size."""
-    batch = result["regressors"][0]["batch"]
-    head = ["regressor", "trunk", "parameters", "device", "size", "latency ms (batch 1)", "frames / s",
-            f"ms / batch of {batch}", f"images / s (batch {batch})", "load"]
-    rows = ([r["name"], f"{r['backbone']} / {r['cut'] or 'default'}", f"{r['parameters_M']:.2f} M", r["device"],
-             _size(r), f"{r['latency_ms']:.1f} (n={r['latency_runs']})", f"{r['frames_per_s']:.1f}",
-             f"{r['batch_ms']:.0f} (n={r['batch_runs']})", f"{r['throughput_images_per_s']:.1f}", _load(r)]
-            for r in result["regressors"])
+def goal_lines(result: dict[str, Any]) -> list[str]:
+    """The goals of issue 11: the best agreeing backend's frames/s against each target."""
+    head = ["goal", "target frames / s", "best frames / s", "backend", "ceiling at the best GEMM rate", "met"]
+    verdict = {True: "met", False: "**not met**", None: "not measured"}
+    rows = ([g["goal"], f"{g['target_frames_per_s']:.0f}", _num(g["frames_per_s"]), g["backend"] or "-",
+             _num(g["ceiling_frames_per_s"]), verdict[g["met"]]] for g in result["goals"])
     return [
-        "## Regressor psi (eval, `torch.inference_mode`)",
+        "## Goals (issue 11)",
         "",
-        f"The paper: about {result['paper_ms_per_image']:.0f} ms per image at 570 x 760 on one V100 "
-        "(ResNet-50 cut after layer2 and two heads). Random weights (the time does not depend on them).",
+        "The fastest backend whose joints agree with float32 within its tolerance. The ceiling is the "
+        "frames / s psi's GFLOP per frame allow at this machine's best GEMM rate measured above "
+        "(float32 or bf16): a goal above its ceiling cannot be met on this machine.",
         "",
         *md_table(head, rows),
         "",
     ]
+
+
+def regressor_lines(result: dict[str, Any]) -> list[str]:
+    """The table of psi: per regressor, device, size and backend, latency and throughput, GFLOP,
+    fraction of the GEMM rates, and the joints' largest difference to float32."""
+    batch = result["regressors"][0]["batch"]
+    head = ["regressor", "parameters", "device", "size", "backend", "GFLOP / frame", "latency ms (batch 1)",
+            "frames / s", "GFLOP/s", "of bf16 GEMM", "of float32 GEMM", f"images / s (batch {batch})",
+            "max abs d vs float32", "load"]
+    rows = ([f"{r['name']} ({r['backbone']} / {r['cut'] or 'default'})", f"{r['parameters_M']:.2f} M", r["device"],
+             _size(r), r["runner"], f"{r['gflop_per_frame']:.2f}", f"{r['latency_ms']:.1f} (n={r['latency_runs']})",
+             f"{r['frames_per_s']:.1f}", f"{r['gflop_per_s']:.0f}", f"{100 * r['fraction_of_bf16_gemm']:.0f} %",
+             f"{100 * r['fraction_of_float32_gemm']:.0f} %",
+             f"{r['throughput_images_per_s']:.1f} (n={r['batch_runs']})" if r["batch_ms"] else "-",
+             f"{r['max_abs_diff_vs_float32']:.1e}", _load(r)]
+            for r in result["regressors"])
+    skipped = sorted({r["batch_skipped"] for r in result["regressors"] if r["batch_skipped"]})
+    return [
+        "## Regressor psi (eval, `torch.inference_mode`)",
+        "",
+        f"The paper: about {result['paper_ms_per_image']:.0f} ms per image at 570 x 760 on one V100 "
+        "(ResNet-50 cut after layer2 and two heads). Random weights (the time does not depend on them); "
+        "GFLOP from `torch.utils.flop_counter.FlopCounterMode` (2 per multiply-add); GFLOP/s and the "
+        "fractions at batch 1; `max abs d`: the normalised joints' largest difference to float32 on "
+        "one random image (random weights: indicative only).",
+        "",
+        *md_table(head, rows),
+        "",
+        *([f"Throughput left out ('-'): {'; '.join(skipped)}.", ""] if skipped else []),
+    ]
+
+
+def loop_lines(result: dict[str, Any]) -> list[str]:
+    """The table of whole loops (e.g. ``strasnet predict``)."""
+    head = ["loop", "backend", "device", "size", "frames", "seconds", "frames / s", "load"]
+    rows = ([r["name"], r["backend"] or "-", r["device"], _size(r), r["frames"], f"{r['seconds']:.2f}",
+             f"{r['frames_per_s']:.1f}", _load(r)] for r in result["loops"])
+    return ["## Whole loops", "", *md_table(head, rows), ""]
 
 
 def soft_lines(result: dict[str, Any]) -> list[str]:
@@ -97,8 +150,12 @@ def reference_lines(result: dict[str, Any]) -> list[str]:
 def to_markdown(result: dict[str, Any]) -> str:
     """The report: the machine, then one table per part (only those that were run)."""
     lines = machine_lines(result)
+    if result.get("goals"):
+        lines += goal_lines(result)
     if result["regressors"]:
         lines += regressor_lines(result)
+    if result.get("loops"):
+        lines += loop_lines(result)
     if result["soft_renderer"]:
         lines += soft_lines(result)
     if result["reference_renderer"]:

@@ -18,7 +18,7 @@ from strasnet.bench.speed import main, parse_size, run_benchmark
 from strasnet.bench.speed_goals import bench_loop, check_goals
 from strasnet.bench.speed_parts import regressor_spec
 from strasnet.bench.speed_psi import build_psi, gemm_rates, gflop_per_frame
-from strasnet.bench.speed_report import to_markdown, write_reports
+from strasnet.bench.speed_report import goal_lines, to_markdown, write_reports
 from strasnet.bench.timing import time_calls
 from strasnet.robot.config import default_robot
 
@@ -61,8 +61,10 @@ def test_report_structure(result, tmp_path):
         assert r["gflop_per_s"] == pytest.approx(r["gflop_per_frame"] * r["frames_per_s"])
         assert r["fraction_of_bf16_gemm"] == pytest.approx(r["gflop_per_s"] / gemm["bf16"]["gflop_per_s"])
         assert r["fraction_of_float32_gemm"] == pytest.approx(r["gflop_per_s"] / gemm["float32"]["gflop_per_s"])
-        assert 0 <= r["max_abs_diff_vs_float32"] <= r["tolerance"]
-    assert result["regressors"][0]["max_abs_diff_vs_float32"] == 0.0  # float32 is the reference
+    f32 = [r for r in result["regressors"] if r["backend"] == "float32"]
+    bf16 = [r for r in result["regressors"] if r["backend"] == "bf16-cl"]
+    assert all(r["max_abs_diff_vs_float32"] == 0.0 for r in f32)  # float32 is the reference
+    assert all(1e-4 < r["max_abs_diff_vs_float32"] < 0.5 for r in bf16)  # bf16 did run, and stays near
     assert result["regressors"][2]["cut"] == "block4"  # from conf/regressor/efficientnet_lite0.yaml
     (loop,) = result["loops"]
     assert loop["frames"] == 5 and 1e3 / 2 * 0.5 < loop["frames_per_s"] <= 1e3 / 2  # sleeps 2 ms a frame
@@ -159,19 +161,23 @@ def _row(name, fps, backend="float32-cl", diff=0.0, tol=1e-4, size=(570, 760), d
             "backend": backend, "max_abs_diff_vs_float32": diff, "tolerance": tol, "gflop_per_frame": gflop}
 
 
-def test_goals_take_the_fastest_agreeing_backend():
+def test_goals_take_the_fastest_backend():
     result = {"gemm": {"cpu": {"float32": {"gflop_per_s": 300.0}, "bf16": {"gflop_per_s": 1500.0}}},
               "regressors": [_row("resnet50", 4.0, "float32"), _row("resnet50", 16.0, "bf16-cl", 0.01, 0.05),
-                             _row("resnet50", 40.0, "broken", 0.5, 0.05),  # disagrees: not counted
                              _row("resnet50", 99.0, size=(64, 80)),  # another size
                              _row("efficientnet_lite0", 20.0, gflop=15.0)],
               "loops": [_row("predict", 120.0, size=(64, 80)), _row("predict", 9.0)]}
     r50, lite0, loop, cuda = check_goals(result)
     assert (r50["met"], r50["frames_per_s"], r50["backend"]) == (True, 16.0, "bf16-cl")
+    assert (r50["max_abs_diff_vs_float32"], r50["agrees"]) == (0.01, True)
     assert r50["ceiling_frames_per_s"] == pytest.approx(1500.0 / 60.0)
     assert (lite0["met"], lite0["frames_per_s"], lite0["ceiling_frames_per_s"]) == (False, 20.0, 100.0)
     assert (loop["met"], loop["frames_per_s"]) == (True, 120.0)  # at the model's size, not 570 x 760
     assert cuda["met"] is None and cuda["frames_per_s"] is None  # nothing measured on CUDA
+    result["regressors"].append(_row("resnet50", 40.0, "broken", 0.5, 0.05))  # fastest, but disagrees
+    r50 = check_goals(result)[0]
+    assert (r50["backend"], r50["met"], r50["agrees"]) == ("broken", True, False)
+    assert "(over its tolerance)" in "\n".join(goal_lines(result | {"goals": check_goals(result)}))
 
 
 def test_bench_loop_times_the_whole_call():

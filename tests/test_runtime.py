@@ -8,8 +8,8 @@ import sys
 
 import pytest
 import torch
-import torch.nn.functional as F
 
+from strasnet.bench.speed_psi import pattern_images, settle
 from strasnet.errors import UserError
 from strasnet.inference import runtime
 from strasnet.inference.onnx_export import OnnxUnavailable, export_onnx
@@ -27,35 +27,15 @@ TRUNKS = {
 
 
 def images(n: int, seed: int = 1) -> torch.Tensor:
-    """(n, 3, H, W) in [0, 1]: a colour per image plus a smooth pattern (unlike uniform noise,
-    whose pooled features hardly differ from image to image)."""
-    g = torch.Generator().manual_seed(seed)
-    colour = torch.rand(n, 3, 1, 1, generator=g)
-    pattern = F.interpolate(torch.rand(n, 3, 4, 5, generator=g), size=SIZE, mode="bilinear")
-    return (0.6 * colour + 0.4 * pattern).clamp(0, 1)
+    """(n, 3, H, W) in [0, 1]: a colour per image and a smooth pattern (bench.speed_psi)."""
+    return pattern_images(n, SIZE, seed)
 
 
 def tiny_psi(trunk: str) -> torch.nn.Module:
-    """A random psi made to behave like a trained one: batch-norm statistics taken from the images
-    (so activations are normalised), last layers scaled so that each joint spreads with std 0.2
-    around 0.5 over the images, like real normalised joints."""
+    """A random psi made to behave like a trained one (bench.speed_psi.settle): batch-norm
+    statistics from the images, each joint spreading with std 0.2 around 0.5 over them."""
     torch.manual_seed(0)
-    psi = build_regressor(TRUNKS[trunk], default_robot())
-    x = images(16)
-    for m in psi.modules():
-        if isinstance(m, torch.nn.BatchNorm2d):
-            m.momentum = None  # cumulative average
-    with torch.no_grad():
-        psi.train()
-        psi(x)
-        psi.eval()
-        out = psi(x)  # (16, n)
-        for i, head in enumerate(psi.heads.values()):
-            head.fc[-1].weight.mul_((0.2 / out[:, 3 * i: 3 * i + 3].std(0))[:, None])
-        out = psi(x)
-        for i, head in enumerate(psi.heads.values()):
-            head.fc[-1].bias.add_(0.5 - out[:, 3 * i: 3 * i + 3].mean(0))
-    return psi.requires_grad_(False)
+    return settle(build_regressor(TRUNKS[trunk], default_robot()), images(16))
 
 
 @pytest.fixture(scope="module", params=list(TRUNKS))
@@ -112,6 +92,14 @@ def test_auto_keeps_the_fastest_backend_that_agrees(monkeypatch):
     x = images(4, seed=4)
     with torch.no_grad():
         assert float((runner(x) - psi(x)).abs().max()) <= TOLERANCE[runner.backend]
+
+
+def test_a_tolerance_of_ones_own_rejects_bf16_in_auto(monkeypatch):
+    monkeypatch.setattr(runtime, "native_bf16", lambda device="cpu": True)
+    runner = make_runner(tiny_psi("resnet18"), SIZE, "auto", tolerance=1e-6)
+    assert runner.backend in ("float32", "float32-cl")  # bf16 differs by more than 1e-6
+    assert not runner.probe["measured"]["bf16-cl"]["accepted"]
+    assert make_runner(tiny_psi("resnet18"), SIZE, "bf16", tolerance=0.2).tolerance == 0.2
 
 
 def test_auto_without_native_bf16_leaves_bf16_out_and_says_why(monkeypatch):

@@ -2,11 +2,12 @@
 one row per regressor, size, device and backend (latency at batch 1, throughput at a batch).
 
 - :func:`gemm_rates`: a square ``n x n`` matrix product (2 n^3 floating point operations) in
-  float32 and in bfloat16, timed in the same run as psi, so each row can say which fraction of
+  float32 and in bfloat16, timed in the same run as psi (the fastest of the timed calls), so each row can say which fraction of
   the machine's rate it reaches (a CPU without AVX-512 BF16 / AMX emulates bf16: its bf16 rate is
   then below its float32 rate, and the report shows it).
 - :func:`gflop_per_frame`: ``torch.utils.flop_counter.FlopCounterMode`` over one float32 forward
   at batch 1 (convolutions and matrix products, 2 operations per multiply-add; heads included).
+- :func:`build_psi`: psi with random weights, :func:`settle`\ d to behave like a trained one.
 - :func:`bench_psi`: psi through :func:`strasnet.inference.runtime.make_runner` for one backend,
   with the largest |difference| of its normalised joints to float32's on the same image.
   The throughput call is left out (``batch_ms`` None, ``batch_skipped`` saying why) when the
@@ -21,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
+import torch.nn.functional as F
 from torch.utils.flop_counter import FlopCounterMode
 
 from strasnet.bench.machine import load_average
@@ -42,7 +44,9 @@ def gemm_rates(device: str = "cpu", n: int = GEMM_N, **timing: Any) -> dict[str,
         a = torch.randn(n, n, generator=g).to(device, dtype)  # (n, n)
         b = torch.randn(n, n, generator=g).to(device, dtype)  # (n, n)
         t = time_calls(lambda: a @ b, device, **timing)
-        out[key] = {"n": n, "ms": t["median_ms"], "runs": t["runs"], "gflop_per_s": 2 * n**3 / t["median_ms"] / 1e6}
+        # the fastest call: the rate the machine reaches (other jobs only ever slow it down)
+        out[key] = {"n": n, "ms": t["min_ms"], "median_ms": t["median_ms"], "runs": t["runs"],
+                    "gflop_per_s": 2 * n**3 / t["min_ms"] / 1e6}
     return out
 
 
@@ -54,12 +58,54 @@ def gflop_per_frame(net: torch.nn.Module, size: tuple[int, int], device: str = "
     return counter.get_total_flops() / 1e9
 
 
-def build_psi(name: str, spec: dict[str, Any], robot: Robot) -> Regressor:
-    """psi of ``conf/regressor/<name>.yaml`` (random weights), eval mode."""
+def pattern_images(n: int, size: tuple[int, int], seed: int = 1) -> torch.Tensor:
+    """(n, 3, H, W) in [0, 1]: a colour per image plus a smooth pattern (unlike uniform noise,
+    whose pooled features hardly differ from one image to the next)."""
+    g = torch.Generator().manual_seed(seed)
+    colour = torch.rand(n, 3, 1, 1, generator=g)
+    pattern = F.interpolate(torch.rand(n, 3, 4, 5, generator=g), size=size, mode="bilinear", align_corners=False)
+    return (0.6 * colour + 0.4 * pattern).clamp(0, 1)
+
+
+def settle(net: Regressor, images: torch.Tensor, spread: float = 0.2) -> Regressor:
+    """Make a random psi behave like a trained one, so that its joints' difference to float32 says
+    something: batch-norm statistics taken from ``images`` (activations of order 1, as after
+    training, instead of shrinking tenfold per stage), then each head's last layer scaled and
+    shifted so that every joint spreads with std ``spread`` around 0.5 over the images, like real
+    normalised joints. Eval mode, no gradients."""
+    for m in net.modules():
+        if isinstance(m, torch.nn.modules.batchnorm._BatchNorm):
+            m.reset_running_stats()
+            m.momentum = None  # cumulative average over the calls below
+    with torch.no_grad():
+        net.train()
+        net(images)
+        net.eval()
+        for step in ("scale", "shift"):
+            out = net(images)  # (N, n)
+            j = 0
+            for head in net.heads.values():
+                last = head.fc[-1]
+                o = out[:, j: j + last.out_features]  # (N, J)
+                if step == "scale":
+                    last.weight.mul_((spread / o.std(0).clamp_min(1e-12))[:, None])
+                else:
+                    last.bias.add_(0.5 - o.mean(0))
+                j += last.out_features
+    return net.requires_grad_(False)
+
+
+def build_psi(name: str, spec: dict[str, Any], robot: Robot, settle_size: tuple[int, int] | None = (128, 160),
+              seed: int = 0) -> Regressor:
+    """psi of ``conf/regressor/<name>.yaml`` (random weights drawn from ``seed``), eval mode,
+    :func:`settle`\ d on 8 pattern images of ``settle_size`` (None: left as initialised)."""
+    torch.manual_seed(seed)
     try:
         net = Regressor(n_instruments=len(robot.instruments), instrument_names=robot.instrument_names, **spec)
     except TypeError as err:
         raise ValueError(f"bench-speed: conf/regressor/{name}.yaml: {err}") from err
+    if settle_size is not None:
+        settle(net, pattern_images(8, settle_size))
     return net.eval().requires_grad_(False)
 
 
@@ -86,7 +132,7 @@ def bench_psi(
             onnx_path = export_onnx(net, content, Path(tmp) / "psi.onnx")
         runner = make_runner(net, size, backend, onnx_path=onnx_path, device=device)
         g = torch.Generator().manual_seed(0)
-        one = torch.rand(1, 3, h, w, generator=g)  # (1, 3, H, W) on the CPU: the runner moves it
+        one = pattern_images(1, size, seed=2)  # (1, 3, H, W) on the CPU: the runner moves it
         with torch.inference_mode():
             ref = net.to(device)(one.to(device)).float().cpu()  # (1, n) float32, NCHW
         diff = float((runner(one) - ref).abs().max())

@@ -71,14 +71,16 @@ def machine_lines(result: dict[str, Any]) -> list[str]:
 
 def goal_lines(result: dict[str, Any]) -> list[str]:
     """The goals of issue 11: the best agreeing backend's frames/s against each target."""
-    head = ["goal", "target frames / s", "best frames / s", "backend", "ceiling at the best GEMM rate", "met"]
+    head = ["goal", "target frames / s", "best frames / s", "backend", "max abs d vs float32",
+            "ceiling at the best GEMM rate", "met"]
     verdict = {True: "met", False: "**not met**", None: "not measured"}
     rows = ([g["goal"], f"{g['target_frames_per_s']:.0f}", _num(g["frames_per_s"]), g["backend"] or "-",
+             _num(g["max_abs_diff_vs_float32"], ".1e") + ("" if g["agrees"] is not False else " (over its tolerance)"),
              _num(g["ceiling_frames_per_s"]), verdict[g["met"]]] for g in result["goals"])
     return [
         "## Goals (issue 11)",
         "",
-        "The fastest backend whose joints agree with float32 within its tolerance. The ceiling is the "
+        "The fastest backend measured, with its joints' largest difference to float32. The ceiling is the "
         "frames / s psi's GFLOP per frame allow at this machine's best GEMM rate measured above "
         "(float32 or bf16): a goal above its ceiling cannot be met on this machine.",
         "",

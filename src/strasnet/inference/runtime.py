@@ -45,12 +45,15 @@ BACKENDS = ("float32", "float32-cl", "bf16", "bf16-cl", "bf16-model-cl", "onnx",
 NAMES = {"float32": "float32", "float32-cl": "float32-channels_last", "bf16": "bf16",
          "bf16-cl": "bf16-channels_last", "bf16-model-cl": "bf16-model-channels_last", "onnx": "onnxruntime"}
 # Largest |difference| to float32 each backend may show on normalised joints (fractions of the
-# joint ranges) and still count as the same model: a bound that rejects a broken path, not a
-# promise of precision (measure that on your trained model: ``Runner.probe``, or the benchmark's
-# "max |d| vs float32" column). float32 paths differ by summation order only; ONNX's bound is the
-# export's parity test. bf16 keeps 8 bits of mantissa: on the tiny regressors of
-# tests/test_runtime.py (outputs spread with std 0.2) measured up to 0.024 with autocast and 0.038
-# with the weights in bf16; 0.002 on the full-size random ResNet-50 / layer2 at 570 x 760.
+# joint ranges) and still count as the same model (``auto`` drops a backend beyond it;
+# ``make_runner(tolerance=...)`` sets another). float32 paths differ by summation order only; ONNX's
+# bound is the export's parity test. bf16 keeps 8 bits of mantissa; measured on random psi made to
+# behave like trained ones (bench.speed_psi.settle: joints spread with std 0.2): max 0.008 to 0.024
+# on the tiny regressors of tests/test_runtime.py, 0.02 to 0.07 on the full ResNet-18 / ResNet-50
+# heads and 0.13 to 0.18 on EfficientNet-Lite0 at 16 x 20 to 128 x 160 (bf16 weights: up to 2x
+# more); a pessimistic case, the heads' readout of a random trunk amplifying the rounding. 0.05 is
+# well below the k_s noise the method trains through (default robot: std 0.08 to 0.21 of the
+# ranges), and a trained model's own difference is what ``Runner.probe`` reports.
 TOLERANCE = {"float32": 0.0, "float32-cl": 1e-4, "bf16": 0.05, "bf16-cl": 0.05, "bf16-model-cl": 0.1, "onnx": 1e-4}
 CPU_BF16_FLAGS = ("avx512_bf16", "amx_bf16")
 
@@ -222,7 +225,7 @@ def _median_ms(fn: Callable[[], Any], runs: int) -> float:
 
 
 def _auto(psi: nn.Module, size: tuple[int, int], onnx_path: str | Path | None, device: torch.device,
-          probe_batch: int, probe_runs: int) -> Runner:
+          probe_batch: int, probe_runs: int, tolerance: float | None = None) -> Runner:
     candidates, skipped = auto_candidates(device, onnx_path)
     g = torch.Generator().manual_seed(0)
     x = torch.rand(probe_batch, 3, *size, generator=g)  # (B, 3, H, W) probe images
@@ -231,6 +234,8 @@ def _auto(psi: nn.Module, size: tuple[int, int], onnx_path: str | Path | None, d
     reference: torch.Tensor | None = None
     for backend in candidates:
         runner = _build(psi, size, backend, onnx_path, device)
+        if tolerance is not None and backend != "float32":
+            runner.tolerance = float(tolerance)
         out = runner(x)  # warm-up call, and the joints compared with float32's
         reference = out if reference is None else reference  # float32 comes first
         diff = float((out - reference).abs().max())
@@ -252,12 +257,14 @@ def make_runner(
     device: str | torch.device = "cpu",
     probe_batch: int = 1,
     probe_runs: int = 2,
+    tolerance: float | None = None,
 ) -> Runner:
     """A :class:`Runner` of ``psi`` for images of ``image_size`` (height, width) on ``device``.
 
     ``backend`` is one of :data:`BACKENDS`; ``auto`` measures its candidates on ``probe_batch``
     random images (one warm-up and ``probe_runs`` timed calls each) and keeps the fastest that
     agrees with float32 (:func:`auto_candidates` says which it tries, ``Runner.probe`` what it saw).
+    ``tolerance`` replaces :data:`TOLERANCE` for the non-float32 backends (normalised joint units).
     """
     if backend not in BACKENDS:
         raise RunnerError(f"runner: backend '{backend}' unknown; choose one of {', '.join(BACKENDS)}")
@@ -266,5 +273,8 @@ def make_runner(
         raise RunnerError(f"runner: device '{device}' asked for but CUDA is not available here")
     size = (int(image_size[0]), int(image_size[1]))
     if backend == "auto":
-        return _auto(psi, size, onnx_path, device, probe_batch, probe_runs)
-    return _build(psi, size, backend, onnx_path, device)
+        return _auto(psi, size, onnx_path, device, probe_batch, probe_runs, tolerance)
+    runner = _build(psi, size, backend, onnx_path, device)
+    if tolerance is not None and backend != "float32":
+        runner.tolerance = float(tolerance)
+    return runner

@@ -1,0 +1,184 @@
+"""What the speed benchmark measures of psi: the machine's GEMM rates, psi's GFLOP per frame, and
+one row per regressor, size, device and backend (latency at batch 1, throughput at a batch).
+
+- :func:`gemm_rates`: a square ``n x n`` matrix product (2 n^3 floating point operations) in
+  float32 and in bfloat16, timed in the same run as psi (the fastest of the timed calls), so each row can say which fraction of
+  the machine's rate it reaches (a CPU without AVX-512 BF16 / AMX emulates bf16: its bf16 rate is
+  then below its float32 rate, and the report shows it).
+- :func:`gflop_per_frame`: ``torch.utils.flop_counter.FlopCounterMode`` over one float32 forward
+  at batch 1 (convolutions and matrix products, 2 operations per multiply-add; heads included).
+- :func:`build_psi`: psi with random weights, :func:`settle`\ d to behave like a trained one.
+- :func:`bench_psi`: psi through :func:`strasnet.inference.runtime.make_runner` for one backend,
+  with the largest |difference| of its normalised joints to float32's on the same image.
+  The throughput call is left out (``batch_ms`` None, ``batch_skipped`` saying why) when the
+  latency says one batch would take longer than ``max_call_s``: emulated bf16 at 570 x 760 runs
+  seconds per frame.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch.utils.flop_counter import FlopCounterMode
+
+from strasnet.bench.machine import load_average
+from strasnet.bench.timing import time_calls
+from strasnet.inference.onnx_export import export_onnx
+from strasnet.inference.runtime import TOLERANCE, make_runner
+from strasnet.models.regressor import Regressor
+from strasnet.robot.config import Robot
+
+GEMM_N = 2048
+GEMM_DTYPES = {"float32": torch.float32, "bf16": torch.bfloat16}
+
+
+def gemm_rates(device: str = "cpu", n: int = GEMM_N, **timing: Any) -> dict[str, dict[str, float]]:
+    """GFLOP/s of an ``n x n`` @ ``n x n`` product per dtype (``float32``, ``bf16``) on ``device``."""
+    out = {}
+    g = torch.Generator().manual_seed(0)
+    for key, dtype in GEMM_DTYPES.items():
+        a = torch.randn(n, n, generator=g).to(device, dtype)  # (n, n)
+        b = torch.randn(n, n, generator=g).to(device, dtype)  # (n, n)
+        t = time_calls(lambda: a @ b, device, **timing)
+        # the fastest call: the rate the machine reaches (other jobs only ever slow it down)
+        out[key] = {"n": n, "ms": t["min_ms"], "median_ms": t["median_ms"], "runs": t["runs"],
+                    "gflop_per_s": 2 * n**3 / t["min_ms"] / 1e6}
+    return out
+
+
+def gflop_per_frame(net: torch.nn.Module, size: tuple[int, int], device: str = "cpu") -> float:
+    """GFLOP of one float32 forward of ``net`` at batch 1 (FlopCounterMode: 2 per multiply-add)."""
+    x = torch.rand(1, 3, *size).to(device)  # (1, 3, H, W)
+    with torch.inference_mode(), FlopCounterMode(display=False) as counter:
+        net(x)
+    return counter.get_total_flops() / 1e9
+
+
+def pattern_images(n: int, size: tuple[int, int], seed: int = 1) -> torch.Tensor:
+    """(n, 3, H, W) in [0, 1]: a colour per image plus a smooth pattern (unlike uniform noise,
+    whose pooled features hardly differ from one image to the next)."""
+    g = torch.Generator().manual_seed(seed)
+    colour = torch.rand(n, 3, 1, 1, generator=g)
+    pattern = F.interpolate(torch.rand(n, 3, 4, 5, generator=g), size=size, mode="bilinear", align_corners=False)
+    return (0.6 * colour + 0.4 * pattern).clamp(0, 1)
+
+
+def settle(net: Regressor, images: torch.Tensor, spread: float = 0.2) -> Regressor:
+    """Make a random psi behave like a trained one, so that its joints' difference to float32 says
+    something: batch-norm statistics taken from ``images`` (activations of order 1, as after
+    training, instead of shrinking tenfold per stage), then each head's last layer scaled and
+    shifted so that every joint spreads with std ``spread`` around 0.5 over the images, like real
+    normalised joints. Eval mode, no gradients."""
+    for m in net.modules():
+        if isinstance(m, torch.nn.modules.batchnorm._BatchNorm):
+            m.reset_running_stats()
+            m.momentum = None  # cumulative average over the calls below
+    with torch.no_grad():
+        net.train()
+        net(images)
+        net.eval()
+        for step in ("scale", "shift"):
+            out = net(images)  # (N, n)
+            j = 0
+            for head in net.heads.values():
+                last = head.fc[-1]
+                o = out[:, j: j + last.out_features]  # (N, J)
+                if step == "scale":
+                    last.weight.mul_((spread / o.std(0).clamp_min(1e-12))[:, None])
+                else:
+                    last.bias.add_(0.5 - o.mean(0))
+                j += last.out_features
+    return net.requires_grad_(False)
+
+
+def build_psi(name: str, spec: dict[str, Any], robot: Robot, settle_size: tuple[int, int] | None = (128, 160),
+              seed: int = 0) -> Regressor:
+    """psi of ``conf/regressor/<name>.yaml`` (random weights drawn from ``seed``), eval mode,
+    :func:`settle`\ d on 8 pattern images of ``settle_size`` (None: left as initialised)."""
+    torch.manual_seed(seed)
+    try:
+        net = Regressor(n_instruments=len(robot.instruments), instrument_names=robot.instrument_names, **spec)
+    except TypeError as err:
+        raise ValueError(f"bench-speed: conf/regressor/{name}.yaml: {err}") from err
+    if settle_size is not None:
+        settle(net, pattern_images(8, settle_size))
+    return net.eval().requires_grad_(False)
+
+
+def bench_psi(
+    name: str,
+    spec: dict[str, Any],
+    net: Regressor,
+    size: tuple[int, int],
+    device: str,
+    backend: str,
+    gflop: float,
+    gemm: dict[str, dict[str, float]],
+    batch: int = 16,
+    max_call_s: float = 20.0,
+    **timing: Any,
+) -> dict[str, Any]:
+    """Latency (batch 1) and throughput (``batch``) of ``net`` on one backend, and its accuracy cost."""
+    h, w = size
+    load = load_average()
+    with tempfile.TemporaryDirectory(prefix="strasnet-bench-") as tmp:
+        onnx_path = None
+        if backend == "onnx":
+            content = {"image_size": [h, w], "method": "bench", "tolerance": 0.0, "joints": {}}
+            onnx_path = export_onnx(net, content, Path(tmp) / "psi.onnx")
+        runner = make_runner(net, size, backend, onnx_path=onnx_path, device=device)
+        g = torch.Generator().manual_seed(0)
+        one = pattern_images(1, size, seed=2)  # (1, 3, H, W) on the CPU: the runner moves it
+        with torch.inference_mode():
+            ref = net.to(device)(one.to(device)).float().cpu()  # (1, n) float32, NCHW
+        diff = float((runner(one) - ref).abs().max())
+        runner_name = runner.name
+        if torch.device(device).type == "cuda":
+            one = one.to(device)  # time psi, not the host-to-device copy
+        lat = time_calls(lambda: runner(one), device, **timing)
+        expected_s = lat["median_ms"] * batch / 1e3
+        thr, skipped = None, None
+        if max_call_s <= 0:
+            skipped = "latency only"
+        elif expected_s > max_call_s:
+            skipped = f"one batch of {batch} would take ~{expected_s:.0f} s (> {max_call_s:g} s)"
+        else:
+            many = torch.rand(batch, 3, h, w, generator=g).to(device)  # (B, 3, H, W)
+            thr = time_calls(lambda: runner(many), device, **timing)
+        del runner
+    if torch.device(device).type == "cuda":
+        torch.cuda.empty_cache()
+    fps = 1e3 / lat["median_ms"]
+    achieved = gflop * fps  # GFLOP/s at batch 1
+    return {
+        "name": name,
+        "backbone": spec.get("backbone", "resnet50"),
+        "cut": spec.get("cut"),
+        "parameters_M": sum(p.numel() for p in net.parameters()) / 1e6,
+        "device": device,
+        "backend": backend,
+        "runner": runner_name,
+        "height": h,
+        "width": w,
+        "gflop_per_frame": gflop,
+        "latency_ms": lat["median_ms"],
+        "latency_min_ms": lat["min_ms"],
+        "latency_runs": lat["runs"],
+        "frames_per_s": fps,
+        "gflop_per_s": achieved,
+        "fraction_of_bf16_gemm": achieved / gemm["bf16"]["gflop_per_s"],
+        "fraction_of_float32_gemm": achieved / gemm["float32"]["gflop_per_s"],
+        "batch": batch,
+        "batch_ms": thr["median_ms"] if thr else None,
+        "batch_runs": thr["runs"] if thr else 0,
+        "batch_skipped": skipped,
+        "throughput_images_per_s": batch * 1e3 / thr["median_ms"] if thr else None,
+        "max_abs_diff_vs_float32": diff,
+        "tolerance": TOLERANCE[backend],
+        "load_1min": load,
+    }
+

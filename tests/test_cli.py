@@ -18,7 +18,7 @@ from strasnet.cli import app
 from strasnet.paths import CONF_DIR
 
 runner = CliRunner()
-SUBCOMMANDS = ["generate", "check-data", "fit", "test", "cv", "report", "demo", "export"]
+SUBCOMMANDS = ["generate", "check-data", "fit", "test", "cv", "report", "demo", "export", "predict", "check-calibration"]
 STAGES = ["physical", "inpaint", "baseline", "bottleneck", "evaluate"]
 
 
@@ -80,10 +80,12 @@ def test_missing_stage_is_a_clear_error():
 )
 def test_every_option_of_every_group_composes(group):
     for option in sorted((CONF_DIR / group).glob("*.yaml")):
+        if group == "filter":  # a group of strasnet predict's config (conf/predict.yaml), not of fit's
+            cfg = _compose([f"filter={option.stem}"], config_name="predict")
+            assert cfg.filter.name.replace("-", "_") == option.stem
+            continue
         extra = [] if group == "stage" else ["stage=physical"]
-        # filter: a group of strasnet predict's config, not of fit's: appended here
-        plus = "+" if group == "filter" else ""
-        cfg = _compose([*extra, f"{plus}{group}={option.stem}"])
+        cfg = _compose([*extra, f"{group}={option.stem}"])
         assert cfg is not None
 
 

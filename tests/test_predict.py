@@ -143,7 +143,7 @@ def test_ensemble_std_is_the_spread_of_its_members(tiny_runs, tmp_path):
     nu = _names_units(a)
     std = np.array([[float(r[f"{n}_std_{u}"]) for n, u in nu] for r in rows])
     np.testing.assert_allclose(_raw(rows, nu), (ka + kb) / 2, rtol=1e-5, atol=1e-4)
-    np.testing.assert_allclose(std, np.abs(ka - kb) / 2, rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(std, np.abs(ka - kb) / np.sqrt(2), rtol=1e-4, atol=1e-4)  # sample std (ddof=1)
 
 
 @pytest.mark.parametrize("case", ["empty", "grey", "unreadable", "no_model", "video_empty"])

@@ -111,7 +111,8 @@ def run_predict(models: list[str | Path], input_path: str | Path, out: str | Pat
     if cfg.batch < 1:
         raise UserError(f"batch must be >= 1, got {cfg.batch}")
     source = open_source(input_path, fps=cfg.fps, split=cfg.split)
-    predictor = Predictor(list(models), backend=cfg.backend, tta=cfg.tta, fit_score=cfg.fit_score, onnx=cfg.onnx)
+    predictor = Predictor(list(models), backend=cfg.backend, tta=cfg.tta, fit_score=cfg.fit_score, onnx=cfg.onnx,
+                          batch=int(cfg.batch))
     _check_robot(source, predictor)
     robot, names = predictor.robot, list(predictor.robot.joints.names)
     table = read_ks_table(ks, robot) if ks is not None else None

@@ -33,14 +33,15 @@ class Predictor:
     """Images (B, 3, H, W) in [0, 1] at ``image_size`` -> physical joints, std, fit score."""
 
     def __init__(self, models: list[str | Path], backend: str = "auto", tta: bool = False, fit_score: str = "auto",
-                 onnx: str | Path | None = None):
+                 onnx: str | Path | None = None, batch: int = 1):
         members = load_members(models)
         first = members[0]
         self.content: dict[str, Any] = first.content
         self.robot = first.robot
         self.image_size: tuple[int, int] = tuple(int(v) for v in self.content["image_size"])  # (H, W)
-        self.runners = [make_runner(m.psi, self.image_size, backend=backend, onnx_path=onnx if i == 0 else None)
-                        for i, m in enumerate(members)]
+        # ``auto`` measures its candidates at the batch size the loop will use
+        self.runners = [make_runner(m.psi, self.image_size, backend=backend, onnx_path=onnx if i == 0 else None,
+                                    probe_batch=batch) for i, m in enumerate(members)]
         self.ensemble = Ensemble(members, tta=bool(tta) or None, runners=self.runners) if len(members) > 1 or tta else None
         joints = self.robot.joints
         self.lower = torch.as_tensor(joints.lower, dtype=torch.float32)

@@ -119,7 +119,7 @@ def test_main_writes_both_files(tmp_path, capsys):
     assert onnx["runner"] == "onnxruntime" and onnx["max_abs_diff_vs_float32"] <= 1e-4
     assert f32["batch_ms"] is None and f32["batch_skipped"] == "latency only"
     out = capsys.readouterr().out
-    assert "| resnet18 (resnet18 / layer2) |" in out and "Throughput left out ('-'): latency only." in out
+    assert "| resnet18 (resnet18 / layer2) |" in out and "Throughput left out ('-'): batch 1 only." in out
 
 
 def count_gflop(net: nn.Module, size: tuple[int, int]) -> float:
@@ -203,3 +203,15 @@ def test_the_committed_report_is_its_json_rendered():
     reports = Path(__file__).resolve().parents[1] / "reports"
     result = json.loads((reports / "bench-speed.json").read_text())
     assert to_markdown(result) == (reports / "bench-speed.md").read_text()
+
+
+def test_a_model_file_is_timed_at_its_own_size(tmp_path):
+    """--models: a trained psi from its model file, at the model's image size only."""
+    from strasnet.inference.model_file import export_model
+
+    model = export_model(Path(__file__).parent / "data" / "checkpoints_v0" / "bsup_ks.ckpt", tmp_path / "m.pt")
+    result = run_benchmark(regressors=[], models=[model], parts=["regressors"], devices=["cpu"],
+                           **(TINY | {"sizes": [(16, 20), (24, 32)]}))
+    assert [(r["name"], r["backend"], r["height"], r["width"]) for r in result["regressors"]] == [
+        ("model m.pt", "float32", 32, 40), ("model m.pt", "bf16-cl", 32, 40)]  # its size, not --sizes
+    assert result["regressors"][0]["backbone"] == "resnet18" and result["regressors"][1]["max_abs_diff_vs_float32"] > 0

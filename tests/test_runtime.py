@@ -76,6 +76,8 @@ def test_onnx_backend_agrees_with_float32(tmp_path):
     assert runner.name == "onnxruntime"
     auto = make_runner(psi, SIZE, "auto", onnx_path=path)  # the ONNX file is one of auto's candidates
     assert "onnx" in auto.probe["measured"]
+    auto = make_runner(psi, SIZE, "auto", try_onnx=True)  # exported on the fly
+    assert auto.probe["measured"]["onnx"]["max_abs_diff"] <= TOLERANCE["onnx"]
 
 
 def test_auto_keeps_the_fastest_backend_that_agrees(monkeypatch):

@@ -32,8 +32,9 @@ bracketed by ``torch.cuda.synchronize``. A full CPU run takes about six minutes 
 ``--regressors``, ``--parts`` and ``--latency-only`` pick rows.
 
 Here: the run over devices, parts, sizes and backends, and the command line. What is timed is in
-:mod:`strasnet.bench.speed_psi` and :mod:`strasnet.bench.speed_parts`, the report in :mod:`strasnet.bench.speed_report`, the machine's
-facts in :mod:`strasnet.bench.machine`.
+:mod:`strasnet.bench.speed_psi` and :mod:`strasnet.bench.speed_parts`, the goals and the loop hook
+in :mod:`strasnet.bench.speed_goals`, the report in :mod:`strasnet.bench.speed_report`, the
+machine's facts in :mod:`strasnet.bench.machine`.
 """
 
 from __future__ import annotations
@@ -61,13 +62,14 @@ from strasnet.bench.speed_parts import (
 )
 from strasnet.bench.speed_psi import bench_psi, build_psi, gemm_rates, gflop_per_frame
 from strasnet.bench.speed_report import to_markdown, write_reports
+from strasnet.inference.model_file import load_model
 from strasnet.inference.runtime import BACKENDS, cpu_bf16_flags
 from strasnet.paths import CONF_DIR
 from strasnet.robot.config import Robot, default_robot
 
 SIZES: tuple[tuple[int, int], ...] = ((570, 760), (128, 160), (64, 80))  # (height, width)
 REGRESSORS = ("resnet50", "efficientnet_lite0")  # conf/regressor/<name>.yaml; resnet18 on request
-PSI_BACKENDS = ("float32", "float32-cl", "bf16", "bf16-cl", "bf16-model-cl", "onnx")
+PSI_BACKENDS = ("float32", "float32-cl", "bf16", "bf16-cl", "onnx")  # bf16-model-cl on request
 PARTS = ("regressors", "soft", "reference")
 PAPER_MS = 30.0  # paper, section IV: about 30 ms per image on one V100
 SCHEMA = 2
@@ -102,8 +104,9 @@ def run_benchmark(
     budget_s: float = 2.0,
     warmup_s: float = 0.5,
     backends: Sequence[str] = PSI_BACKENDS,
-    max_call_s: float = 20.0,
+    max_call_s: float = 10.0,
     loops: Sequence[Mapping[str, Any]] = (),
+    models: Sequence[str | Path] = (),
     robot: Robot | None = None,
     conf_dir: Path = CONF_DIR,
     log: Callable[[str], None] | None = None,
@@ -112,7 +115,9 @@ def run_benchmark(
     """Every measurement asked for, as one JSON-ready dict (see ``reports/bench-speed.json``).
 
     ``loops``: whole loops to time, each a mapping of :func:`strasnet.bench.speed_goals.bench_loop`'s
-    arguments (``name``, ``run``, ``frames``, ``size``, optionally ``backend``, ``device``)."""
+    arguments (``name``, ``run``, ``frames``, ``size``, optionally ``backend``, ``device``).
+    ``models``: model files (``strasnet export``) whose trained psi is timed at its own image size
+    too: their ``max abs d`` column is bf16's accuracy cost on a trained model."""
     bad = [p for p in parts if p not in PARTS]
     if bad:
         raise ValueError(f"bench-speed: parts {bad} unknown; choose from {list(PARTS)}")
@@ -129,6 +134,13 @@ def run_benchmark(
     log = log or (lambda _msg: None)
     timing = {"runs": runs, "budget_s": budget_s, "warmup_s": warmup_s}
     specs = {name: regressor_spec(name, conf_dir) for name in regressors} if "regressors" in parts else {}
+    # (name, Regressor options, psi builder, sizes): the configs at every size, model files at their own
+    psis: list[tuple[str, dict, Callable[[], Any], list]] = [
+        (name, spec, lambda name=name, spec=spec: build_psi(name, spec, robot), list(sizes)) for name, spec in specs.items()]
+    for path in models:
+        net, _, content = load_model(path)
+        psis.append((f"model {Path(path).name}", dict(content["regressor"]), lambda net=net: net,
+                     [tuple(int(v) for v in content["image_size"])]))
     t_start = time.perf_counter()
     result: dict[str, Any] = {
         "schema": SCHEMA,
@@ -151,12 +163,12 @@ def run_benchmark(
         "reference_renderer": [],
     }
     for device in devices:
-        if specs:
+        if psis:
             gemm = result["gemm"][device] = gemm_rates(device, **timing)
             log(f"GEMM {device}: " + ", ".join(f"{k} {v['gflop_per_s']:.0f} GFLOP/s" for k, v in gemm.items()))
-        for name, spec in specs.items():
-            net = build_psi(name, spec, robot).to(device)
-            for size in sizes:
+        for name, spec, make_net, net_sizes in psis:
+            net = make_net().to(device)
+            for size in net_sizes:
                 gflop = gflop_per_frame(net, size, device)
                 for backend in backends:
                     if backend == "onnx" and torch.device(device).type != "cpu":
@@ -219,13 +231,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--regressors", type=_csv, default=list(REGRESSORS),
                    help="names of conf/regressor/*.yaml (default resnet50,efficientnet_lite0; resnet18 too)")
     p.add_argument("--backends", type=_csv, default=None,
-                   help=f"psi's backends (default {','.join(PSI_BACKENDS)})")
+                   help=f"psi's backends (default {','.join(PSI_BACKENDS)}; bf16-model-cl too)")
+    p.add_argument("--models", type=_csv, default=[],
+                   help="model files (strasnet export) to time at their own size: bf16's cost on trained weights")
     p.add_argument("--devices", type=_csv, default=None, help="cpu,cuda (default: cpu, and cuda when available)")
     p.add_argument("--parts", type=_csv, default=None, help="regressors,soft,reference (default all)")
     p.add_argument("--batch", type=int, default=BATCH, help="throughput and soft-renderer batch (default 16)")
     p.add_argument("--latency-only", action="store_true", help="psi at batch 1 only (no throughput calls)")
-    p.add_argument("--max-call-s", type=float, default=20.0,
-                   help="leave out a throughput call expected to take longer (default 20 s)")
+    p.add_argument("--max-call-s", type=float, default=10.0,
+                   help="leave out a throughput call expected to take longer (default 10 s)")
     p.add_argument("--quick", action="store_true",
                    help="the goals' rows only: 570x760, float32-cl / bf16-cl / onnx, batch 1, 1 s each")
     p.add_argument("--runs", type=int, default=20, help="most timed calls per measurement (default 20)")
@@ -251,6 +265,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             budget_s=pick("budget_s", 2.0),
             warmup_s=args.warmup_s,
             backends=pick("backends", list(PSI_BACKENDS)),
+            models=args.models,
             max_call_s=0.0 if (args.latency_only or preset.get("latency_only")) else args.max_call_s,
             log=lambda msg: print(msg, file=sys.stderr, flush=True),
             command=" ".join(["python -m strasnet.bench.speed", *(sys.argv[1:] if argv is None else argv)]),

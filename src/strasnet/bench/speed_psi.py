@@ -119,7 +119,7 @@ def bench_psi(
     gflop: float,
     gemm: dict[str, dict[str, float]],
     batch: int = 16,
-    max_call_s: float = 20.0,
+    max_call_s: float = 10.0,
     **timing: Any,
 ) -> dict[str, Any]:
     """Latency (batch 1) and throughput (``batch``) of ``net`` on one backend, and its accuracy cost."""
@@ -145,11 +145,11 @@ def bench_psi(
         if max_call_s <= 0:
             skipped = "latency only"
         elif expected_s > max_call_s:
-            skipped = f"one batch of {batch} would take ~{expected_s:.0f} s (> {max_call_s:g} s)"
+            skipped = f"expected {expected_s:.0f} s a batch (> {max_call_s:g} s)"
         else:
             many = torch.rand(batch, 3, h, w, generator=g).to(device)  # (B, 3, H, W)
             thr = time_calls(lambda: runner(many), device, **timing)
-        del runner
+        runner = None  # frees psi's copy before the CUDA cache is emptied
     if torch.device(device).type == "cuda":
         torch.cuda.empty_cache()
     fps = 1e3 / lat["median_ms"]

@@ -82,7 +82,8 @@ def goal_lines(result: dict[str, Any]) -> list[str]:
         "",
         "The fastest backend measured, with its joints' largest difference to float32. The ceiling is the "
         "frames / s psi's GFLOP per frame allow at this machine's best GEMM rate measured above "
-        "(float32 or bf16): a goal above its ceiling cannot be met on this machine.",
+        "(float32 or bf16): a goal above its ceiling cannot be met on this machine (a row above its ceiling "
+        "means the GEMM was slowed by other jobs, or the backend's convolutions beat torch's GEMM).",
         "",
         *md_table(head, rows),
         "",
@@ -103,7 +104,12 @@ def regressor_lines(result: dict[str, Any]) -> list[str]:
              f"{r['throughput_images_per_s']:.1f} (n={r['batch_runs']})" if r["batch_ms"] else "-",
              f"{r['max_abs_diff_vs_float32']:.1e}", _load(r)]
             for r in result["regressors"])
-    skipped = sorted({r["batch_skipped"] for r in result["regressors"] if r["batch_skipped"]})
+    skipped = [r for r in result["regressors"] if r["batch_skipped"]]
+    note = []
+    if skipped:
+        limit = result["settings"]["max_call_s"]
+        note = ["Throughput left out ('-'): " + ("batch 1 only." if limit <= 0 else
+                f"one batch of {batch} was expected to take over {limit:g} s (latency x {batch})."), ""]
     return [
         "## Regressor psi (eval, `torch.inference_mode`)",
         "",
@@ -111,11 +117,12 @@ def regressor_lines(result: dict[str, Any]) -> list[str]:
         "(ResNet-50 cut after layer2 and two heads). Random weights (the time does not depend on them); "
         "GFLOP from `torch.utils.flop_counter.FlopCounterMode` (2 per multiply-add); GFLOP/s and the "
         "fractions at batch 1; `max abs d`: the normalised joints' largest difference to float32 on "
-        "one random image (random weights: indicative only).",
+        "one pattern image, psi settled to behave like a trained one (`bench.speed_psi.settle`; a "
+        "pessimistic figure: `--models` gives it for trained weights).",
         "",
         *md_table(head, rows),
         "",
-        *([f"Throughput left out ('-'): {'; '.join(skipped)}.", ""] if skipped else []),
+        *note,
     ]
 
 

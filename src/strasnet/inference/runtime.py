@@ -14,7 +14,8 @@ its own copy) into a callable ``images float32 (B, 3, H, W) in [0, 1] -> normali
 - ``onnx``: ONNX Runtime (CPU) on an exported psi (``onnx_path``, or exported here to a temporary
   file when none is given: needs ``onnxscript``); :class:`OnnxUnavailable` without the package;
 - ``auto``: each candidate built and timed on a probe batch of the model's size, the fastest kept
-  among those whose joints agree with float32 within their tolerance (:data:`TOLERANCE`). On a
+  among those whose joints agree with float32 within their tolerance (:data:`TOLERANCE`); ONNX
+  Runtime is a candidate given an ONNX file or ``try_onnx=True``. On a
   CPU the bf16 candidates are tried only where the CPU has native bf16 arithmetic (AVX-512 BF16 or
   AMX): without them torch emulates bf16, measured 4 to 10 times slower than float32. The
   probe's numbers are kept in ``Runner.probe``. ``backend="float32"`` is the switch back.
@@ -26,6 +27,7 @@ With ``device="cuda"`` the same names run on the GPU (``Runner.name`` ``cuda-flo
 from __future__ import annotations
 
 import copy
+import importlib.util
 import statistics
 import tempfile
 import time
@@ -193,8 +195,10 @@ def _build(psi: nn.Module, size: tuple[int, int], backend: str, onnx_path: str |
     return _torch_runner(psi, size, backend, device)
 
 
-def auto_candidates(device: torch.device, onnx_path: str | Path | None = None) -> tuple[list[str], dict[str, str]]:
-    """The backends ``auto`` measures on ``device``, and those it leaves out with the reason."""
+def auto_candidates(device: torch.device, onnx_path: str | Path | None = None,
+                    try_onnx: bool = False) -> tuple[list[str], dict[str, str]]:
+    """The backends ``auto`` measures on ``device``, and those it leaves out with the reason
+    (ONNX Runtime with an ONNX file, or with ``try_onnx`` and the export's packages installed)."""
     skipped: dict[str, str] = {}
     candidates = ["float32", "float32-cl"]
     if native_bf16(device):
@@ -204,12 +208,15 @@ def auto_candidates(device: torch.device, onnx_path: str | Path | None = None) -
                               "this CPU has no native bf16 (no avx512_bf16 / amx_bf16 in /proc/cpuinfo): "
                               "torch emulates it, several times slower than float32")
     if device.type == "cpu":
-        if onnx_path is None:
-            skipped["onnx"] = "no ONNX file given (onnx_path)"
+        if onnx_path is None and not try_onnx:
+            skipped["onnx"] = "no ONNX file given (onnx_path) and try_onnx off"
         else:
             try:
                 _onnxruntime()
-                candidates.append("onnx")
+                if onnx_path is None and importlib.util.find_spec("onnxscript") is None:
+                    skipped["onnx"] = "onnxscript (the ONNX exporter's) is not installed: pip install -e '.[onnx]'"
+                else:
+                    candidates.append("onnx")
             except OnnxUnavailable as e:
                 skipped["onnx"] = str(e)
     return candidates, skipped
@@ -225,8 +232,8 @@ def _median_ms(fn: Callable[[], Any], runs: int) -> float:
 
 
 def _auto(psi: nn.Module, size: tuple[int, int], onnx_path: str | Path | None, device: torch.device,
-          probe_batch: int, probe_runs: int, tolerance: float | None = None) -> Runner:
-    candidates, skipped = auto_candidates(device, onnx_path)
+          probe_batch: int, probe_runs: int, tolerance: float | None = None, try_onnx: bool = False) -> Runner:
+    candidates, skipped = auto_candidates(device, onnx_path, try_onnx)
     g = torch.Generator().manual_seed(0)
     x = torch.rand(probe_batch, 3, *size, generator=g)  # (B, 3, H, W) probe images
     measured: dict[str, dict[str, Any]] = {}
@@ -258,6 +265,7 @@ def make_runner(
     probe_batch: int = 1,
     probe_runs: int = 2,
     tolerance: float | None = None,
+    try_onnx: bool = False,
 ) -> Runner:
     """A :class:`Runner` of ``psi`` for images of ``image_size`` (height, width) on ``device``.
 
@@ -265,6 +273,9 @@ def make_runner(
     random images (one warm-up and ``probe_runs`` timed calls each) and keeps the fastest that
     agrees with float32 (:func:`auto_candidates` says which it tries, ``Runner.probe`` what it saw).
     ``tolerance`` replaces :data:`TOLERANCE` for the non-float32 backends (normalised joint units).
+    ``try_onnx``: without ``onnx_path``, ``auto`` also exports psi to a temporary ONNX file and
+    measures ONNX Runtime (seconds of export, repaid after a few dozen frames: on this 2-core CPU
+    without native bf16 it was the fastest path, 1.5 to 2 times torch's).
     """
     if backend not in BACKENDS:
         raise RunnerError(f"runner: backend '{backend}' unknown; choose one of {', '.join(BACKENDS)}")
@@ -273,7 +284,7 @@ def make_runner(
         raise RunnerError(f"runner: device '{device}' asked for but CUDA is not available here")
     size = (int(image_size[0]), int(image_size[1]))
     if backend == "auto":
-        return _auto(psi, size, onnx_path, device, probe_batch, probe_runs, tolerance)
+        return _auto(psi, size, onnx_path, device, probe_batch, probe_runs, tolerance, try_onnx)
     runner = _build(psi, size, backend, onnx_path, device)
     if tolerance is not None and backend != "float32":
         runner.tolerance = float(tolerance)

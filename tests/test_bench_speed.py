@@ -215,3 +215,27 @@ def test_a_model_file_is_timed_at_its_own_size(tmp_path):
     assert [(r["name"], r["backend"], r["height"], r["width"]) for r in result["regressors"]] == [
         ("model m.pt", "float32", 32, 40), ("model m.pt", "bf16-cl", 32, 40)]  # its size, not --sizes
     assert result["regressors"][0]["backbone"] == "resnet18" and result["regressors"][1]["max_abs_diff_vs_float32"] > 0
+
+
+def test_predict_loops_time_the_loop_of_a_model_file(tiny_runs, tmp_path):
+    """--predict-model: the whole predict loop on generated clips, at the model's size and 570 x 760;
+    the row's frames / s is the loop's (start-up apart), and `predict` at the model's size meets or
+    misses the 100 frames/s goal."""
+    from strasnet.bench.speed_predict import predict_loops
+
+    model = Path(tiny_runs["ours"]["model_file"])  # a bottleneck's: carries the decoder
+    loops = predict_loops(model, tmp_path, frames_small=4, frames_full=3)
+    result = run_benchmark(regressors=[], parts=[], devices=["cpu"], loops=loops, **TINY)
+    rows = {(r["name"], r["height"]): r for r in result["loops"]}
+    assert set(rows) == {("predict", 32), ("predict batch 1", 32), ("predict float32", 32), ("predict + overlay", 32),
+                         ("predict + fit score", 32), ("predict", 570), ("predict + overlay", 570)}
+    for r in rows.values():
+        assert r["frames_per_s"] == pytest.approx(r["frames"] / r["seconds"], rel=1e-2) and r["startup_s"] >= 0
+        assert {"decode", "psi", "filter"} <= set(r["parts_frames_per_s"])
+    assert "fit_score" in rows[("predict + fit score", 32)]["parts_frames_per_s"]
+    assert "fit_score" not in rows[("predict", 32)]["parts_frames_per_s"]
+    assert "drawing" in rows[("predict + overlay", 570)]["parts_frames_per_s"]
+    assert rows[("predict float32", 32)]["backend"] == "float32"
+    goal = next(g for g in result["goals"] if "predict loop" in g["goal"])
+    assert goal["frames_per_s"] == max(r["frames_per_s"] for (n, h), r in rows.items() if n == "predict" and h == 32)
+    assert "Whole loops" in to_markdown(result)

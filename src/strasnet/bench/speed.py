@@ -61,6 +61,7 @@ from strasnet.bench.speed_parts import (
     regressor_spec,
 )
 from strasnet.bench.speed_psi import bench_psi, build_psi, gemm_rates, gflop_per_frame
+from strasnet.bench.speed_predict import predict_loops
 from strasnet.bench.speed_report import to_markdown, write_reports
 from strasnet.inference.model_file import load_model
 from strasnet.inference.runtime import BACKENDS, cpu_bf16_flags
@@ -189,7 +190,16 @@ def run_benchmark(
                 log(f"soft renderer {device:>4} {size[0]}x{size[1]} batch {row['batch']}: "
                     f"{row['forward_ms']:.1f} ms forward, {row['forward_backward_ms']:.1f} ms forward+backward")
     for loop in loops:
+        loop = dict(loop)
+        detail = loop.pop("detail", None)  # filled by the run: predict's own summary
         row = bench_loop(**loop)
+        if detail and detail.get("summary"):
+            row["backend"] = row["backend"] or detail["summary"]["backend"]
+            speed = detail["summary"]["speed"]
+            # the loop itself; loading the model and choosing the backend happen once, before it
+            row["startup_s"] = row["seconds"] - speed["wall_s"]
+            row["seconds"], row["frames_per_s"] = speed["wall_s"], speed["frames_per_s"]
+            row["parts_frames_per_s"] = {k: v["frames_per_s"] for k, v in speed["parts"].items()}
         result["loops"].append(row)
         log(f"loop {row['name']} {row['height']}x{row['width']}: {row['frames_per_s']:.1f} frames/s")
     if "reference" in parts:
@@ -224,6 +234,10 @@ QUICK = {"sizes": [(570, 760)], "parts": ["regressors"], "backends": ["float32-c
          "budget_s": 1.0, "latency_only": True}
 
 
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m strasnet.bench.speed", description=__doc__.split("\n\n")[0])
     p.add_argument("--sizes", type=lambda t: [parse_size(v) for v in _csv(t)],
@@ -234,6 +248,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help=f"psi's backends (default {','.join(PSI_BACKENDS)}; bf16-model-cl too)")
     p.add_argument("--models", type=_csv, default=[],
                    help="model files (strasnet export) to time at their own size: bf16's cost on trained weights")
+    p.add_argument("--predict-model", default=None,
+                   help="a model file whose whole `strasnet predict` loop is timed on generated clips")
     p.add_argument("--devices", type=_csv, default=None, help="cpu,cuda (default: cpu, and cuda when available)")
     p.add_argument("--parts", type=_csv, default=None, help="regressors,soft,reference (default all)")
     p.add_argument("--batch", type=int, default=BATCH, help="throughput and soft-renderer batch (default 16)")
@@ -266,8 +282,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             warmup_s=args.warmup_s,
             backends=pick("backends", list(PSI_BACKENDS)),
             models=args.models,
+            loops=predict_loops(args.predict_model, log=_log) if args.predict_model else (),
             max_call_s=0.0 if (args.latency_only or preset.get("latency_only")) else args.max_call_s,
-            log=lambda msg: print(msg, file=sys.stderr, flush=True),
+            log=_log,
             command=" ".join(["python -m strasnet.bench.speed", *(sys.argv[1:] if argv is None else argv)]),
         )
     finally:

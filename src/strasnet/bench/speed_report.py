@@ -127,11 +127,24 @@ def regressor_lines(result: dict[str, Any]) -> list[str]:
 
 
 def loop_lines(result: dict[str, Any]) -> list[str]:
-    """The table of whole loops (e.g. ``strasnet predict``)."""
-    head = ["loop", "backend", "device", "size", "frames", "seconds", "frames / s", "load"]
+    """The table of whole loops (e.g. ``strasnet predict``), with each part's own frames / s."""
+    parts = list(dict.fromkeys(p for r in result["loops"] for p in (r.get("parts_frames_per_s") or {})))
+    head = ["loop", "backend", "device", "input size", "frames", "seconds", "frames / s", *(f"{p} f/s" for p in parts),
+            "start-up s", "load"]
+
+    def part(r, p):
+        v = (r.get("parts_frames_per_s") or {}).get(p)
+        return "-" if v is None else f"{v:.0f}"
+
     rows = ([r["name"], r["backend"] or "-", r["device"], _size(r), r["frames"], f"{r['seconds']:.2f}",
-             f"{r['frames_per_s']:.1f}", _load(r)] for r in result["loops"])
-    return ["## Whole loops", "", *md_table(head, rows), ""]
+             f"{r['frames_per_s']:.1f}", *(part(r, p) for p in parts),
+             f"{r['startup_s']:.2f}" if r.get("startup_s") is not None else "-", _load(r)] for r in result["loops"])
+    note = ("`strasnet predict` on generated clips (mp4, decoded with PyAV), model file "
+            "`--predict-model`; the default settings unless the name says otherwise (batch 16, backend "
+            "auto, One-Euro filter, no overlay, no fit score); frames / s of the loop over the frames, after "
+            "the start-up (loading the model file, measuring the backends); a part's f/s is frames over the "
+            "seconds spent in it.") if any(r["name"].startswith("predict") for r in result["loops"]) else ""
+    return ["## Whole loops", "", *([note, ""] if note else []), *md_table(head, rows), ""]
 
 
 def soft_lines(result: dict[str, Any]) -> list[str]:

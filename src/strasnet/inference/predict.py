@@ -56,7 +56,7 @@ class Clock:
         parts = {p: {"seconds": round(self.seconds[p], 4),
                      "frames_per_s": round(frames / self.seconds[p], 2) if self.seconds[p] > 0 else None}
                  for p in PARTS if p in self.seconds}
-        return {"parts": parts, "wall_s": round(wall_s, 3), "frames_per_s": round(frames / wall_s, 2) if wall_s else None}
+        return {"parts": parts, "wall_s": round(wall_s, 6), "frames_per_s": round(frames / wall_s, 3) if wall_s else None}
 
 
 def to_tensor(frames: list[np.ndarray], size: tuple[int, int]) -> torch.Tensor:
@@ -139,8 +139,10 @@ def run_predict(models: list[str | Path], input_path: str | Path, out: str | Pat
                     x = to_tensor([f.rgb for f in batch], predictor.image_size)
                 with clock.part("psi"):
                     k, std, k_norm = predictor.joints(x)
-                with clock.part("fit_score"):
-                    fit = predictor.fit(x, k_norm)
+                fit = None
+                if predictor.scorer is not None:
+                    with clock.part("fit_score"):
+                        fit = predictor.fit(x, k_norm)
                 for i, frame in enumerate(batch):
                     frame_ks = frame.ks if frame.ks is not None else (table.lookup(frame.index, frame.name) if table else None)
                     with clock.part("filter"):

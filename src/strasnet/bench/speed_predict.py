@@ -1,0 +1,95 @@
+"""The whole `strasnet predict` loop in `make bench-speed`: decode -> resize -> psi -> filter ->
+(drawing, encoding), on generated clips, as rows of the report's "Whole loops" table.
+
+:func:`predict_loops` makes, for a model file, one clip at the model's own size and one at
+570 x 760 (``strasnet generate --sequence``: the sequence's mp4, decoded by PyAV as a user's video
+would be), and returns the loops to time (``bench_loop`` arguments): the default settings
+(``auto`` backend, batch 16, One-Euro filter, no overlay; the row named ``predict`` at the model's
+size is the one held against the 100 frames/s goal), batch 1, float32, with the fit score (when
+the model file carries the decoder) and with the overlay video. Each row also carries the loop's
+own per-part frames per second (predictions.json's ``speed``).
+"""
+
+from __future__ import annotations
+
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from strasnet.data.sequence import generate_sequence
+from strasnet.data.video import VideoWriter, read_video
+from strasnet.inference.model_file import load_model
+from strasnet.inference.predict import run_predict
+from strasnet.train import compose_config
+
+FULL = (570, 760)
+FPS = 25.0
+
+
+def _clip(folder: Path, size: tuple[int, int], frames: int) -> Path:
+    """An mp4 of ``frames`` generated frames at ``size`` (H, W)."""
+    root = generate_sequence(folder / f"seq_{size[0]}x{size[1]}", clips=1, seconds=frames / FPS, fps=FPS,
+                             size=size, seed=7, progress=False)
+    return root / "clips" / "clip_000.mp4"
+
+
+def _head(video: Path, frames: int, out: Path) -> Path:
+    """The first ``frames`` frames of ``video`` as another mp4 (the loop's warm-up input)."""
+    with VideoWriter(out, FPS, size=_size(video)) as writer:
+        for i, _, rgb in read_video(video):
+            if i >= frames:
+                break
+            writer.write(rgb)
+    return out
+
+
+def _size(video: Path) -> tuple[int, int]:
+    for _, _, rgb in read_video(video):
+        return tuple(rgb.shape[:2])
+    raise ValueError(f"{video}: no frames")
+
+
+def _runner(model: Path, inputs: dict[int, Path], work: Path, overrides: list[str], overlay: bool,
+            last: dict[str, Any]) -> Callable[[int], Any]:
+    cfg = compose_config("predict", overrides)
+
+    def run(frames: int) -> None:
+        out = work / f"run_{frames}"
+        summary = run_predict([model], inputs[frames], out, cfg, overlay=(out / "overlay.mp4") if overlay else None,
+                              quiet=True)
+        last["summary"] = summary
+
+    return run
+
+
+def predict_loops(model: str | Path, work: str | Path | None = None, frames_small: int = 200,
+                  frames_full: int = 100, log: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
+    """``bench_loop`` arguments for the predict loop of ``model`` (see the module's docstring);
+    ``work``: a folder for the clips and outputs (default: a temporary one, kept while the process
+    lives)."""
+    model = Path(model)
+    _, _, content = load_model(model)
+    size = tuple(int(v) for v in content["image_size"])
+    work = Path(work) if work is not None else Path(tempfile.mkdtemp(prefix="strasnet-bench-predict-"))
+    log = log or (lambda _m: None)
+    loops = []
+    has_decoder = "decoder" in content
+    for frame_size, frames in ((size, frames_small), (FULL, frames_full)):
+        log(f"predict loop: generating a {frames}-frame clip at {frame_size[0]}x{frame_size[1]}")
+        video = _clip(work, frame_size, frames)
+        inputs = {frames: video, 2: _head(video, 2, work / f"head_{frame_size[0]}x{frame_size[1]}.mp4")}
+        variants = [("predict", ["fit_score=off"], False),
+                    ("predict batch 1", ["fit_score=off", "batch=1"], False),
+                    ("predict float32", ["fit_score=off", "backend=float32"], False),
+                    ("predict + overlay", ["fit_score=off"], True)]
+        if has_decoder:
+            variants.append(("predict + fit score", ["fit_score=on"], False))
+        if frame_size == FULL:
+            variants = [v for v in variants if v[0] in ("predict", "predict + overlay")]
+        for name, overrides, overlay in variants:
+            last: dict[str, Any] = {}
+            tag = f"{name.replace(' ', '_').replace('+', '')}_{frame_size[0]}x{frame_size[1]}"
+            loops.append({"name": name, "run": _runner(model, inputs, work / tag, overrides, overlay, last),
+                          "frames": frames, "size": frame_size, "warmup_frames": 2, "detail": last})
+    return loops

@@ -14,7 +14,8 @@ import cv2
 import numpy as np
 from omegaconf import DictConfig
 
-from strasnet.data.video import VideoWriter, check_video
+from strasnet.data.video import CONTAINERS, VideoWriter, check_video
+from strasnet.errors import UserError
 from strasnet.inference.sources import VIDEO_SUFFIXES
 from strasnet.render.overlay import draw_instruments, draw_legend
 from strasnet.robot.config import Robot
@@ -27,14 +28,14 @@ class OverlayOutput:
         self.target = Path(target)
         self.robot, self.cfg, self.fps = robot, cfg, float(fps)
         self.video = self.target.suffix.lower() in VIDEO_SUFFIXES
+        if self.video and self.target.suffix.lower() not in CONTAINERS:
+            raise UserError(f"--overlay {self.target}: videos are written as {', '.join(CONTAINERS)}")
         self.writer: VideoWriter | None = None
         self.size: tuple[int, int] | None = None
         self.count = 0
         self.camera = None
         self.tmp_dir = None if self.video else self.target.with_name(f".{self.target.name}.tmp-{uuid.uuid4().hex[:8]}")
         if not self.video and self.target.exists() and (not self.target.is_dir() or any(self.target.iterdir())):
-            from strasnet.errors import UserError
-
             raise UserError(f"--overlay {self.target}: exists and is not an empty folder (a video needs "
                             f"a suffix among {', '.join(VIDEO_SUFFIXES)})")
 
@@ -63,8 +64,6 @@ class OverlayOutput:
         if self.size is None:
             self._open(shape)
         elif shape != self.size:
-            from strasnet.errors import UserError
-
             raise UserError(f"--overlay {self.target}: frame {self.count} is {shape[0]} x {shape[1]}, the first "
                             f"was {self.size[0]} x {self.size[1]} (one overlay holds one frame size)")
         with clock.part("drawing"):

@@ -17,7 +17,7 @@ from __future__ import annotations
 import time
 from collections import defaultdict
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 from typing import Any
 
@@ -110,6 +110,8 @@ def run_predict(models: list[str | Path], input_path: str | Path, out: str | Pat
     out = Path(out)
     if cfg.batch < 1:
         raise UserError(f"batch must be >= 1, got {cfg.batch}")
+    if cfg.overlay.draw not in ("raw", "filtered"):
+        raise UserError(f"overlay.draw must be raw or filtered, got {cfg.overlay.draw!r}")
     source = open_source(input_path, fps=cfg.fps, split=cfg.split)
     predictor = Predictor(list(models), backend=cfg.backend, tta=cfg.tta, fit_score=cfg.fit_score, onnx=cfg.onnx,
                           batch=int(cfg.batch))
@@ -130,7 +132,7 @@ def run_predict(models: list[str | Path], input_path: str | Path, out: str | Pat
     progress = _progress()
     task = progress.add_task("predict", total=source.count, fps=0.0)
     try:
-        with progress if not quiet else _Quiet():
+        with progress if not quiet else nullcontext():
             for batch in _batches(source, int(cfg.batch), clock):
                 with clock.part("preprocess"):
                     if frame_size is None:
@@ -183,11 +185,3 @@ def run_predict(models: list[str | Path], input_path: str | Path, out: str | Pat
     }
     log.write(out, summary)
     return summary
-
-
-class _Quiet:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False

@@ -95,9 +95,11 @@ class PredictionLog:
         return {"units": dict(zip(self.names, self.units)), **out} if out else None
 
     def filter_metrics(self) -> dict[str, Any] | None:
-        """Raw and filtered MAE against k and the filter's lag (s) per joint, per clip of 3 or more
-        frames with k (:func:`strasnet.inference.filter_metrics.filter_metrics`), and their mean
-        weighted by frames; None without ground truth."""
+        """Raw and filtered MAE against k, and the lag (s) the filter adds (the shift of the
+        filtered values that best matches the raw ones: psi's own errors would blur a lag read
+        against k), per joint and clip of 3 or more frames with k
+        (:func:`strasnet.inference.filter_metrics.filter_metrics`), and their mean weighted by
+        frames; None without ground truth."""
         if not self.rows or np.isnan(np.stack(self.pairs["k"])).any():
             return None
         v = {key: np.stack(vals) for key, vals in self.pairs.items()}
@@ -106,8 +108,11 @@ class PredictionLog:
         for c in dict.fromkeys(clips):
             sel = clips == c
             if sel.sum() >= 3:
-                per_clip[c] = filter_metrics(np.array(self.times)[sel], v["k"][sel], v["raw"][sel], v["filtered"][sel],
-                                             names=self.names)
+                t = np.array(self.times)[sel]
+                per_clip[c] = filter_metrics(t, v["k"][sel], v["raw"][sel], v["filtered"][sel], names=self.names)
+                added = filter_metrics(t, v["raw"][sel], v["raw"][sel], v["filtered"][sel], names=self.names)
+                for n in self.names:
+                    per_clip[c][n]["lag_s"] = added[n]["lag_s"]
                 weights.append(sel.sum())
         if not per_clip:
             return None

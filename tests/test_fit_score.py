@@ -117,8 +117,8 @@ def test_a_baseline_has_no_decoder(tiny_runs, tmp_path):
     assert "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1 and not out.exists()
 
 
-def test_a_model_file_without_decoder_stays_valid_but_has_no_fit_score(tiny_runs):
-    path = Path(tiny_runs["ours"]["output_dir"]) / "model.pt"  # written by the fit: version 1, no decoder
+def test_a_model_file_without_decoder_stays_valid_but_has_no_fit_score(tiny_runs, tmp_path):
+    path = export_model(tiny_runs["ours"]["best_ckpt"], tmp_path / "plain.pt")  # version 1, no decoder
     _, _, content = load_model(path)
     assert "decoder" not in content and content["version"] == 1
     with pytest.raises(CheckpointError, match="carries no decoder.*--with-decoder") as e:
@@ -162,3 +162,17 @@ def test_the_true_joints_fit_better_than_wrong_ones():
     for given in (ks, None):  # with the measured joints, and with beta fed the prediction
         true, wrong = scorer.score(x, k_true, given), scorer.score(x, k_wrong, given)
         assert true.item() < 0.1 * wrong.item(), (given, true, wrong)
+        # predict's score, over the background's own loss: near 0 for the true joints, not for wrong ones
+        rel_true, rel_wrong = scorer.relative(x, k_true, given), scorer.relative(x, k_wrong, given)
+        assert rel_true.item() < 0.05 and rel_wrong.item() > 0.3, (given, rel_true, rel_wrong)
+
+
+def test_a_bottleneck_fit_writes_its_model_file_with_the_decoder(tiny_runs):
+    """<run>/model.pt of a bottleneck fit carries rho, beta and phi: predict's fit score works from it."""
+    _, _, content = load_model(tiny_runs["ours"]["model_file"])
+    assert "decoder" in content
+    scorer = FitScorer.from_model(content)
+    x = torch.rand(2, 3, 32, 40)
+    assert scorer.relative(x, torch.full((2, 6), 0.5)).shape == (2,)
+    for baseline in ("bsup_ks", "bsup_soft_ks"):
+        assert "decoder" not in load_model(tiny_runs[baseline]["model_file"])[2]

@@ -117,7 +117,7 @@ def test_the_measurement_against_hand_computed_statistics(tiny_runs, tmp_path):
     report = measure(models, tiny_runs["data"], split="train", batch_size=8)
     pf = report["per_frame"]
     assert report["frames"] == 16 and len(pf["fit_score"]) == 16 and set(report["scores"]) == set(
-        ["ensemble_std", "tta_std", "fit_score_ks", "fit_score"])
+        ["ensemble_std", "tta_std", "fit_score_ks", "fit_score", "fit_score_relative"])
     # the error the first model's scores are judged against: mean |k_hat - k| over joints, normalised
     psi, robot, _ = load_model(tmp_path / "ours.pt")
     from strasnet.data.format.reader import read_dataset

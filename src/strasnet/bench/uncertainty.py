@@ -14,7 +14,9 @@ the mean over its joints. The scores, each beside the prediction it qualifies:
   (:class:`~strasnet.inference.uncertainty.PhotometricTTA`); it qualifies the first model;
 - ``fit_score_ks`` / ``fit_score`` (the first model file that carries the decoder): the frame's
   reconstruction loss under the first model's joints, beta fed the dataset's measured k_s / the
-  prediction itself (as on a video without k_s); they qualify the first model.
+  prediction itself (as on a video without k_s); ``fit_score_relative``: the latter over the loss of
+  x_b alone (:meth:`~strasnet.inference.fit_score.FitScorer.relative`, what predict writes); they
+  qualify the first model.
 
 For each: the Spearman rank correlation (torchmetrics) between score and error over the frames
 (and per instrument for the std scores, against that instrument's error), and the mean error of
@@ -87,6 +89,7 @@ def collect(models: Sequence[str | Path], data: str | Path, split: str = "test",
         if scorer is not None:
             add("fit_score_ks", scorer.score(x, single, batch["ks"].to(device)))
             add("fit_score", scorer.score(x, single, None))
+            add("fit_score_relative", scorer.relative(x, single, None))
     per_frame = {name: torch.cat(v).tolist() for name, v in cols.items()}
     return {
         "data": str(data), "split": split, "frames": len(records), "image_size": list(size),

@@ -19,12 +19,14 @@ SCORES = {
     "tta_std": ("error_single", "first model", True),
     "fit_score_ks": ("error_single", "first model", False),
     "fit_score": ("error_single", "first model", False),
+    "fit_score_relative": ("error_single", "first model", False),
 }
 ABOUT = {
     "ensemble_std": "std of the model files' predictions (mean over joints, normalised units)",
     "tta_std": "std over the first model's photometric variants (mean over joints, normalised units)",
     "fit_score_ks": "reconstruction loss L_r of the frame under the predicted joints, beta fed the measured k_s",
     "fit_score": "the same, beta fed the prediction itself (no k_s, as on a user's video)",
+    "fit_score_relative": "fit_score over L_r(x_b, x), the loss of the background alone (strasnet predict's fit score)",
 }
 
 

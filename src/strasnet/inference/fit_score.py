@@ -7,6 +7,7 @@ section II) rebuilds the frame from the joints alone::
     m_hat = rho(k_hat)            the instruments the joints say are there
     x_hat = phi(m_hat, x_b)       those instruments painted back onto x_b
     score = L_r(x_hat, x)         per frame: lower = the joints fit the frame better
+    relative = L_r(x_hat, x) / L_r(x_b, x)   the same over the background's own loss (``predict``)
 
 The score is exactly the training's reconstruction loss L_r (the perceptual loss with the fit's
 own feature network Gamma, or the pixel loss of a fit with ``perceptual_backbone=none``),
@@ -102,4 +103,16 @@ class FitScorer(nn.Module):
         """(B,) L_r of each frame's reconstruction; lower = better fit."""
         _, _, x_hat = self.reconstruct(x, k_hat_norm, ks)
         return per_frame_loss(self.loss, x_hat, x)
+
+    @torch.no_grad()
+    def relative(self, x: torch.Tensor, k_hat_norm: torch.Tensor, ks: torch.Tensor | None = None) -> torch.Tensor:
+        """(B,) L_r(x_hat, x) / L_r(x_b, x): the reconstruction's loss over that of the background
+        alone, what `strasnet predict` writes as the fit score. L_r of a frame depends on its
+        content (texture, light, how much instrument it shows) as much as on the joints; the
+        ratio asks how much of the frame the predicted instruments explain: near 0 when phi's
+        instruments restore what beta removed, near (or above) 1 when they do not. On the
+        demo's held-out frames it ranked frames by their true error with Spearman 0.35 against
+        -0.14 for L_r itself (docs/predict.md)."""
+        x_b, _, x_hat = self.reconstruct(x, k_hat_norm, ks)
+        return per_frame_loss(self.loss, x_hat, x) / per_frame_loss(self.loss, x_b, x).clamp_min(1e-12)
 

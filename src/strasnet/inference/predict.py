@@ -175,7 +175,8 @@ def run_predict(models: list[str | Path], input_path: str | Path, out: str | Pat
         "backend": predictor.backend,
         "batch": int(cfg.batch),
         "uncertainty": predictor.uncertainty(),
-        "fit_score": "reconstruction loss under the predicted joints" if predictor.scorer else None,
+        "fit_score": ("L_r(x_hat, x) / L_r(x_b, x) under the predicted joints (beta fed them too): lower is a "
+                      "better fit") if predictor.scorer else None,
         "filter": filt_cfg,
         "filter_metrics": log.filter_metrics(),
         "speed": clock.report(log.count, wall),

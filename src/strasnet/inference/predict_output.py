@@ -6,7 +6,7 @@ predictions.csv, one row per frame in input order, physical units in the header:
     <joint>_<unit>            the raw prediction (e.g. left_t_mm, left_r_deg, left_b_mm), every joint
     <joint>_filtered_<unit>   the temporally filtered value (= raw with --filter none)
     <joint>_std_<unit>        the per-frame standard deviation (empty without ensemble / augmentation)
-    fit_score                 the reconstruction loss under the predicted joints (empty without decoder)
+    fit_score                 L_r(x_hat, x) / L_r(x_b, x) under the predicted joints (empty without decoder)
     ks_<joint>_<unit>         the measured joints, when the input has them (dataset, --ks)
 
 On a dataset with ground truth the JSON's ``errors`` give, per joint, the mean absolute error of

@@ -86,7 +86,7 @@ class Predictor:
 
     @torch.inference_mode()
     def fit(self, x: torch.Tensor, k_norm: torch.Tensor, ks: torch.Tensor | None = None) -> np.ndarray | None:
-        """(B,) fit score of each frame, or None without a decoder."""
+        """(B,) fit score of each frame (:meth:`FitScorer.relative`), or None without a decoder."""
         if self.scorer is None:
             return None
-        return self.scorer.score(x, k_norm, ks).float().numpy()
+        return self.scorer.relative(x, k_norm, ks).float().numpy()

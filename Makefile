@@ -28,11 +28,12 @@ test-slow: install
 	$(PY) -m pytest -q -m slow
 
 # Inference speed of psi and the renderers (CPU, and CUDA when present): reports/bench-speed.{json,md};
-# with a model file (default: the demo's bottleneck, when `make demo` has run) the whole predict loop too.
+# with a model file (default: the demo's bottleneck, when `make demo` has run) its trained psi per backend and
+# the whole predict loop too.
 PREDICT_MODEL ?= $(wildcard outputs/demo/runs/ours/model.pt)
 .PHONY: bench-speed
 bench-speed: install
-	$(PY) -m strasnet.bench.speed --out reports $(if $(PREDICT_MODEL),--predict-model $(PREDICT_MODEL))
+	$(PY) -m strasnet.bench.speed --out reports $(if $(PREDICT_MODEL),--predict-model $(PREDICT_MODEL) --models $(PREDICT_MODEL))
 
 # Table II on a fixed-seed semi-synthetic benchmark (experiment=bench_cpu): seeds 0 and 1 one
 # after the other, under an hour each on 2 cores; `SEED=n` runs that seed alone. The report

@@ -70,7 +70,7 @@ from strasnet.robot.config import Robot, default_robot
 
 SIZES: tuple[tuple[int, int], ...] = ((570, 760), (128, 160), (64, 80))  # (height, width)
 REGRESSORS = ("resnet50", "efficientnet_lite0")  # conf/regressor/<name>.yaml; resnet18 on request
-PSI_BACKENDS = ("float32", "float32-cl", "bf16", "bf16-cl", "onnx")  # bf16-model-cl on request
+PSI_BACKENDS = ("float32", "float32-cl", "bf16", "bf16-cl", "onnx", "onnx-int8")  # bf16-model-cl on request
 PARTS = ("regressors", "soft", "reference")
 PAPER_MS = 30.0  # paper, section IV: about 30 ms per image on one V100
 SCHEMA = 2

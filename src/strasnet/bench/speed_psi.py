@@ -28,6 +28,7 @@ from torch.utils.flop_counter import FlopCounterMode
 from strasnet.bench.machine import load_average
 from strasnet.bench.timing import time_calls
 from strasnet.inference.onnx_export import export_onnx
+from strasnet.inference.quantize import quantize_onnx
 from strasnet.inference.runtime import TOLERANCE, make_runner
 from strasnet.models.regressor import Regressor
 from strasnet.robot.config import Robot
@@ -127,9 +128,12 @@ def bench_psi(
     load = load_average()
     with tempfile.TemporaryDirectory(prefix="strasnet-bench-") as tmp:
         onnx_path = None
-        if backend == "onnx":
+        if backend in ("onnx", "onnx-int8"):
             content = {"image_size": [h, w], "method": "bench", "tolerance": 0.0, "joints": {}}
             onnx_path = export_onnx(net, content, Path(tmp) / "psi.onnx")
+            if backend == "onnx-int8":  # calibrated on pattern images: a trained psi gets its own frames
+                calibration = pattern_images(16, size, seed=3).numpy()
+                onnx_path = quantize_onnx(onnx_path, Path(tmp) / "psi_int8.onnx", calibration)
         runner = make_runner(net, size, backend, onnx_path=onnx_path, device=device)
         g = torch.Generator().manual_seed(0)
         one = pattern_images(1, size, seed=2)  # (1, 3, H, W) on the CPU: the runner moves it

@@ -23,6 +23,12 @@ def export(
     with_decoder: bool = typer.Option(
         False, "--with-decoder", help="Also carry rho, beta, phi and L_r's network (bottleneck only), for the fit score."
     ),
+    int8: Optional[Path] = typer.Option(
+        None, "--int8", help="Also write psi as int8 ONNX (static quantisation; predict --backend onnx-int8 onnx=FILE)."
+    ),
+    calibration: Optional[Path] = typer.Option(
+        None, "--calibration", help="Frames for --int8's activation ranges (default: the training dataset's train split)."
+    ),
 ) -> None:
     """One self-contained model file for inference: psi, robot, camera, joints, method, provenance.
 
@@ -31,10 +37,18 @@ def export(
     from strasnet.inference.model_file import export_model, load_model
     from strasnet.inference.onnx_export import export_onnx
 
+    if calibration is not None and int8 is None:
+        raise typer.BadParameter("--calibration goes with --int8")
     typer.echo(f"wrote {export_model(ckpt, out, with_decoder=with_decoder)}")
-    if onnx is not None:
+    if onnx is not None or int8 is not None:
         psi, _, content = load_model(out)
+    if onnx is not None:
         typer.echo(f"wrote {export_onnx(psi, content, onnx)}")
+    if int8 is not None:
+        from strasnet.inference.quantize import calibration_images, export_int8
+
+        images = calibration_images(content, calibration)
+        typer.echo(f"wrote {export_int8(psi, content, int8, images)} (int8, calibrated on {len(images)} frames)")
 
 
 FILTERS = {"none": "none", "one-euro": "one_euro", "kalman": "kalman"}

@@ -43,9 +43,10 @@ from torch import nn
 from strasnet.errors import UserError
 from strasnet.inference.onnx_export import INPUT, OUTPUT, OnnxUnavailable
 
-BACKENDS = ("float32", "float32-cl", "bf16", "bf16-cl", "bf16-model-cl", "onnx", "auto")
+BACKENDS = ("float32", "float32-cl", "bf16", "bf16-cl", "bf16-model-cl", "onnx", "onnx-int8", "auto")
 NAMES = {"float32": "float32", "float32-cl": "float32-channels_last", "bf16": "bf16",
-         "bf16-cl": "bf16-channels_last", "bf16-model-cl": "bf16-model-channels_last", "onnx": "onnxruntime"}
+         "bf16-cl": "bf16-channels_last", "bf16-model-cl": "bf16-model-channels_last", "onnx": "onnxruntime",
+         "onnx-int8": "onnxruntime-int8"}
 # Largest |difference| to float32 each backend may show on normalised joints (fractions of the
 # joint ranges) and still count as the same model (``auto`` drops a backend beyond it;
 # ``make_runner(tolerance=...)`` sets another). float32 paths differ by summation order only; ONNX's
@@ -56,7 +57,8 @@ NAMES = {"float32": "float32", "float32-cl": "float32-channels_last", "bf16": "b
 # more); a pessimistic case, the heads' readout of a random trunk amplifying the rounding. 0.05 is
 # well below the k_s noise the method trains through (default robot: std 0.08 to 0.21 of the
 # ranges), and a trained model's own difference is what ``Runner.probe`` reports.
-TOLERANCE = {"float32": 0.0, "float32-cl": 1e-4, "bf16": 0.05, "bf16-cl": 0.05, "bf16-model-cl": 0.1, "onnx": 1e-4}
+TOLERANCE = {"float32": 0.0, "float32-cl": 1e-4, "bf16": 0.05, "bf16-cl": 0.05, "bf16-model-cl": 0.1, "onnx": 1e-4,
+             "onnx-int8": 0.05}  # int8: measured 0.03 on the demo's trained psi (inference/quantize.py)
 CPU_BF16_FLAGS = ("avx512_bf16", "amx_bf16")
 
 
@@ -159,10 +161,14 @@ def _torch_runner(psi: nn.Module, size: tuple[int, int], backend: str, device: t
     return Runner(prefix + NAMES[backend], backend, device, size, forward, cl, dtype, TOLERANCE[backend])
 
 
-def _onnx_runner(psi: nn.Module, size: tuple[int, int], onnx_path: str | Path | None, device: torch.device) -> Runner:
+def _onnx_runner(psi: nn.Module, size: tuple[int, int], onnx_path: str | Path | None, device: torch.device,
+                 backend: str = "onnx") -> Runner:
     if device.type != "cpu":
-        raise RunnerError(f"runner onnx: ONNX Runtime runs on the CPU here, not on {device}; use backend bf16-cl or float32")
+        raise RunnerError(f"runner {backend}: ONNX Runtime runs on the CPU here, not on {device}; use backend bf16-cl or float32")
     ort = _onnxruntime()
+    if onnx_path is None and backend == "onnx-int8":
+        raise RunnerError("runner onnx-int8: needs its int8 ONNX file (write one with `strasnet export CKPT OUT.pt "
+                          "--int8 psi_int8.onnx`, then onnx=psi_int8.onnx)")
     if onnx_path is None:  # export this psi to a temporary file: the session reads it once
         from strasnet.inference.onnx_export import export_onnx
 
@@ -172,14 +178,15 @@ def _onnx_runner(psi: nn.Module, size: tuple[int, int], onnx_path: str | Path | 
             session = _session(ort, path)
     else:
         if not Path(onnx_path).is_file():
-            raise RunnerError(f"runner onnx: {onnx_path}: no such file (write one with `strasnet export CKPT OUT.pt --onnx OUT.onnx`)")
+            raise RunnerError(f"runner {backend}: {onnx_path}: no such file (write one with `strasnet export CKPT OUT.pt "
+                              "--onnx OUT.onnx`, or --int8 OUT.onnx)")
         session = _session(ort, onnx_path)
 
     def forward(x: torch.Tensor) -> torch.Tensor:
         (out,) = session.run([OUTPUT], {INPUT: x.contiguous().numpy()})
         return torch.from_numpy(out)
 
-    return Runner("onnxruntime", "onnx", device, size, forward, False, torch.float32, TOLERANCE["onnx"])
+    return Runner(NAMES[backend], backend, device, size, forward, False, torch.float32, TOLERANCE[backend])
 
 
 def _session(ort: Any, path: str | Path) -> Any:
@@ -190,8 +197,8 @@ def _session(ort: Any, path: str | Path) -> Any:
 
 
 def _build(psi: nn.Module, size: tuple[int, int], backend: str, onnx_path: str | Path | None, device: torch.device) -> Runner:
-    if backend == "onnx":
-        return _onnx_runner(psi, size, onnx_path, device)
+    if backend in ("onnx", "onnx-int8"):
+        return _onnx_runner(psi, size, onnx_path, device, backend)
     return _torch_runner(psi, size, backend, device)
 
 

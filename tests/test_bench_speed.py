@@ -176,8 +176,9 @@ def test_goals_take_the_fastest_backend():
     assert cuda["met"] is None and cuda["frames_per_s"] is None  # nothing measured on CUDA
     result["regressors"].append(_row("resnet50", 40.0, "broken", 0.5, 0.05))  # fastest, but disagrees
     r50 = check_goals(result)[0]
-    assert (r50["backend"], r50["met"], r50["agrees"]) == ("broken", True, False)
-    assert "(over its tolerance)" in "\n".join(goal_lines(result | {"goals": check_goals(result)}))
+    assert (r50["backend"], r50["met"], r50["agrees"]) == ("bf16-cl", True, True)  # not met by a changed answer
+    assert r50["faster_disagreeing"] == {"backend": "broken", "frames_per_s": 40.0, "max_abs_diff_vs_float32": 0.5}
+    assert "broken: 40.0 frames / s" in "\n".join(goal_lines(result | {"goals": check_goals(result)}))
 
 
 def test_bench_loop_times_the_whole_call():

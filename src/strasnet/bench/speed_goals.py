@@ -43,9 +43,16 @@ def _matches(row: dict[str, Any], goal: dict[str, Any]) -> bool:
     return size == goal["size"] if goal["size"] else size != FULL
 
 
+def _agrees(row: dict[str, Any]) -> bool | None:
+    diff = row.get("max_abs_diff_vs_float32")
+    return None if diff is None else diff <= row.get("tolerance", 0.0)
+
+
 def check_goals(result: dict[str, Any]) -> list[dict[str, Any]]:
-    """One entry per goal: the best row's frames/s and backend, the ceiling, met / not met
-    (``met`` None where nothing was measured for it, e.g. no CUDA here)."""
+    """One entry per goal: the fastest row whose joints agree with float32 (within its backend's
+    tolerance), its frames/s and backend, the ceiling, met / not met (``met`` None where nothing
+    was measured for it, e.g. no CUDA here); ``faster_disagreeing`` names a faster row that does
+    not agree (a goal is not met by changing the answer)."""
     gemm = result.get("gemm") or {}
     best_rate = {dev: max(v["gflop_per_s"] for v in rates.values()) for dev, rates in gemm.items()}
     out = []
@@ -55,12 +62,16 @@ def check_goals(result: dict[str, Any]) -> list[dict[str, Any]]:
         entry = {"goal": goal["goal"], "target_frames_per_s": goal["frames_per_s"], "met": None,
                  "frames_per_s": None, "backend": None, "max_abs_diff_vs_float32": None, "agrees": None,
                  "ceiling_frames_per_s": None}
-        if rows:
-            best = max(rows, key=lambda r: r["frames_per_s"])
-            diff = best.get("max_abs_diff_vs_float32")
+        agree = [r for r in rows if _agrees(r) is not False]
+        fastest = max(rows, key=lambda r: r["frames_per_s"]) if rows else None
+        if fastest is not None and fastest not in agree:  # faster, but its joints are not float32's
+            entry["faster_disagreeing"] = {"backend": fastest.get("backend"), "frames_per_s": fastest["frames_per_s"],
+                                           "max_abs_diff_vs_float32": fastest.get("max_abs_diff_vs_float32")}
+        if agree:
+            best = max(agree, key=lambda r: r["frames_per_s"])
             entry.update(frames_per_s=best["frames_per_s"], backend=best.get("backend"),
-                         met=best["frames_per_s"] >= goal["frames_per_s"], max_abs_diff_vs_float32=diff,
-                         agrees=None if diff is None else diff <= best.get("tolerance", 0.0))
+                         met=best["frames_per_s"] >= goal["frames_per_s"],
+                         max_abs_diff_vs_float32=best.get("max_abs_diff_vs_float32"), agrees=_agrees(best))
             rate = best_rate.get(best["device"])
             if rate and best.get("gflop_per_frame"):
                 entry["ceiling_frames_per_s"] = rate / best["gflop_per_frame"]

@@ -72,18 +72,27 @@ def machine_lines(result: dict[str, Any]) -> list[str]:
 def goal_lines(result: dict[str, Any]) -> list[str]:
     """The goals of issue 11: the best agreeing backend's frames/s against each target."""
     head = ["goal", "target frames / s", "best frames / s", "backend", "max abs d vs float32",
-            "ceiling at the best GEMM rate", "met"]
+            "ceiling at the best GEMM rate", "met", "faster, but its joints differ"]
     verdict = {True: "met", False: "**not met**", None: "not measured"}
+
+    def faster(g):
+        f = g.get("faster_disagreeing")
+        return "-" if not f else (f"{f['backend']}: {f['frames_per_s']:.1f} frames / s, max abs d "
+                                  f"{_num(f['max_abs_diff_vs_float32'], '.1e')}")
+
     rows = ([g["goal"], f"{g['target_frames_per_s']:.0f}", _num(g["frames_per_s"]), g["backend"] or "-",
-             _num(g["max_abs_diff_vs_float32"], ".1e") + ("" if g["agrees"] is not False else " (over its tolerance)"),
-             _num(g["ceiling_frames_per_s"]), verdict[g["met"]]] for g in result["goals"])
+             _num(g["max_abs_diff_vs_float32"], ".1e"), _num(g["ceiling_frames_per_s"]), verdict[g["met"]], faster(g)]
+            for g in result["goals"])
     return [
         "## Goals (issue 11)",
         "",
-        "The fastest backend measured, with its joints' largest difference to float32. The ceiling is the "
+        "The fastest backend measured whose joints agree with float32 (within its tolerance: "
+        "`strasnet.inference.runtime.TOLERANCE`), with its largest difference; a faster one that does not "
+        "agree is named in the last column (its difference is measured on psi settled from random weights, "
+        "a pessimistic figure: the `model` rows below give it for a trained psi). The ceiling is the "
         "frames / s psi's GFLOP per frame allow at this machine's best GEMM rate measured above "
-        "(float32 or bf16): a goal above its ceiling cannot be met on this machine (a row above its ceiling "
-        "means the GEMM was slowed by other jobs, or the backend's convolutions beat torch's GEMM).",
+        "(float32 or bf16): a goal above its ceiling cannot be met on this machine in those number formats "
+        "(int8 rows beat it: VNNI's int8 arithmetic is not in that GEMM).",
         "",
         *md_table(head, rows),
         "",

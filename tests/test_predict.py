@@ -172,3 +172,38 @@ def test_bad_inputs_are_one_line_and_leave_nothing(model, tmp_path, case):
     culprit = "missing.pt" if case == "no_model" else target.name
     assert culprit in text.strip().splitlines()[-1]
     assert not (tmp_path / "p").exists()
+
+
+def test_ks_table_tta_and_a_filter_on_a_timed_sequence(model, tmp_path):
+    """A generated sequence (time / clip columns): the filter runs per clip and its metrics are
+    reported; --tta fills the std columns; --ks of a folder lands in the CSV and the errors."""
+    from strasnet.data.sequence import generate_sequence
+
+    seq = generate_sequence(tmp_path / "seq", clips=2, seconds=0.2, fps=25.0, size=(32, 40), seed=3, progress=False)
+    res = _predict(str(model), str(seq), "--out", str(tmp_path / "p"), "--filter", "kalman", "--tta")
+    assert res.exit_code == 0, res.output
+    rows = _rows(tmp_path / "p" / "predictions.csv")
+    nu = _names_units(model)
+    assert len(rows) == 10 and len({r["clip"] for r in rows}) == 2
+    assert all(float(r[f"{n}_std_{u}"]) >= 0 for r in rows for n, u in nu)
+    summary = json.loads((tmp_path / "p" / "predictions.json").read_text())
+    assert summary["filter"]["name"] == "kalman" and summary["filter_metrics"]["clips"] == 2
+    assert "photometric" in summary["uncertainty"]
+    # the same frames as a folder, with the dataset's k_s given as a table by image name
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    ds = read_dataset(seq)
+    lines = ["image," + ",".join(f"ks_{n}" for n, _ in nu)]
+    for r in sorted(ds.records, key=lambda r: r.frame)[:4]:
+        name = f"{r.frame:03d}.png"
+        cv2.imwrite(str(folder / name), cv2.cvtColor(ds.read_image(r), cv2.COLOR_RGB2BGR))
+        lines.append(name + "," + ",".join(f"{v:.6f}" for v in r.ks))
+    (tmp_path / "ks.csv").write_text("\n".join(lines) + "\n")
+    res = _predict(str(model), str(folder), "--out", str(tmp_path / "q"), "--ks", str(tmp_path / "ks.csv"),
+                   "--overlay", str(tmp_path / "ov.mp4"))
+    assert res.exit_code == 0, res.output
+    rows = _rows(tmp_path / "q" / "predictions.csv")
+    first = sorted(ds.records, key=lambda r: r.frame)[0]
+    np.testing.assert_allclose([float(rows[0][f"ks_{n}_{u}"]) for n, u in nu], first.ks, rtol=1e-6)  # 7 digits
+    errors = json.loads((tmp_path / "q" / "predictions.json").read_text())["errors"]
+    assert errors["frames_with_ks"] == 4 and "raw_vs_ks" in errors and "raw_vs_k" not in errors

@@ -29,7 +29,7 @@ from strasnet.robot.config import Robot
 
 
 def _cell(v: float | None) -> str:
-    return "" if v is None or not np.isfinite(v) else f"{v:.6g}"
+    return "" if v is None or not np.isfinite(v) else f"{v:.7g}"  # float32 holds about 7 digits
 
 
 class PredictionLog:

@@ -108,7 +108,7 @@ def predict(
 
 @app.command("check-calibration")
 def check_calibration(
-    frames: Path = typer.Option(..., "--frames", help="Folder of frames (sorted file names: frame 0, 1, ...)."),
+    frames: Path = typer.Option(..., "--frames", help="Folder of frames (by name, digits as numbers: frame 0, 1, ...)."),
     ks: Path = typer.Option(..., "--ks", help="CSV of recorded joints: frame or image, ks_<joint> (a frames.csv too)."),
     robot: Optional[Path] = typer.Option(None, "--robot", help="Robot YAML to check (default: conf/robot/stras.yaml)."),
     masks: Optional[Path] = typer.Option(None, "--masks", help="Masks: <stem>_<instrument>.png or <stem>.png."),

@@ -2,8 +2,8 @@
 
 Columns (a header row; other columns are ignored, so a dataset's frames.csv serves as it is):
 
-- ``frame``: the 0-based index of the frame in the input's order (sorted file names of a folder,
-  the frames of a video), and/or ``image``: the frame's file name (or its path relative to a
+- ``frame``: the 0-based index of the frame in the input's order (a folder's file names sorted
+  with digits as numbers, the frames of a video), and/or ``image``: the frame's file name (or its path relative to a
   dataset's root, as in frames.csv; the file name alone also matches);
 - ``ks_<joint>`` for every joint of the robot (``<instrument>_<t|r|b>``, mm / deg / mm), or
   another prefix (``prefix="k_"`` reads a semi-synthetic dataset's ground truth).

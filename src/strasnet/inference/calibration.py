@@ -33,24 +33,13 @@ from strasnet.data.ks_table import KsTable
 from strasnet.errors import InputError
 from strasnet.inference.calibration_report import CalibrationReport, FrameCheck, default_max_offset, judge
 from strasnet.inference.calibration_metrics import edge_offset, edge_shift, iou, outside_fraction, unmatched
+from strasnet.inference.sources import list_images
 from strasnet.paths import write_atomically
 from strasnet.render.distortion import undistortion_grid
 from strasnet.render.overlay import MASK_COLOR, MEASURED_COLOR, draw_instruments, draw_legend, instrument_masks
 from strasnet.robot.config import Camera, Robot
 
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 NOISE_DRAWS = 2  # perturbations per frame for the noise baseline
-
-
-def list_frames(folder: str | Path) -> list[Path]:
-    """The images of ``folder`` in the input's order (sorted file names)."""
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise InputError(f"{folder}: no such folder of frames")
-    files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
-    if not files:
-        raise InputError(f"{folder}: no images ({', '.join(IMAGE_SUFFIXES)})")
-    return files
 
 
 def read_rgb(path: Path) -> np.ndarray:
@@ -145,7 +134,7 @@ def check_calibration(robot: Robot, frames_dir, table: KsTable, masks_dir=None, 
     limit:      only the first ``limit`` frames of the folder
     progress:   an optional callable(done, total) after each frame
     """
-    files = list_frames(frames_dir)[: limit if limit else None]
+    files = list_images(frames_dir)[: limit if limit else None]
     masks_dir = Path(masks_dir) if masks_dir is not None else None
     if masks_dir is not None and not masks_dir.is_dir():
         raise InputError(f"{masks_dir}: no such folder of masks")

@@ -12,7 +12,7 @@ them). The kinds:
   order, timed by its ``time`` column (sequences of ``strasnet generate --sequence``) or at
   ``fps``; its ``clip`` column (when there) tells where a new clip starts.
 
-Problems are one-line :class:`PredictInputError` s naming the file: an unreadable image, an empty
+Problems are one-line :class:`~strasnet.errors.InputError` s naming the file: an unreadable image, an empty
 folder or video, a frame that is not 3-channel 8-bit.
 """
 
@@ -29,16 +29,12 @@ import numpy as np
 from strasnet.data.format import read_dataset
 from strasnet.data.sequence import read_sequence_columns
 from strasnet.data.video import read_video, video_info
-from strasnet.errors import UserError
+from strasnet.errors import InputError, UserError
 from strasnet.robot.config import Robot
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".m4v")
 DEFAULT_FPS = 25.0
-
-
-class PredictInputError(UserError, ValueError):
-    """An input of `strasnet predict` that cannot be read as frames (names the file)."""
 
 
 @dataclass
@@ -84,7 +80,7 @@ def read_rgb(path: Path) -> np.ndarray:
     data = np.fromfile(str(path), dtype=np.uint8) if path.is_file() else None
     img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data is not None and data.size else None
     if img is None:
-        raise PredictInputError(f"{path}: not a readable image")
+        raise InputError(f"{path}: not a readable image")
     return check_rgb(img, str(path), bgr=True)
 
 
@@ -92,10 +88,10 @@ def check_rgb(img: np.ndarray, where: str, bgr: bool = False) -> np.ndarray:
     """``img`` as (H, W, 3) uint8 RGB, or a one-line error naming ``where``."""
     channels = 1 if img.ndim == 2 else img.shape[2]
     if channels != 3:
-        raise PredictInputError(f"{where}: has {channels} channel{'s' if channels != 1 else ''}; "
+        raise InputError(f"{where}: has {channels} channel{'s' if channels != 1 else ''}; "
                                 "predict reads 3-channel colour frames (RGB)")
     if img.dtype != np.uint8:
-        raise PredictInputError(f"{where}: is {img.dtype}; predict reads 8-bit frames")
+        raise InputError(f"{where}: is {img.dtype}; predict reads 8-bit frames")
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB) if bgr else img
 
 
@@ -106,11 +102,22 @@ def _image_source(path: Path) -> FrameSource:
     return FrameSource(path, "image", 1, None, None, "one image: time 0", _frames=frames)
 
 
-def _folder_source(path: Path, fps: float) -> FrameSource:
-    files = sorted((p for p in path.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES),
+def list_images(folder: str | Path) -> list[Path]:
+    """The image files directly in ``folder`` in the input's order: by name, digits compared as
+    numbers (the order a ``frame`` column of a k_s table counts in, for `predict` and
+    `check-calibration` alike)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise InputError(f"{folder}: no such folder of frames")
+    files = sorted((p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES),
                    key=lambda p: _natural_key(p.name))
     if not files:
-        raise PredictInputError(f"{path}: no image files ({', '.join(IMAGE_SUFFIXES)}) in this folder")
+        raise InputError(f"{folder}: no images ({', '.join(IMAGE_SUFFIXES)}) in this folder")
+    return files
+
+
+def _folder_source(path: Path, fps: float) -> FrameSource:
+    files = list_images(path)
 
     def frames():
         for i, f in enumerate(files):
@@ -123,7 +130,7 @@ def _folder_source(path: Path, fps: float) -> FrameSource:
 def _video_source(path: Path) -> FrameSource:
     count, fps, size = video_info(path)
     if count == 0:
-        raise PredictInputError(f"{path}: the video has no frames")
+        raise InputError(f"{path}: the video has no frames")
 
     def frames():
         for i, t, rgb in read_video(path):
@@ -146,7 +153,7 @@ def _dataset_source(path: Path, fps: float, split: str | None) -> FrameSource:
     ds = read_dataset(path)
     records = sorted(ds.select(split=split) if split else ds.records, key=lambda r: r.frame)
     if not records:
-        raise PredictInputError(f"{path}: no frames{f' in split {split!r}' if split else ''}")
+        raise InputError(f"{path}: no frames{f' in split {split!r}' if split else ''}")
     seq = _sequence_columns(path)
     timed = bool(seq) and all(r.frame in seq for r in records)
     note = "the dataset's time column" if timed else f"frames in frame order at {fps:g} frames/s (--fps)"
@@ -166,9 +173,9 @@ def open_source(path: str | Path, fps: float | None = None, split: str | None = 
     path = Path(path)
     fps = float(fps) if fps else DEFAULT_FPS
     if fps <= 0:
-        raise PredictInputError(f"--fps must be > 0, got {fps}")
+        raise InputError(f"--fps must be > 0, got {fps}")
     if not path.exists():
-        raise PredictInputError(f"{path}: no such file or folder")
+        raise InputError(f"{path}: no such file or folder")
     if path.is_dir():
         if (path / "meta.yaml").is_file() and (path / "frames.csv").is_file():
             return _dataset_source(path, fps, split)
@@ -178,5 +185,5 @@ def open_source(path: str | Path, fps: float | None = None, split: str | None = 
         return _image_source(path)
     if suffix in VIDEO_SUFFIXES:
         return _video_source(path)
-    raise PredictInputError(f"{path}: not an image ({', '.join(IMAGE_SUFFIXES)}), a video "
+    raise InputError(f"{path}: not an image ({', '.join(IMAGE_SUFFIXES)}), a video "
                             f"({', '.join(VIDEO_SUFFIXES)}), a folder of images or a dataset folder")

@@ -18,6 +18,25 @@ from strasnet.data.format.reader import Dataset
 from strasnet.data.format.schema import FrameRecord
 
 
+def fit_image(array: np.ndarray, size: tuple[int, int], interpolation: int = cv2.INTER_AREA) -> np.ndarray:
+    """``array`` (H0, W0, ...) resized to ``size`` = (H, W), or itself when it has that size."""
+    h, w = size
+    if array.shape[:2] == (h, w):
+        return array
+    return cv2.resize(array, (w, h), interpolation=interpolation)  # cv2 takes (width, height)
+
+
+def image_batch(images: Sequence[np.ndarray], size: tuple[int, int]) -> torch.Tensor:
+    """(B, 3, H, W) float32 in [0, 1] of RGB uint8 images (H0, W0, 3), each resized to ``size``
+    with area interpolation: what psi sees in training (:class:`FrameDataset`) and in
+    ``strasnet predict``."""
+    h, w = size
+    out = np.empty((len(images), h, w, 3), dtype=np.uint8)
+    for i, img in enumerate(images):
+        out[i] = fit_image(img, size)
+    return torch.from_numpy(out).permute(0, 3, 1, 2).float().div_(255.0)
+
+
 class FrameDataset(TorchDataset):
     """Frames of a dataset as tensors, resized to ``image_size`` = (H, W).
 
@@ -38,17 +57,10 @@ class FrameDataset(TorchDataset):
     def __len__(self) -> int:
         return len(self.records)
 
-    def _resize(self, array: np.ndarray, interpolation: int) -> np.ndarray:
-        h, w = self.image_size
-        if array.shape[:2] == (h, w):
-            return array
-        return cv2.resize(array, (w, h), interpolation=interpolation)  # cv2 takes (width, height)
-
     def __getitem__(self, idx: int) -> dict[str, Any]:
         rec = self.records[idx]
         n = self.robot.n_joints
-        img = self._resize(self.dataset.read_image(rec), cv2.INTER_AREA)  # (H, W, 3) uint8
-        image = torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1).float() / 255.0
+        image = image_batch([self.dataset.read_image(rec)], self.image_size)[0]  # (3, H, W)
         joints = self.robot.joints
         ks = rec.ks.astype(np.float32)
         k = k_norm = np.zeros(n, np.float32)  # unknown ground truth: zeros, has_k False
@@ -58,7 +70,7 @@ class FrameDataset(TorchDataset):
         if rec.masks is not None:
             raw = self.dataset.read_masks(rec)  # (I, H0, W0) bool
             masks = np.stack(
-                [self._resize(m.astype(np.uint8), cv2.INTER_NEAREST) for m in raw]
+                [fit_image(m.astype(np.uint8), self.image_size, cv2.INTER_NEAREST) for m in raw]
             ).astype(np.float32)  # (I, H, W)
         else:
             masks = np.zeros((len(self.robot.instruments), h, w), np.float32)

@@ -21,12 +21,10 @@ from contextlib import contextmanager, nullcontext
 from pathlib import Path
 from typing import Any
 
-import cv2
-import numpy as np
-import torch
 from omegaconf import DictConfig, OmegaConf
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
+from strasnet.data.frames import image_batch
 from strasnet.data.ks_table import read_ks_table
 from strasnet.errors import UserError
 from strasnet.inference.filters import make_filter
@@ -57,15 +55,6 @@ class Clock:
                      "frames_per_s": round(frames / self.seconds[p], 2) if self.seconds[p] > 0 else None}
                  for p in PARTS if p in self.seconds}
         return {"parts": parts, "wall_s": round(wall_s, 6), "frames_per_s": round(frames / wall_s, 3) if wall_s else None}
-
-
-def to_tensor(frames: list[np.ndarray], size: tuple[int, int]) -> torch.Tensor:
-    """(B, 3, H, W) float32 in [0, 1] of RGB uint8 frames, resized to ``size`` (H, W) when needed."""
-    h, w = size
-    out = np.empty((len(frames), h, w, 3), dtype=np.uint8)
-    for i, f in enumerate(frames):
-        out[i] = f if f.shape[:2] == (h, w) else cv2.resize(f, (w, h), interpolation=cv2.INTER_AREA)
-    return torch.from_numpy(out).permute(0, 3, 1, 2).float().div_(255.0)
 
 
 def _batches(source: FrameSource, size: int, clock: Clock) -> Iterator[list[Frame]]:
@@ -138,7 +127,7 @@ def run_predict(models: list[str | Path], input_path: str | Path, out: str | Pat
                     if frame_size is None:
                         frame_size = tuple(batch[0].rgb.shape[:2])
                         notes += [n for n in [_size_note(frame_size, predictor.image_size)] if n]
-                    x = to_tensor([f.rgb for f in batch], predictor.image_size)
+                    x = image_batch([f.rgb for f in batch], predictor.image_size)
                 with clock.part("psi"):
                     k, std, k_norm = predictor.joints(x)
                 fit = None

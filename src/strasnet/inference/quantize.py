@@ -12,12 +12,13 @@ change. The file is read by ``--backend onnx-int8 onnx=psi_int8.onnx`` (``strasn
 from __future__ import annotations
 
 import tempfile
+from itertools import islice
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
+from strasnet.data.frames import image_batch
 from strasnet.errors import UserError
 from strasnet.inference.onnx_export import INPUT, OnnxUnavailable, export_onnx
 from strasnet.inference.sources import open_source
@@ -48,14 +49,8 @@ def calibration_images(content: dict[str, Any], source: str | Path | None = None
         source, split = Path(root), "train"
     else:
         split = "train" if (Path(source) / "meta.yaml").is_file() else None
-    h, w = (int(v) for v in content["image_size"])
-    out = []
-    for frame in open_source(source, split=split):
-        rgb = frame.rgb if frame.rgb.shape[:2] == (h, w) else cv2.resize(frame.rgb, (w, h), interpolation=cv2.INTER_AREA)
-        out.append(rgb.transpose(2, 0, 1).astype(np.float32) / 255.0)
-        if len(out) == frames:
-            break
-    return np.stack(out)
+    rgb = [frame.rgb for frame in islice(open_source(source, split=split), frames)]
+    return image_batch(rgb, tuple(int(v) for v in content["image_size"])).numpy()
 
 
 def quantize_onnx(src: str | Path, out: str | Path, images: np.ndarray) -> Path:

@@ -21,6 +21,13 @@ CONF_DIR = Path(os.environ.get("STRASNET_CONF", Path(__file__).resolve().parents
 TMP_MARK = ".tmp-"
 
 
+def temporary_sibling(path: str | os.PathLike, suffix: str = "") -> Path:
+    """A hidden name beside ``path`` for writing it before it appears:
+    ``.<name>.tmp-<pid>-<hex><suffix>`` (the pid tells a stale one from a live writer's)."""
+    path = Path(path)
+    return path.with_name(f".{path.name}{TMP_MARK}{os.getpid()}-{uuid.uuid4().hex[:8]}{suffix}")
+
+
 @contextmanager
 def atomic_file(path: str | os.PathLike, keep_suffix: bool = False) -> Iterator[Path]:
     """The temporary file behind :func:`write_atomically`, for writers that stream (a video):
@@ -29,8 +36,7 @@ def atomic_file(path: str | os.PathLike, keep_suffix: bool = False) -> Iterator[
     temporary name with ``path``'s suffix (for libraries that choose a format by extension)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    suffix = path.suffix if keep_suffix else ""
-    tmp = path.with_name(f".{path.name}{TMP_MARK}{os.getpid()}-{uuid.uuid4().hex[:8]}{suffix}")
+    tmp = temporary_sibling(path, path.suffix if keep_suffix else "")
     try:
         yield tmp
         with open(tmp, "rb+") as f:

@@ -7,7 +7,6 @@ not at all when it fails."""
 from __future__ import annotations
 
 import shutil
-import uuid
 from pathlib import Path
 
 import cv2
@@ -17,6 +16,7 @@ from omegaconf import DictConfig
 from strasnet.data.video import CONTAINERS, VideoWriter, check_video
 from strasnet.errors import UserError
 from strasnet.inference.sources import VIDEO_SUFFIXES
+from strasnet.paths import temporary_sibling
 from strasnet.render.overlay import draw_instruments, draw_legend
 from strasnet.robot.config import Robot
 
@@ -34,7 +34,7 @@ class OverlayOutput:
         self.size: tuple[int, int] | None = None
         self.count = 0
         self.camera = None
-        self.tmp_dir = None if self.video else self.target.with_name(f".{self.target.name}.tmp-{uuid.uuid4().hex[:8]}")
+        self.tmp_dir = None if self.video else temporary_sibling(self.target)
         if not self.video and self.target.exists() and (not self.target.is_dir() or any(self.target.iterdir())):
             raise UserError(f"--overlay {self.target}: exists and is not an empty folder (a video needs "
                             f"a suffix among {', '.join(VIDEO_SUFFIXES)})")

@@ -28,6 +28,7 @@ from strasnet.data.format.schema import (
     FrameRecord,
     frame_columns,
 )
+from strasnet.paths import TMP_MARK, temporary_sibling
 from strasnet.robot.config import Robot, robot_from_dict
 
 
@@ -48,8 +49,8 @@ def _alive(pid: int) -> bool:
 def remove_stale_temporaries(root: Path) -> None:
     """Remove the hidden ``.<name>.tmp-<pid>-*`` folders of writers of ``root`` whose process is
     gone (killed with SIGKILL, or a machine that went down)."""
-    for tmp in root.parent.glob(f".{root.name}.tmp-*"):
-        pid = tmp.name[len(f".{root.name}.tmp-"):].split("-", 1)[0]
+    for tmp in root.parent.glob(f".{root.name}{TMP_MARK}*"):
+        pid = tmp.name[len(f".{root.name}{TMP_MARK}"):].split("-", 1)[0]
         if pid.isdigit() and not _alive(int(pid)) and tmp.is_dir() and not tmp.is_symlink():
             shutil.rmtree(tmp, ignore_errors=True)
 
@@ -113,7 +114,7 @@ class DatasetWriter:
     def open(self) -> None:
         self.root.parent.mkdir(parents=True, exist_ok=True)
         remove_stale_temporaries(self.root)
-        self._tmp = self.root.parent / f".{self.root.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+        self._tmp = temporary_sibling(self.root)
         (self._tmp / IMAGES_DIR).mkdir(parents=True)
         (self._tmp / MASKS_DIR).mkdir()
 

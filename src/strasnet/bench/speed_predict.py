@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from strasnet.data.sequence import generate_sequence
-from strasnet.data.video import VideoWriter, read_video
+from strasnet.data.video import VideoWriter, read_video, video_info
 from strasnet.inference.model_file import load_model
 from strasnet.inference.predict import run_predict
 from strasnet.train import compose_config
@@ -36,18 +36,12 @@ def _clip(folder: Path, size: tuple[int, int], frames: int) -> Path:
 
 def _head(video: Path, frames: int, out: Path) -> Path:
     """The first ``frames`` frames of ``video`` as another mp4 (the loop's warm-up input)."""
-    with VideoWriter(out, FPS, size=_size(video)) as writer:
+    with VideoWriter(out, FPS, size=video_info(video)[2]) as writer:
         for i, _, rgb in read_video(video):
             if i >= frames:
                 break
             writer.write(rgb)
     return out
-
-
-def _size(video: Path) -> tuple[int, int]:
-    for _, _, rgb in read_video(video):
-        return tuple(rgb.shape[:2])
-    raise ValueError(f"{video}: no frames")
 
 
 def _runner(model: Path, inputs: dict[int, Path], work: Path, overrides: list[str], overlay: bool,

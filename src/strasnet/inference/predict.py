@@ -31,7 +31,7 @@ from strasnet.inference.filters import make_filter
 from strasnet.inference.overlay_output import OverlayOutput
 from strasnet.inference.predict_output import PredictionLog
 from strasnet.inference.predictor import Predictor
-from strasnet.inference.sources import Frame, FrameSource, open_source
+from strasnet.inference.sources import DEFAULT_FPS, Frame, FrameSource, open_source
 
 PARTS = ("decode", "preprocess", "psi", "fit_score", "filter", "drawing", "encoding")
 
@@ -115,7 +115,7 @@ def run_predict(models: list[str | Path], input_path: str | Path, out: str | Pat
         filt_cfg = {"name": "none"}
     filt = make_filter(filt_cfg["name"], filt_cfg, len(names), kinds=robot.joints.kinds)
     log = PredictionLog(robot, has_std=predictor.has_std)
-    drawer = OverlayOutput(overlay, robot, cfg.overlay, fps=source.fps or cfg.fps or 25.0) if overlay else None
+    drawer = OverlayOutput(overlay, robot, cfg.overlay, fps=source.fps or DEFAULT_FPS) if overlay else None
     clock = Clock()
     start, last_clip, frame_size = time.perf_counter(), None, None
     progress = _progress()

@@ -28,6 +28,7 @@ from hydra.errors import InstantiationException
 from omegaconf import OmegaConf
 
 from strasnet.paths import CONF_DIR
+from strasnet.train import trainer_numerics
 
 STAGES = ("physical", "inpaint", "baseline", "bottleneck", "evaluate")
 PAPER_STAGE_FILES = ("physical", "inpaint", "bottleneck")
@@ -101,7 +102,8 @@ def test_experiment_composes_and_its_targets_accept_every_key(experiment, stage,
     cfg = compose_cfg([f"stage={stage}", f"experiment={experiment}", *extra],
                       "test" if stage == "evaluate" else "config")
     resolved = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
-    assert_accepts(resolved.trainer, f"{experiment} trainer")
+    trainer_cfg = trainer_numerics(resolved)[0]  # precision: auto resolved, channels_last out, as the runner does
+    assert_accepts(trainer_cfg, f"{experiment} trainer")
     data_cls = assert_accepts(resolved.data, f"{experiment} data")
     if stage != "cv_fold":
         task_node = OmegaConf.create({k: v for k, v in resolved.stage.task.items()})
@@ -111,7 +113,7 @@ def test_experiment_composes_and_its_targets_accept_every_key(experiment, stage,
     dm = hydra.utils.instantiate(resolved.data, _convert_="all")
     assert isinstance(dm, data_cls) and isinstance(dm, L.LightningDataModule)
     # The trainer builds; a GPU setting is built for the CPU here, its other values kept.
-    tr = OmegaConf.to_container(resolved.trainer)
+    tr = OmegaConf.to_container(trainer_cfg)
     if tr.get("accelerator") == "gpu" and not torch.cuda.is_available():
         tr.update(accelerator="cpu", precision="32-true", sync_batchnorm=False)
     trainer = hydra.utils.instantiate(tr, logger=False, enable_checkpointing=False, enable_progress_bar=False)
@@ -164,9 +166,10 @@ def test_dataset_experiments_choose_their_data_and_phantom_backgrounds_are_augme
 
 def test_ddp_trainer_config_is_lightnings():
     cfg = compose_cfg(["stage=baseline", "trainer=ddp"])
-    assert_accepts(cfg.trainer, "trainer=ddp")
-    assert cfg.trainer.strategy.startswith("ddp") and cfg.trainer.accelerator == "gpu"
-    tr = OmegaConf.to_container(cfg.trainer, resolve=True)
+    trainer_cfg = trainer_numerics(cfg)[0]
+    assert_accepts(trainer_cfg, "trainer=ddp")
+    assert trainer_cfg.strategy.startswith("ddp") and trainer_cfg.accelerator == "gpu"
+    tr = OmegaConf.to_container(trainer_cfg, resolve=True)
     tr.update(accelerator="cpu", precision="32-true", devices=2)  # the same strategy on CPU processes
     trainer = hydra.utils.instantiate(tr, logger=False, enable_checkpointing=False)
     assert type(trainer.strategy).__name__ == "DDPStrategy" and trainer.num_devices == 2

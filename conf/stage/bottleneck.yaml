@@ -28,6 +28,10 @@ stage:
     weight_decay: 0.0
     lr_schedule: cosine            # cosine | constant
     grad_clip: 1.0
+    # beta is frozen: x_b (and its hole mask) of each dataset frame computed once per fit, kept in
+    # memory as uint8 | float16 | float32; off: beta at every step. Items a batch marks
+    # `augmented` always go through beta (src/strasnet/tasks/background_cache.py).
+    xb_cache: uint8
 # The weights validated, tested and exported: an EMA with warm-up (Lightning's WeightAveraging;
 # src/strasnet/tasks/callbacks.py). `callbacks.ema=null` trains without it.
 callbacks:

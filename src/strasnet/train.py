@@ -26,6 +26,7 @@ from typing import Callable, Iterator, Sequence
 
 import hydra
 import lightning as L
+import torch
 from hydra import compose, initialize_config_dir, version
 
 # Hydra's own command line: no public API parses a given list, and @hydra.main runs these two.
@@ -40,8 +41,10 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 from strasnet.data.order import SamplerEpoch
 from strasnet.errors import UserError, signals_to_lightning
 from strasnet.inference.model_file import export_model
+from strasnet.inference.runtime import cpu_bf16_flags
 from strasnet.paths import CONF_DIR
 from strasnet.tasks.interrupt import Interruption, deferred, user_errors_of_run, write_json
+from strasnet.tasks.precision import ChannelsLast, resolve_channels_last, resolve_precision
 from strasnet.tasks.processes import InProcessDevicesError, refuse_child_processes  # noqa: F401 (re-exported)
 from strasnet.tasks.registry import build_test_task, task_kwargs
 from strasnet.tasks.resume import (LAST, AtomicCheckpointIO, RandomState, keep_csv_history, prepare_checkpoint_dir,
@@ -79,14 +82,28 @@ def build_task(cfg: DictConfig, datamodule: L.LightningDataModule) -> L.Lightnin
     return hydra.utils.instantiate(cfg.stage.task, _convert_="all", **extra)
 
 
+def trainer_numerics(cfg: DictConfig, testing: bool = False) -> tuple[DictConfig, bool]:
+    """``cfg.trainer`` with ``precision: auto`` resolved and ``channels_last`` taken out (its
+    value is the second item); logs both choices and why, in one line (tasks/precision.py)."""
+    tcfg = copy.deepcopy(cfg.trainer)
+    accelerator, cuda = str(tcfg.get("accelerator", "auto")), torch.cuda.is_available()
+    with open_dict(tcfg):
+        asked_cl = tcfg.pop("channels_last", False)
+        tcfg.precision, why = resolve_precision(tcfg.get("precision", "32-true"), accelerator, cuda, cpu_bf16_flags(), testing)
+    cl, why_cl = resolve_channels_last(asked_cl, tcfg.precision, accelerator, cuda)
+    log.info("precision %s (%s); channels_last %s (%s)", tcfg.precision, why, "on" if cl else "off", why_cl)
+    return tcfg, cl
+
+
 def build_trainer(cfg: DictConfig, testing: bool = False, in_process: bool = False) -> L.Trainer:
     callbacks = build_callbacks(cfg)
+    tcfg, channels_last = trainer_numerics(cfg, testing)
     if testing:  # a test run saves no checkpoint
         callbacks = [c for c in callbacks if not isinstance(c, ModelCheckpoint)]
     else:  # resumable: random states in every checkpoint; the signal that stopped it
-        callbacks += [RandomState(), Interruption(), SamplerEpoch()]
-    extra = {} if cfg.trainer.get("plugins") else {"plugins": [AtomicCheckpointIO()]}
-    trainer = hydra.utils.instantiate(cfg.trainer, callbacks=callbacks, logger=build_loggers(cfg) or False, **extra)
+        callbacks = [ChannelsLast()] * channels_last + callbacks + [RandomState(), Interruption(), SamplerEpoch()]
+    extra = {} if tcfg.get("plugins") else {"plugins": [AtomicCheckpointIO()]}
+    trainer = hydra.utils.instantiate(tcfg, callbacks=callbacks, logger=build_loggers(cfg) or False, **extra)
     if in_process:
         refuse_child_processes(trainer)
     return trainer

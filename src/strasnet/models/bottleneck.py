@@ -61,18 +61,29 @@ class KinematicBottleneck(nn.Module):
         self.psi, self.rho, self.beta, self.phi = psi, rho, beta, phi
 
     @torch.no_grad()
-    def backgroundize(self, x: torch.Tensor, ks: torch.Tensor) -> torch.Tensor:
-        """x_b (B, 3, H, W): x with the instruments of k_s (B, n, physical units) inpainted away."""
+    def background(self, x: torch.Tensor, ks: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """x_b (B, 3, H, W) and beta's hole mask (B, 1, H, W), 1 = inpainted, for images x and
+        k_s (B, n, physical units). In float32 whatever autocast says: beta is frozen, so x_b is
+        one function of (x, k_s) under every training precision (and a cache can hold it)."""
         if self.beta is None:
             raise RuntimeError("KinematicBottleneck: no backgroundizer loaded (the task loads it when fitting starts)")
-        x_b, _ = self.beta(x, ks)
-        return x_b
+        with torch.autocast(x.device.type, enabled=False):
+            x_b, hole = self.beta(x, ks)
+        return x_b, hole
 
-    def forward(self, x: torch.Tensor, ks: torch.Tensor, mask_grad_scale: float | None = None) -> BottleneckOutput:
+    def backgroundize(self, x: torch.Tensor, ks: torch.Tensor) -> torch.Tensor:
+        """x_b (B, 3, H, W): x with the instruments of k_s (B, n, physical units) inpainted away."""
+        return self.background(x, ks)[0]
+
+    def forward(
+        self, x: torch.Tensor, ks: torch.Tensor, mask_grad_scale: float | None = None, x_b: torch.Tensor | None = None
+    ) -> BottleneckOutput:
         """One pass. ``mask_grad_scale`` multiplies the gradient that leaves phi towards m_hat
         (and so reaches psi through rho); ``None`` leaves it alone (see
-        ``BottleneckTask.step_losses`` for why training scales it)."""
-        x_b = self.backgroundize(x, ks)  # (B, 3, H, W), frozen: no graph
+        ``BottleneckTask.step_losses`` for why training scales it). ``x_b``: the backgrounds of
+        these frames if known (a cache of beta's output), else beta computes them."""
+        if x_b is None:
+            x_b = self.backgroundize(x, ks)  # (B, 3, H, W), frozen: no graph
         k_hat = self.psi(x)  # (B, n)
         m_hat = self.rho(k_hat)  # (B, I, H, W)
         m_in = m_hat if mask_grad_scale is None else scale_grad(m_hat, mask_grad_scale)

@@ -202,8 +202,12 @@ class SoftRenderer(nn.Module):
                 f"SoftRenderer: expected k of shape (B, {self.robot.n_joints}) "
                 f"({', '.join(self.robot.joints.names)}), got {tuple(k.shape)}"
             )
-        if not k.is_floating_point():
+        if k.dtype not in (torch.float32, torch.float64):  # integers, or bf16 / fp16 under autocast
             k = k.float()
+        with torch.autocast(k.device.type, enabled=False):  # geometry in k's precision (autocast: bf16 matmuls)
+            return self._signed_distance(k)
+
+    def _signed_distance(self, k: torch.Tensor) -> torch.Tensor:
         a, d, r, valid = self.segments(k)
         bsz, n_inst, _ = valid.shape
         w = tuple(self.rays.to(k.dtype))  # 3 x (P,) unit rays

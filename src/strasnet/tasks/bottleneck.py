@@ -7,6 +7,8 @@ one step each (manual optimisation, two Adam optimisers):
   2. phi on  L_r with k_hat detached                 (phi learns to paint instruments on x_b)
 Both steps come from one forward and one backward (see :meth:`BottleneckTask.step_losses`).
 Label-free selection: ``val/select`` = alpha_a L_a + alpha_r L_r on the validation split.
+beta being frozen, x_b is computed once per dataset frame and fit (``xb_cache``,
+:mod:`strasnet.tasks.background_cache`).
 
 The frozen parts come from other stages' checkpoints (``inpaint_ckpt``, ``physical_ckpt``), read
 when fitting starts; their architecture is recorded in this task's hyper-parameters
@@ -27,6 +29,7 @@ from strasnet.models.bottleneck import KinematicBottleneck
 from strasnet.models.decoder import UUNet
 from strasnet.models.inpaint import PartialConvUNet
 from strasnet.models.rho import build_rho
+from strasnet.tasks.background_cache import OFF, BackgroundCache
 from strasnet.tasks.checkpoint import stage_state, sub_state
 from strasnet.tasks.regression import RegressionTask
 
@@ -54,6 +57,7 @@ class BottleneckTask(RegressionTask):
         perceptual_weights: str | None = "imagenet",
         backgroundizer: dict | None = None,
         physical_module: dict | None = None,
+        xb_cache: str = "uint8",
         **kwargs: Any,
     ):
         super().__init__(robot, image_size, tolerance=tolerance, lr=lr, **kwargs)
@@ -64,6 +68,8 @@ class BottleneckTask(RegressionTask):
         phi = UUNet(mask_channels=len(self.robot.instruments), base=decoder_base, depth=decoder_depth)
         self.model = KinematicBottleneck(psi, rho, beta, phi)
         self.loss_r = PerceptualLoss(backbone=perceptual_backbone, weights=perceptual_weights, defer_weights=True)
+        # x_b of each dataset frame, computed once per fit (tasks/background_cache.py); "off": every step
+        self.backgrounds = None if xb_cache == OFF else BackgroundCache(xb_cache)
 
     # -- parts -----------------------------------------------------------------------------
     @property
@@ -105,6 +111,18 @@ class BottleneckTask(RegressionTask):
             self.model.rho = self.build_rho(hp.physical_module).to(self.device)
             self.model.rho.net.load_state_dict(sub_state(state, "net."))
 
+    def on_fit_start(self) -> None:
+        if self.backgrounds is not None:  # one fit's beta, one fit's frames
+            self.backgrounds.clear()
+
+    def background_of(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
+        """(x_b (B, 3, H, W), hole (B, 1, H, W)) of a batch of dataset frames: from the cache
+        where it holds them (``frame`` ids, items not ``augmented``), else computed by beta."""
+        x, ks = batch["image"], batch["ks"]
+        if self.backgrounds is None or "frame" not in batch:
+            return self.model.background(x, ks)
+        return self.backgrounds.backgrounds(self.model.background, x, ks, batch["frame"], batch.get("augmented"))
+
     def train(self, mode: bool = True):
         super().train(mode)
         # Frozen parts stay in eval mode (BatchNorm statistics must not drift).
@@ -145,7 +163,7 @@ class BottleneckTask(RegressionTask):
         """
         x = batch["image"]
         alpha_a, alpha_r = self.hparams.alpha_a, self.hparams.alpha_r
-        out = self.model(x, batch["ks"], mask_grad_scale=alpha_r)
+        out = self.model(x, batch["ks"], mask_grad_scale=alpha_r, x_b=self.background_of(batch)[0])
         l_a = self.loss_a(out.k_hat, batch["ks_norm"])
         l_r = self.loss_r(out.x_hat, x)
         return l_a, l_r, alpha_a * l_a + alpha_r * l_r, alpha_a * l_a + l_r

@@ -35,6 +35,13 @@ PREDICT_MODEL ?= $(wildcard outputs/demo/runs/ours/model.pt)
 bench-speed: install
 	$(PY) -m strasnet.bench.speed --out reports $(if $(PREDICT_MODEL),--predict-model $(PREDICT_MODEL) --models $(PREDICT_MODEL))
 
+# The bottleneck's training step, batch 16 at 64 x 80 and 128 x 160 on 2 threads: float32, channels_last,
+# bf16-mixed, each with beta at every step and with the x_b cache, and its parts per network:
+# reports/bench-train-step.{json,md} (about 10 minutes on 2 idle cores; run it alone).
+.PHONY: bench-train-step
+bench-train-step: install
+	$(PY) -m strasnet.bench.speed_train --out reports
+
 # Table II on a fixed-seed semi-synthetic benchmark (experiment=bench_cpu): seeds 0 and 1 one
 # after the other, under an hour each on 2 cores; `SEED=n` runs that seed alone. The report
 # (reports/bench-accuracy.{json,md}) holds every finished seed under outputs/bench-accuracy.

@@ -155,6 +155,8 @@ def run_fit(cfg: DictConfig, in_process: bool = False) -> dict:
         "epochs": trainer.current_epoch,
         "global_step": trainer.global_step,
         "resumed_from": str(resume_from) if resume_from else None,
+        "precision": str(trainer.precision),
+        "channels_last": any(isinstance(c, ChannelsLast) for c in trainer.callbacks),
         "model_file": None,
     }
     if trainer.is_global_zero:  # one summary per run, not one per DDP process

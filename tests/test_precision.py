@@ -47,14 +47,15 @@ def test_precision_auto_follows_the_cpu(requested, accelerator, cuda, flags, tes
     assert chosen == expected and why and "\n" not in why
 
 
-def test_channels_last_auto_goes_with_bf16_on_the_cpu():
-    assert resolve_channels_last("auto", "bf16-mixed", "cpu", False)[0] is True
-    assert resolve_channels_last("auto", "32-true", "cpu", False)[0] is False
-    assert resolve_channels_last("auto", "bf16-mixed", "gpu", True)[0] is False
-    assert resolve_channels_last(True, "32-true", "cpu", False)[0] is True  # Hydra gives a bool
-    assert resolve_channels_last("false", "bf16-mixed", "cpu", False)[0] is False
+def test_channels_last_auto_is_on_for_the_cpu_only():
+    assert resolve_channels_last("auto", "cpu", False)[0] is True
+    assert resolve_channels_last("auto", "auto", False)[0] is True
+    assert resolve_channels_last("auto", "auto", True)[0] is False
+    assert resolve_channels_last("auto", "gpu", True)[0] is False
+    assert resolve_channels_last(True, "gpu", True)[0] is True  # Hydra gives a bool
+    assert resolve_channels_last("false", "cpu", False)[0] is False
     with pytest.raises(UsageError, match="trainer.channels_last"):
-        resolve_channels_last("sometimes", "32-true", "cpu", False)
+        resolve_channels_last("sometimes", "cpu", False)
 
 
 @pytest.mark.parametrize("flags", [[], ["amx_bf16"]])
@@ -63,13 +64,14 @@ def test_the_runner_resolves_the_config_and_says_why(monkeypatch, caplog, flags)
     cfg = train.compose_config("config", ["stage=baseline", "trainer=cpu"])
     with caplog.at_level(logging.INFO, logger="strasnet"):
         tcfg, channels_last = train.trainer_numerics(cfg)
-    assert tcfg.precision == ("bf16-mixed" if flags else "32-true") and channels_last is bool(flags)
+    assert tcfg.precision == ("bf16-mixed" if flags else "32-true") and channels_last is True
     assert "channels_last" not in tcfg  # not a Trainer argument
     (line,) = [r.getMessage() for r in caplog.records if r.getMessage().startswith("precision")]
     assert ("native bf16 (amx_bf16)" if flags else "no native bf16") in line
     assert train.trainer_numerics(cfg, testing=True)[0].precision == "32-true"
     gpu = train.compose_config("config", ["stage=baseline", "trainer=gpu"])
-    assert train.trainer_numerics(gpu)[0].precision == "16-mixed"  # the GPU configs as they were
+    gpu_cfg, gpu_cl = train.trainer_numerics(gpu)
+    assert gpu_cfg.precision == "16-mixed" and gpu_cl is False  # the GPU configs as they were
     explicit = train.compose_config("config", ["stage=baseline", "trainer=cpu", "trainer.precision=32"])
     assert train.trainer_numerics(explicit)[0].precision == 32
 

@@ -8,7 +8,8 @@ max_epochs: 10
 # built (src/strasnet/tasks/precision.py); 32 / 32-true / bf16-mixed / 16-mixed are passed as given.
 precision: auto
 # Not a Trainer argument (the runner takes it out): the convolution weights in channels_last
-# when fitting starts. auto: on with bf16-mixed on the CPU; true / false.
+# when fitting starts. auto: on for a fit on the CPU (float32 too: ~0.7 of the contiguous step,
+# docs/networks.md), off on a GPU; true / false.
 channels_last: auto
 log_every_n_steps: 10
 check_val_every_n_epoch: 1

@@ -189,17 +189,19 @@ def to_markdown(result: dict[str, Any]) -> str:
              f"- x_b cache (uint8): {result['xb_cache_bytes_per_frame']} bytes per frame", ""]
     for h, w in sorted({(s["height"], s["width"]) for s in result["steps"]}):
         rows = [s for s in result["steps"] if (s["height"], s["width"]) == (h, w)]
-        base = next((s["median_ms"] for s in rows if s["variant"] == "float32"), None)
+        base = next((s for s in rows if s["variant"] == "float32"), None)
+        ratio = lambda s, key: f"{s[key] / base[key]:.2f}" if base else "-"  # noqa: E731
         lines += [f"## Step at {h} x {w}", ""]
-        lines += md_table(["variant", "ms (median)", "ms (min)", "vs float32"],
-                          [[s["variant"], f"{s['median_ms']:.0f}", f"{s['min_ms']:.0f}",
-                            f"{s['median_ms'] / base:.2f}" if base else "-"] for s in rows])
+        lines += md_table(["variant", "ms (median)", "ms (min)", "median / float32's", "min / float32's"],
+                          [[s["variant"], f"{s['median_ms']:.0f}", f"{s['min_ms']:.0f}", ratio(s, "median_ms"),
+                            ratio(s, "min_ms")] for s in rows])
         parts = [p for p in result["parts"] if (p["height"], p["width"]) == (h, w)]
         if parts:
             variants = list(dict.fromkeys(p["variant"] for p in parts))
-            cell = {(p["part"], p["variant"]): p["median_ms"] for p in parts}
-            lines += ["", f"Parts at {h} x {w}, ms (median):", ""]
-            lines += md_table(["part", *variants], [[part, *(f"{cell[part, v]:.0f}" for v in variants)]
+            cell = {(p["part"], p["variant"]): p for p in parts}
+            lines += ["", f"Parts at {h} x {w}, ms, median (min):", ""]
+            lines += md_table(["part", *variants], [[part, *(f"{cell[part, v]['median_ms']:.0f} ({cell[part, v]['min_ms']:.0f})"
+                                                             for v in variants)]
                                                     for part in dict.fromkeys(p["part"] for p in parts)])
         lines.append("")
     return "\n".join(lines)

@@ -12,8 +12,9 @@ the evaluation measures the float32 model that is exported. Any other value (``3
 ``trainer.channels_last: auto|true|false`` (:func:`resolve_channels_last`) converts the task's
 convolution weights to channels_last when fitting starts (:class:`ChannelsLast`): psi, phi, beta's
 inpainter, the perceptual network, a learned rho, whatever the task holds. ``auto`` turns it on
-with bf16-mixed on the CPU (oneDNN's bf16 kernels are channels_last ones) and leaves float32 and
-GPUs as they were (docs/networks.md, "Training step": measured on both).
+for a fit on the CPU, in float32 as in bf16 (oneDNN's convolutions run faster on channels_last:
+the bottleneck's float32 step took 0.71-0.74 of its contiguous time, measured in
+docs/networks.md, "Training speed"), and leaves GPUs as they were.
 """
 
 from __future__ import annotations
@@ -52,15 +53,16 @@ def resolve_precision(
                      "torch would emulate it, several times slower than float32")
 
 
-def resolve_channels_last(requested: str | bool, precision: str | int, accelerator: str, cuda_available: bool) -> tuple[bool, str]:
-    """``(convert to channels_last, why)``: ``auto`` is on for bf16-mixed on the CPU only."""
+def resolve_channels_last(requested: str | bool, accelerator: str, cuda_available: bool) -> tuple[bool, str]:
+    """``(convert to channels_last, why)``: ``auto`` is on for a fit on the CPU, off on a GPU."""
     value = str(requested).lower()
     if value in ("true", "false"):
         return value == "true", f"trainer.channels_last={value} as given"
     if value != AUTO:
         raise UsageError(f"trainer.channels_last={requested}: expected auto, true or false")
-    on = str(precision) == NATIVE_BF16 and _on_cpu(str(accelerator), cuda_available)
-    return on, f"trainer.channels_last=auto with precision {precision}: {'on' if on else 'off'}"
+    if _on_cpu(str(accelerator), cuda_available):
+        return True, "trainer.channels_last=auto on the CPU: oneDNN's convolutions are faster on it"
+    return False, f"trainer.channels_last=auto on accelerator {accelerator}: off, as before"
 
 
 class ChannelsLast(L.Callback):

@@ -70,6 +70,18 @@ def test_augmented_items_always_go_through_beta_and_are_not_stored():
     assert torch.equal(cache.x_b[0], CountingBeta()(x[:1], ks[:1])[0][0])  # the store keeps the frame's own
 
 
+def test_a_full_cache_keeps_what_it_holds_and_sends_the_rest_through_beta():
+    g = torch.Generator().manual_seed(3)
+    x, ks, frames = torch.rand(3, 3, *SIZE, generator=g), torch.rand(3, 6, generator=g), torch.arange(3)
+    per_frame = 4 * SIZE[0] * SIZE[1]  # uint8 x_b (3 bytes a pixel) and the bool hole
+    beta, cache = CountingBeta(), BackgroundCache("uint8", max_bytes=2 * per_frame)
+    first, _ = cache.backgrounds(beta, x, ks, frames)
+    again, _ = cache.backgrounds(beta, x, ks, frames)
+    assert len(cache) == 2 and cache.nbytes == 2 * per_frame and beta.frames == 3 + 1
+    assert torch.equal(first, again)
+    assert torch.equal(again[2], CountingBeta()(x[2:], ks[2:])[0][0])  # not held: beta's own value
+
+
 def test_unknown_storage_is_a_usage_error():
     with pytest.raises(UsageError, match="xb_cache"):
         BackgroundCache("int4")

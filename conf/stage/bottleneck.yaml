@@ -32,6 +32,7 @@ stage:
     # memory as uint8 | float16 | float32; off: beta at every step. Items a batch marks
     # `augmented` always go through beta (src/strasnet/tasks/background_cache.py).
     xb_cache: uint8
+    xb_cache_max_gb: 4.0           # frames beyond it go through beta at every step (570 x 760: 1.7 MB a frame)
 # The weights validated, tested and exported: an EMA with warm-up (Lightning's WeightAveraging;
 # src/strasnet/tasks/callbacks.py). `callbacks.ema=null` trains without it.
 callbacks:

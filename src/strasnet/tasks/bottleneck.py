@@ -58,6 +58,7 @@ class BottleneckTask(RegressionTask):
         backgroundizer: dict | None = None,
         physical_module: dict | None = None,
         xb_cache: str = "uint8",
+        xb_cache_max_gb: float = 4.0,
         **kwargs: Any,
     ):
         super().__init__(robot, image_size, tolerance=tolerance, lr=lr, **kwargs)
@@ -69,7 +70,7 @@ class BottleneckTask(RegressionTask):
         self.model = KinematicBottleneck(psi, rho, beta, phi)
         self.loss_r = PerceptualLoss(backbone=perceptual_backbone, weights=perceptual_weights, defer_weights=True)
         # x_b of each dataset frame, computed once per fit (tasks/background_cache.py); "off": every step
-        self.backgrounds = None if xb_cache == OFF else BackgroundCache(xb_cache)
+        self.backgrounds = None if xb_cache == OFF else BackgroundCache(xb_cache, xb_cache_max_gb * 1e9)
 
     # -- parts -----------------------------------------------------------------------------
     @property

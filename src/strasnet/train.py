@@ -89,7 +89,8 @@ def trainer_numerics(cfg: DictConfig, testing: bool = False) -> tuple[DictConfig
     accelerator, cuda = str(tcfg.get("accelerator", "auto")), torch.cuda.is_available()
     with open_dict(tcfg):
         asked_cl = tcfg.pop("channels_last", False)
-        tcfg.precision, why = resolve_precision(tcfg.get("precision", "32-true"), accelerator, cuda, cpu_bf16_flags(), testing)
+        asked = tcfg.get("precision", "32-true")
+        tcfg.precision, why = resolve_precision(asked, accelerator, cuda, cpu_bf16_flags(), testing)
     cl, why_cl = resolve_channels_last(asked_cl, accelerator, cuda)
     log.info("precision %s (%s); channels_last %s (%s)", tcfg.precision, why, "on" if cl else "off", why_cl)
     return tcfg, cl

@@ -57,7 +57,7 @@ def build_task(size: tuple[int, int], channels_last: bool) -> tuple[BottleneckTa
     task.train()
     if channels_last:
         task.to(memory_format=torch.channels_last)  # what tasks.precision.ChannelsLast does
-    opts = [torch.optim.Adam(task.model.psi.parameters(), lr=1e-5), torch.optim.Adam(task.model.phi.parameters(), lr=1e-5)]
+    opts = [torch.optim.Adam(net.parameters(), lr=1e-5) for net in (task.model.psi, task.model.phi)]
     return task, opts
 
 
@@ -183,7 +183,8 @@ def to_markdown(result: dict[str, Any]) -> str:
              f"({result['wall_s']:.0f} s). Batch {result['settings']['batch']}, {result['settings']['threads']} torch "
              f"threads, median (min) of {result['settings']['rounds']} interleaved rounds.", "",
              f"- CPU: {m['cpu']}; native bf16: {', '.join(m['cpu_bf16']) or 'none (torch emulates bf16)'}",
-             f"- {g['float32']['n']} x {g['float32']['n']} GEMM: float32 {g['float32']['gflop_per_s']:.0f} GFLOP/s, bf16 {g['bf16']['gflop_per_s']:.0f} GFLOP/s",
+             f"- {g['float32']['n']} x {g['float32']['n']} GEMM: float32 {g['float32']['gflop_per_s']:.0f} GFLOP/s, "
+             f"bf16 {g['bf16']['gflop_per_s']:.0f} GFLOP/s",
              f"- load average at the start {m['load_average']}, at the end {m['load_average_end']}",
              f"- busy at the start: {busy(m['busy_processes'])}; at the end: {busy(m['busy_processes_end'])}",
              f"- x_b cache (uint8): {result['xb_cache_bytes_per_frame']} bytes per frame", ""]
@@ -198,10 +199,9 @@ def to_markdown(result: dict[str, Any]) -> str:
         parts = [p for p in result["parts"] if (p["height"], p["width"]) == (h, w)]
         if parts:
             variants = list(dict.fromkeys(p["variant"] for p in parts))
-            cell = {(p["part"], p["variant"]): p for p in parts}
+            cell = {(p["part"], p["variant"]): f"{p['median_ms']:.0f} ({p['min_ms']:.0f})" for p in parts}
             lines += ["", f"Parts at {h} x {w}, ms, median (min):", ""]
-            lines += md_table(["part", *variants], [[part, *(f"{cell[part, v]['median_ms']:.0f} ({cell[part, v]['min_ms']:.0f})"
-                                                             for v in variants)]
+            lines += md_table(["part", *variants], [[part, *(cell[part, v] for v in variants)]
                                                     for part in dict.fromkeys(p["part"] for p in parts)])
         lines.append("")
     return "\n".join(lines)
@@ -219,7 +219,8 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     sizes = [tuple(int(v) for v in s.lower().split("x")) for s in args.sizes]
     command = "python -m strasnet.bench.speed_train " + " ".join(argv if argv is not None else sys.argv[1:])
-    result = run(sizes, args.rounds, args.budget_s, not args.no_parts, args.threads, args.gemm_n, command=command.strip())
+    result = run(sizes, args.rounds, args.budget_s, not args.no_parts, args.threads, args.gemm_n,
+                 command=command.strip())
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "bench-train-step.json").write_text(json.dumps(result, indent=2) + "\n")

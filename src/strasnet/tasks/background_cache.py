@@ -88,7 +88,8 @@ class BackgroundCache:
         x_b, hole = self.encode(x_b).cpu(), (hole > 0.5).cpu()
         size = x_b.numel() * x_b.element_size() + hole.numel()
         if self.nbytes + size > self.max_bytes:
-            self._say_once("full", f"full at {self.nbytes / 1e9:.2f} GB ({len(self)} frames): the others go through beta")
+            self._say_once("full", f"full at {self.nbytes / 1e9:.2f} GB ({len(self)} frames): "
+                                   "the others go through beta")
             return False
         self.x_b[frame], self.hole[frame] = x_b, hole
         self.nbytes += size

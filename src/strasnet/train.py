@@ -91,7 +91,7 @@ def trainer_numerics(cfg: DictConfig, testing: bool = False) -> tuple[DictConfig
         asked_cl = tcfg.pop("channels_last", False)
         asked = tcfg.get("precision", "32-true")
         tcfg.precision, why = resolve_precision(asked, accelerator, cuda, cpu_bf16_flags(), testing)
-    cl, why_cl = resolve_channels_last(asked_cl, accelerator, cuda)
+    cl, why_cl = (False, "a test run fits nothing") if testing else resolve_channels_last(asked_cl, accelerator, cuda)
     log.info("precision %s (%s); channels_last %s (%s)", tcfg.precision, why, "on" if cl else "off", why_cl)
     return tcfg, cl
 

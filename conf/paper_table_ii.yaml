@@ -21,7 +21,11 @@ methods:
 # The accuracy benchmark's bar: ours better than raw k_s on every joint of every instrument by at
 # least the paper's left-instrument ratios raw k_s / ours (6.40 / 1.75, 16.40 / 6.02, 0.87 / 0.47,
 # rounded down to one decimal), better than both baselines on every joint, and its IoU above the
-# paper's (methods.ours.<instrument>.iou above).
+# paper's (methods.ours.<instrument>.iou above); and, with the oracle_k row (psi on the true k, the
+# ceiling at the benchmark's size), ours closing at least `gain_share` of the gain raw k_s -> oracle
+# on every joint and IoU where the oracle beats raw k_s. A target the oracle itself misses is
+# reported as not reachable at that size.
 bar:
+  gain_share: 0.9
   ratio: {t_mae_mm: 3.6, r_mae_deg: 2.7, b_mae_mm: 1.8}
   baselines: [bsup_ks, bsup_soft_ks]

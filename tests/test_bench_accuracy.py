@@ -52,13 +52,44 @@ def test_bar_check_by_hand():
     ours = (2.0, 6.0, 0.5, 0.75, 1.5, 8.0, 0.3, 0.80)
     res = mean_results({0: fake_results(0, {"raw_ks": RAW, "bsup_ks": BASE, "bsup_soft_ks": BASE, "ours": ours})})
     rows = {r["target"]: r["met"] for r in check_bar(res)}
-    assert len(rows) == 2 * (3 * 3 + 1)
+    assert len(rows) == 2 * (3 * 3 + 2 + 1)  # per instrument: 3 joints x (ratio, 2 baselines), IoU x (2 baselines, paper)
     assert rows["left t_mae_mm: raw k_s / 3.6"] and rows["left r_mae_deg: raw k_s / 2.7"] and rows["left b_mae_mm: raw k_s / 1.8"]
     assert rows["left IoU above the paper's"]
     assert not rows["right t_mae_mm: raw k_s / 3.6"] and not rows["right IoU above the paper's"]
     assert rows["left t_mae_mm: below BSupK_s"] and rows["right t_mae_mm: below BSupSoftK_s"]  # 1.5 < 2.0
     assert not rows["right r_mae_deg: below BSupK_s"] and not rows["right r_mae_deg: raw k_s / 2.7"]
     assert rows["right b_mae_mm: below BSupSoftK_s"]
+    assert rows["left IoU: above BSupK_s"] and rows["right IoU: above BSupSoftK_s"]  # 0.75 > 0.6, 0.80 > 0.6
+    assert all(r["reachable"] is None for r in check_bar(res))  # no oracle row: reachability unknown
+
+
+def test_bar_with_an_oracle_by_hand():
+    """With oracle_k: ours' share of raw -> oracle on each metric, >= 90 % needed where the oracle
+    beats raw k_s; a ratio or paper target the oracle misses is marked unreachable."""
+    ours = (2.0, 6.0, 0.5, 0.75, 1.5, 8.0, 0.3, 0.80)
+    # left: oracle t 1.0 -> share (8 - 2) / (8 - 1) = 86 % (missed); r 5.0: (20 - 6) / 15 = 93 %;
+    # b 0.6: (1 - 0.5) / 0.4 > 100 %; IoU 0.8: (0.75 - 0.3) / 0.5 = 90 % (met: >= 90 %).
+    # right: oracle t 4.5 is worse than raw 4.0: no share, and t's ratio 4 / 3.6 = 1.11 is unreachable.
+    oracle = (1.0, 5.0, 0.6, 0.80, 4.5, 6.0, 0.2, 0.95)
+    table = {"raw_ks": RAW, "bsup_ks": BASE, "bsup_soft_ks": BASE, "ours": ours, "oracle_k": oracle}
+    rows = {r["target"]: r for r in check_bar(mean_results({0: fake_results(0, table)}))}
+    share = "share of the achievable gain"
+    assert rows[f"left t_mae_mm: {share}"]["got"] == "86 %" and not rows[f"left t_mae_mm: {share}"]["met"]
+    assert rows[f"left r_mae_deg: {share}"]["got"] == "93 %" and rows[f"left r_mae_deg: {share}"]["met"]
+    assert rows[f"left iou: {share}"]["met"] and rows[f"left iou: {share}"]["got"] == "90 %"
+    assert f"right t_mae_mm: {share}" not in rows
+    assert rows["right t_mae_mm: raw k_s / 3.6"]["reachable"] is False
+    assert rows["left t_mae_mm: raw k_s / 3.6"]["reachable"] is True  # oracle 1.0 <= 2.22
+    assert rows["right IoU above the paper's"]["reachable"] is True  # oracle 0.95 > 0.854
+    md = to_markdown({**_report_of(table), "bar": list(rows.values())})
+    assert "The oracle does not beat raw k_s on: right t_mae_mm" in md and "| oracle_k |" in md
+
+
+def _report_of(table: dict) -> dict:
+    """The report dict of one fake seed of ``table``, written and read back through --report-only."""
+    from strasnet.bench.accuracy_results import build_report
+
+    return build_report({0: fake_results(0, table)})
 
 
 def test_report_from_seed_folders(tmp_path):
@@ -112,9 +143,10 @@ def test_one_seed_of_the_protocol_end_to_end(tmp_path):
     out = tmp_path / "rep"
     assert accuracy.main(["--experiment", "smoke", "--seeds", "3", "--work", str(tmp_path), "--out", str(out)]) == 0
     seed = json.loads((tmp_path / "seed3" / "results.json").read_text())
-    assert set(seed["methods"]) == {"raw_ks", "bsup_ks", "bsup_soft_ks", "ours"}
+    assert set(seed["methods"]) == {"raw_ks", "bsup_ks", "bsup_soft_ks", "ours", "oracle_k"}
+    assert set(seed["gain_share"]) == {"bsup_ks", "bsup_soft_ks", "ours"}
     assert seed["split"] == "test" and seed["seed"] == 3 and seed["data_seed"] == 3  # smoke: no fixed data seed
-    stages = {"dataset", "physical", "inpaint", "bsup_ks", "bsup_soft_ks", "ours", "test", "total"}
+    stages = {"dataset", "physical", "inpaint", "bsup_ks", "bsup_soft_ks", "ours", "oracle_k", "test", "total"}
     assert set(seed["wall_s"]) == stages
     assert seed["wall_s"]["total"] >= sum(v for k, v in seed["wall_s"].items() if k != "total") - 1
     assert 0.0 <= seed["physical_module"]["iou"] <= 1.0

@@ -49,6 +49,7 @@ def pipeline(tmp_path_factory):
     d = ["data=semisynthetic", f"data.root={data}"]
     runs["bsup_ks"] = (base / "bsup_ks", fit(base / "bsup_ks", "stage=baseline", *d, "tolerance=0"))
     runs["bsup_soft_ks"] = (base / "bsup_soft_ks", fit(base / "bsup_soft_ks", "stage=baseline", *d))
+    runs["oracle_k"] = (base / "oracle_k", fit(base / "oracle_k", "stage=baseline", *d, "tolerance=0", "stage.task.target=k"))
     inpaint_ckpt = runs["inpaint"][1]["best_ckpt"]
     runs["ours"] = (
         base / "ours",
@@ -109,13 +110,25 @@ def test_inpainting_learns_and_beats_an_untrained_network(pipeline):
     assert "opencv_telea" in res
 
 
-@pytest.mark.parametrize("method", ["bsup_ks", "bsup_soft_ks", "ours"])
+@pytest.mark.parametrize("method", ["bsup_ks", "bsup_soft_ks", "ours", "oracle_k"])
 def test_regressors_train(pipeline, method):
     run_dir, summary = pipeline["runs"][method]
     name = "train/loss_psi_epoch" if method == "ours" else "train/loss_a_epoch"
     loss = epoch_metric(run_dir, name)
     assert len(loss) == 3 and loss[-1] < loss[0], loss
     assert summary["best_ckpt"] and summary["best_score"] is not None
+
+
+def test_oracle_learns_the_true_joints_not_k_s(pipeline):
+    """oracle_k's validation L_a is against k: it is what its checkpoint is chosen on, and it ends
+    below BSupK_s's loss measured against k_s (k_s carries the noise the oracle never sees)."""
+    from strasnet.tasks.checkpoint import info, read_checkpoint
+
+    oracle_dir, summary = pipeline["runs"]["oracle_k"]
+    assert info(read_checkpoint(summary["best_ckpt"]))["method"] == "oracle_k"
+    oracle = epoch_metric(oracle_dir, "val/loss_a")
+    bsup = epoch_metric(pipeline["runs"]["bsup_ks"][0], "val/loss_a")
+    assert oracle[-1] < oracle[0] and oracle[-1] < bsup[-1], (oracle, bsup)
 
 
 def test_bottleneck_alternates_two_optimisers_and_keeps_frozen_stages(pipeline):
@@ -141,17 +154,43 @@ def test_bottleneck_alternates_two_optimisers_and_keeps_frozen_stages(pipeline):
 
 def test_strasnet_test_writes_every_row(pipeline):
     out = pipeline["base"] / "evaluate"
-    methods = [f"stage.task.methods.{m}={pipeline['runs'][m][1]['best_ckpt']}" for m in ("bsup_ks", "bsup_soft_ks", "ours")]
+    methods = [f"stage.task.methods.{m}={pipeline['runs'][m][1]['best_ckpt']}" for m in ("bsup_ks", "bsup_soft_ks", "ours", "oracle_k")]
     cli(
         "test", "experiment=smoke", "stage=evaluate", "data=semisynthetic", f"data.root={pipeline['data']}",
         *methods, f"hydra.run.dir={out}",
     )
     res = json.loads((out / "results.json").read_text())
-    assert list(res["methods"]) == ["raw_ks", "bsup_ks", "bsup_soft_ks", "ours"]
+    assert list(res["methods"]) == ["raw_ks", "bsup_ks", "bsup_soft_ks", "ours", "oracle_k"]
+    raw, oracle, ours = (res["methods"][m]["left"] for m in ("raw_ks", "oracle_k", "ours"))
+    share = res["gain_share"]["ours"]["left"]["t_mae_mm"]  # None when the tiny oracle is no better than raw
+    if oracle["t_mae_mm"] < raw["t_mae_mm"]:
+        assert share == pytest.approx((raw["t_mae_mm"] - ours["t_mae_mm"]) / (raw["t_mae_mm"] - oracle["t_mae_mm"]))
+    else:
+        assert share is None
     for per in res["methods"].values():
         for inst in ("left", "right"):
             assert set(per[inst]) == {"t_mae_mm", "r_mae_deg", "b_mae_mm", "iou"}
     md = (out / "results.md").read_text()
     assert "BSupSoftK_s" in md and "Table II" in md
     rows = list(csv.DictReader(open(out / "per_frame.csv")))
-    assert len(rows) == 4 * res["n_frames"]
+    assert len(rows) == 5 * res["n_frames"]
+
+
+def test_oracle_target_needs_k_and_names_the_option():
+    from strasnet.errors import UsageError
+    from strasnet.robot.config import default_robot
+    from strasnet.tasks.baseline import BaselineTask
+
+    robot = default_robot().to_dict()
+    psi = {"backbone": "resnet18", "cut": "layer1", "weights": None, "head_channels": 8, "head_hidden": [8, 8]}
+    with pytest.raises(UsageError, match="stage.task.target"):
+        BaselineTask(robot, [32, 40], regressor=psi, target="kk")
+    task = BaselineTask(robot, [32, 40], regressor=psi, target="k")
+    assert task.method == "oracle_k"
+    k_norm, ks_norm = torch.full((2, 6), 0.25), torch.full((2, 6), 0.5)
+    batch = {"k_norm": k_norm, "ks_norm": ks_norm, "has_k": torch.tensor([True, True])}
+    assert task.target_of(batch) is k_norm
+    with pytest.raises(UsageError, match="needs ground-truth k"):
+        task.target_of({**batch, "has_k": torch.tensor([True, False])})
+    plain = BaselineTask(robot, [32, 40], regressor=psi)
+    assert plain.method == "bsup_ks" and plain.target_of(batch) is ks_norm

@@ -4,6 +4,8 @@ rendered table of today's STRAS results against one written by hand."""
 from __future__ import annotations
 
 from strasnet.evaluation.tables import (
+    gain_share,
+    gain_shares,
     mae_key,
     md_head,
     md_row,
@@ -11,6 +13,7 @@ from strasnet.evaluation.tables import (
     metric_columns,
     results_markdown,
     results_table,
+    unreachable,
 )
 
 
@@ -65,3 +68,26 @@ def test_row_helpers():
     assert md_row([1, "a", 0.5]) == "| 1 | a | 0.5 |"
     assert md_head(["x", "y"]) == ["| x | y |", "| --- | --- |"]
     assert md_table(["x"], [[1], [2]]) == ["| x |", "| --- |", "| 1 |", "| 2 |"]
+
+
+def test_gain_share_by_hand():
+    assert gain_share(raw=8.0, method=2.0, oracle=1.0, higher_is_better=False) == 6.0 / 7.0
+    assert gain_share(raw=0.3, method=0.75, oracle=0.8, higher_is_better=True) == (0.75 - 0.3) / (0.8 - 0.3)
+    assert gain_share(raw=4.0, method=1.0, oracle=4.5, higher_is_better=False) is None  # oracle worse than raw
+    assert gain_share(raw=4.0, method=1.0, oracle=4.0, higher_is_better=False) is None  # nothing to gain
+    assert gain_share(raw=4.0, method=5.0, oracle=2.0, higher_is_better=False) == -0.5  # worse than raw: negative
+
+
+def test_gain_shares_table_of_stras_with_an_oracle():
+    res = {**STRAS, "methods": {**STRAS["methods"], "oracle_k": {"left": entry(1.47, 7.07, 0.20, 0.817),
+                                                              "right": entry(3.57, 10.56, 0.53, 0.750)}}}
+    shares = gain_shares(res)
+    assert set(shares) == {"bsup_ks", "ours"}  # neither raw k_s nor the oracle itself
+    assert shares["ours"]["left"]["t_mae_mm"] == (6.4812 - 2.7431) / (6.4812 - 1.47)
+    assert shares["ours"]["left"]["iou"] == (0.7046 - 0.44149) / (0.817 - 0.44149)
+    assert shares["ours"]["right"]["t_mae_mm"] is None  # the oracle's 3.57 does not beat raw 3.38
+    assert unreachable(res) == ["right t_mae_mm"]
+    md = results_markdown(res)
+    assert "| ours | 75 % | 77 % | 74 % | 70 % | - | 55 % | 67 % | 85 % |" in md  # the issue's hand-computed shares
+    assert "The oracle does not beat raw k_s on: right t_mae_mm" in md
+    assert gain_shares(STRAS) == {}  # no oracle row, no shares

@@ -1,5 +1,6 @@
 # @package _global_
-# The regressor alone on L_a (paper V): tolerance=0 is BSupK_s, the bottleneck's t BSupSoftK_s.
+# The regressor alone on L_a (paper V): tolerance=0 is BSupK_s, the bottleneck's t BSupSoftK_s;
+# stage.task.target=k tolerance=0 is oracle_k, psi on the true joints (a ceiling, not a method).
 stage:
   name: baseline
   monitor: val/select
@@ -8,6 +9,7 @@ stage:
     _target_: strasnet.tasks.baseline.BaselineTask
     regressor: ${regressor}
     tolerance: ${tolerance}
+    target: ks                     # ks (the method) | k: the true joints, the oracle_k ceiling (needs k; tolerance=0)
     lr: 5.0e-4
     weight_decay: 0.0
     lr_schedule: cosine

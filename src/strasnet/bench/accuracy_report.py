@@ -11,7 +11,7 @@ from pathlib import Path
 
 from strasnet.bench.accuracy_results import REGRESSORS, instruments_of
 from strasnet.bench.paper import table_ii
-from strasnet.evaluation.tables import LABELS, mae_key, md_head, md_row, md_table, results_table
+from strasnet.evaluation.tables import LABELS, ORACLE, gain_share_markdown, mae_key, md_head, md_row, md_table, results_table
 from strasnet.pipeline.protocol import write_figures
 
 FIGURES = ("errors.png", "iou.png", "qualitative.png")
@@ -53,6 +53,8 @@ def results_lines(report: dict) -> list[str]:
         "",
         *results_table(res),
     ]
+    if ORACLE in res["methods"]:
+        lines += ["", *gain_share_markdown(res)]
     for s in seeds:
         lines += ["", f"Seed {s}:", "", *results_table(per_seed[str(s)])]
     return lines
@@ -67,9 +69,14 @@ def bar_lines(report: dict) -> list[str]:
     """The targets of the bar, each needed, measured and met."""
     bar = report["bar"]
     met = sum(r["met"] for r in bar)
-    rows = ([r["target"], r["need"], r["got"], "yes" if r["met"] else "**no**"] for r in bar)
-    return ["", f"## The bar: {met} of {len(bar)} targets met (on the mean over seeds)", "",
-            *md_table(["target", "needed", "measured", "met"], rows)]
+    reach = [r for r in bar if r.get("reachable") is not False]
+    words = {True: "yes", False: "no", None: "-"}
+    rows = ([r["target"], r["need"], r["got"], words[r.get("reachable")], "yes" if r["met"] else "**no**"] for r in bar)
+    return ["", f"## The bar: {met} of {len(bar)} targets met (on the mean over seeds); "
+            f"{sum(r['met'] for r in reach)} of the {len(reach)} not shown unreachable", "",
+            "`reachable`: whether the oracle_k row (psi on the true k at this size) meets the target "
+            "itself; `-`: a comparison between methods, or no oracle.", "",
+            *md_table(["target", "needed", "measured", "reachable", "met"], rows)]
 
 
 def stages_lines(report: dict) -> list[str]:

@@ -15,7 +15,7 @@ import torch
 
 from strasnet.bench.machine import cpu_model, versions
 from strasnet.bench.paper import table_ii
-from strasnet.evaluation.tables import IOU_KEY, LABELS
+from strasnet.evaluation.tables import IOU_KEY, LABELS, ORACLE, gain_shares
 from strasnet.pipeline.protocol import protocol_settings
 from strasnet.pipeline.sweep import metrics_at_epoch
 from strasnet.robot.camera import project
@@ -23,7 +23,7 @@ from strasnet.robot.config import default_robot
 from strasnet.robot.kinematics import tip_positions
 
 EXPERIMENT = "bench_cpu"
-REGRESSORS = ("bsup_ks", "bsup_soft_ks", "ours")  # the protocol's trained regressors, as in its runs/
+REGRESSORS = ("bsup_ks", "bsup_soft_ks", "ours", "oracle_k")  # the protocol's trained regressors, as in its runs/
 
 
 def instruments_of(results: dict) -> list[str]:
@@ -57,25 +57,44 @@ def mean_results(per_seed: dict[int, dict]) -> dict:
 
 def check_bar(results: dict, paper: dict | None = None) -> list[dict]:
     """Each target of the bar (``conf/paper_table_ii.yaml``) on the mean results: what was
-    needed, what was measured, met? Per instrument of the results: ours below raw k_s divided by
-    each ratio, below every baseline, and its IoU above the paper's."""
+    needed, what was measured, met? and, with an ``oracle_k`` row, reachable? (the oracle meets
+    it: what perfect labels give at this size). Per instrument of the results: ours below raw k_s
+    divided by each ratio, below every baseline on each joint and above them on IoU, its IoU above
+    the paper's, and its share of the achievable gain (raw k_s -> oracle) at least ``gain_share``
+    wherever the oracle beats raw k_s."""
     paper = paper or table_ii()
     bar, paper_ours = paper["bar"], paper["methods"]["ours"]
     methods, rows = results["methods"], []
-    ours, raw = methods["ours"], methods["raw_ks"]
+    ours, raw, oracle = methods["ours"], methods["raw_ks"], methods.get(ORACLE)
+    shares = gain_shares(results).get("ours", {})
+
+    def target(name: str, need: float, got: float, oracle_v: float | None, lower: bool, digits: int = 2) -> None:
+        met = got <= need if lower else got > need
+        reach = None if oracle_v is None else (oracle_v <= need if lower else oracle_v > need)
+        rows.append({"target": name, "need": f"{'<=' if lower else '>'} {need:.{digits}f}", "got": round(got, 3),
+                     "met": met, "reachable": reach})
+
     for inst in ours:
         for key, ratio in bar["ratio"].items():
-            need = raw[inst][key] / ratio
-            rows.append({"target": f"{inst} {key}: raw k_s / {ratio}", "need": f"<= {need:.2f}",
-                         "got": round(ours[inst][key], 3), "met": ours[inst][key] <= need})
+            target(f"{inst} {key}: raw k_s / {ratio}", raw[inst][key] / ratio, ours[inst][key],
+                   None if oracle is None else oracle[inst][key], lower=True)
             for base in bar["baselines"]:
                 b = methods[base][inst][key]
                 rows.append({"target": f"{inst} {key}: below {LABELS[base]}", "need": f"< {b:.2f}",
-                             "got": round(ours[inst][key], 3), "met": ours[inst][key] < b})
-        need = paper_ours.get(inst, {}).get(IOU_KEY)
-        if need is not None:
-            rows.append({"target": f"{inst} IoU above the paper's", "need": f"> {need:.3f}",
-                         "got": round(ours[inst][IOU_KEY], 3), "met": ours[inst][IOU_KEY] > need})
+                             "got": round(ours[inst][key], 3), "met": ours[inst][key] < b, "reachable": None})
+        if IOU_KEY in ours[inst]:
+            for base in bar["baselines"]:
+                b = methods[base][inst][IOU_KEY]
+                rows.append({"target": f"{inst} IoU: above {LABELS[base]}", "need": f"> {b:.3f}",
+                             "got": round(ours[inst][IOU_KEY], 3), "met": ours[inst][IOU_KEY] > b, "reachable": None})
+            need = paper_ours.get(inst, {}).get(IOU_KEY)
+            if need is not None:
+                target(f"{inst} IoU above the paper's", need, ours[inst][IOU_KEY],
+                       None if oracle is None else oracle[inst][IOU_KEY], lower=False, digits=3)
+        for key, share in shares.get(inst, {}).items():
+            if share is not None:  # None: the oracle is no better than raw k_s there
+                rows.append({"target": f"{inst} {key}: share of the achievable gain", "need": f">= {100 * bar['gain_share']:.0f} %",
+                             "got": f"{100 * share:.0f} %", "met": share >= bar["gain_share"], "reachable": True})
     return rows
 
 
@@ -137,6 +156,7 @@ def build_report(per_seed: dict[int, dict], experiment: str = EXPERIMENT, work: 
         "physical_iou": {"mean": sum(iou.values()) / len(iou), "per_seed": {str(s): v for s, v in iou.items()}},
         "wall_s": slowest["wall_s"],
         "bar": check_bar(results),
+        "gain_share": gain_shares(results),
         "tip_px_per_unit": tip_sensitivity(results["image_size"]),
         "validation_curves": {
             str(s): validation_curves(work / f"seed{s}", max((r.get("epochs") or {}).values(), default=0),

@@ -12,7 +12,9 @@ from collections.abc import Iterable, Mapping
 
 from strasnet.robot.config import split_metric_key
 
-LABELS = {"raw_ks": "raw k_s", "bsup_ks": "BSupK_s", "bsup_soft_ks": "BSupSoftK_s", "ours": "ours"}
+LABELS = {"raw_ks": "raw k_s", "bsup_ks": "BSupK_s", "bsup_soft_ks": "BSupSoftK_s", "ours": "ours",
+          "oracle_k": "oracle_k"}
+RAW, ORACLE = "raw_ks", "oracle_k"  # the two ends of the achievable gain
 IOU_KEY, IOU_LABEL, IOU_DIGITS = "iou", "IoU", 3
 MAE_DIGITS = 2
 
@@ -89,4 +91,64 @@ def results_markdown(results: dict, title: str | None = None) -> str:
         "",
         *results_table(results),
     ]
+    if ORACLE in methods and RAW in methods:
+        lines += ["", *gain_share_markdown(results)]
     return "\n".join(lines) + "\n"
+
+
+# -- the share of the achievable gain ---------------------------------------------------------
+def gain_share(raw: float, method: float, oracle: float, higher_is_better: bool) -> float | None:
+    """``(raw - method) / (raw - oracle)`` for an error, ``(method - raw) / (oracle - raw)`` for a
+    score: 1 = the oracle's result, 0 = no better than the measured k_s. None where the oracle
+    does not beat raw k_s (nothing to gain at this size)."""
+    gain = (oracle - raw) if higher_is_better else (raw - oracle)
+    if not gain > 0:
+        return None
+    return ((method - raw) if higher_is_better else (raw - method)) / gain
+
+
+def gain_shares(results: Mapping) -> dict[str, dict[str, dict[str, float | None]]]:
+    """Per method other than raw k_s and the oracle, per instrument and metric: its
+    :func:`gain_share`. Empty when the results have no ``oracle_k`` row."""
+    methods = results["methods"]
+    if ORACLE not in methods or RAW not in methods:
+        return {}
+    raw, oracle = methods[RAW], methods[ORACLE]
+    return {
+        m: {inst: {key: gain_share(raw[inst][key], v, oracle[inst][key], key == IOU_KEY)
+                   for key, v in entry.items() if key in raw[inst] and key in oracle[inst]}
+            for inst, entry in per_inst.items()}
+        for m, per_inst in methods.items() if m not in (RAW, ORACLE)
+    }
+
+
+def unreachable(results: Mapping) -> list[str]:
+    """``"<instrument> <metric>"`` wherever the oracle does not beat raw k_s."""
+    methods = results["methods"]
+    raw, oracle = methods[RAW], methods[ORACLE]
+    return [f"{inst} {key}" for inst in oracle for key in oracle[inst] if key in raw[inst]
+            and gain_share(raw[inst][key], raw[inst][key], oracle[inst][key], key == IOU_KEY) is None]
+
+
+def gain_share_markdown(results: Mapping) -> list[str]:
+    """The table of :func:`gain_shares` in percent, and where the oracle does not beat raw k_s."""
+    shares = gain_shares(results)
+    instruments = list(results["methods"][RAW])
+    present = metric_columns(results["methods"])
+    head = ["method"] + [f"{inst} {label}" for inst in instruments for _, label, _ in present]
+    rows = ([LABELS.get(m, m)] + [_percent(per[i].get(key)) for i in instruments for key, _, _ in present]
+            for m, per in shares.items())
+    lost = unreachable(results)
+    return [
+        f"Share of the achievable gain, raw k_s -> {LABELS[ORACLE]} (psi trained on the true k, a ceiling, "
+        "not a method): (raw - method) / (raw - oracle) in %, 100 % = the oracle's result.",
+        "",
+        *md_table(head, rows),
+        "",
+        "The oracle beats raw k_s everywhere." if not lost else
+        "The oracle does not beat raw k_s on: " + ", ".join(lost) + " (no share there).",
+    ]
+
+
+def _percent(share: float | None) -> str:
+    return "-" if share is None else f"{100 * share:.0f} %"

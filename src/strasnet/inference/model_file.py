@@ -9,7 +9,7 @@ plain dictionary that ``torch.load(..., weights_only=True)`` reads with no other
   ``image_size`` (height, width);
 - ``joints``: names, kinds, units and the ranges that normalise them (psi predicts
   ``(k - lower) / (upper - lower)``); ``input``: images RGB in [0, 1], normalised inside psi;
-- ``method`` (``ours`` / ``bsup_ks`` / ``bsup_soft_ks``) and ``tolerance`` (normalised units);
+- ``method`` (``ours`` / ``bsup_ks`` / ``bsup_soft_ks`` / ``oracle_k``) and ``tolerance`` (normalised units);
 - ``provenance``: strasnet version, git revision (when the code is a git checkout), the task's
   hyper-parameters, the training run's composed config (its ``.hydra/config.yaml``), and the
   SHA-256 of the training dataset's frames.csv (when that file is still there);

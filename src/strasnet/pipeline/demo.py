@@ -1,6 +1,7 @@
 """The main job on the embedded default (`make demo`): the protocol of
 :mod:`strasnet.pipeline.protocol` with ``experiment=demo`` (a small semi-synthetic dataset, both
-frozen stages, both baselines and the bottleneck), the Table II-style result of all of them, and
+frozen stages, both baselines, the bottleneck and the oracle_k ceiling), the Table II-style result
+of all of them with each method's share of the achievable gain, and
 then what a user does with the trained model: a generated clip at the endoscope's 570 x 760
 (``strasnet generate --sequence``), ``strasnet predict`` of the bottleneck's model file on it,
 ``overlay.mp4`` and ``predictions.csv`` in the demo folder."""
@@ -12,7 +13,7 @@ from pathlib import Path
 from rich.table import Table
 
 from strasnet.data.sequence import generate_sequence
-from strasnet.evaluation.tables import LABELS, metric_columns
+from strasnet.evaluation.tables import LABELS, ORACLE, gain_shares, metric_columns, unreachable
 from strasnet.inference.predict import run_predict
 from strasnet.pipeline.protocol import console, run_protocol
 from strasnet.train import compose_config
@@ -35,6 +36,21 @@ def print_table(results: dict, title: str) -> None:
         cells = [f"{per[i][k]:.{d}f}" if k in per[i] else "-" for i in instruments for k, _, d in columns]
         table.add_row(LABELS.get(m, m), *cells)
     console.print(table)
+    shares = gain_shares(results)
+    if not shares:
+        return
+    table = Table(title=f"share of the achievable gain raw k_s -> {LABELS[ORACLE]} (100 % = the oracle)")
+    table.add_column("method")
+    for inst in instruments:
+        for key, label, _ in columns:
+            table.add_column(f"{inst} {label}", justify="right")
+    for m, per in shares.items():
+        cells = ["-" if per[i].get(k) is None else f"{100 * per[i][k]:.0f} %" for i in instruments for k, _, _ in columns]
+        table.add_row(LABELS.get(m, m), *cells)
+    console.print(table)
+    lost = unreachable(results)
+    if lost:
+        console.print("the oracle does not beat raw k_s on " + ", ".join(lost) + ": nothing to gain there at this size")
 
 
 def run_demo(out: Path, frames: int | None = None, size: tuple[int, int] | None = None, seed: int = 0) -> dict:

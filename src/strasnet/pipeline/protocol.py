@@ -1,14 +1,16 @@
 """The semi-synthetic protocol of the paper's Table II, one seed, end to end.
 
 dataset -> physical module (learned rho, reported) -> inpainting (beta) -> BSupK_s, BSupSoftK_s,
-ours -> one evaluation of all of them on the test split. Shared by `make demo` (experiment=demo)
+ours, and the ceiling oracle_k (the same psi on the true k) -> one evaluation of all of them on
+the test split, with each method's share of the gain raw k_s -> oracle_k. Shared by `make demo` (experiment=demo)
 and `make bench-accuracy` (experiment=bench_cpu): the experiment config holds the model sizes and
 epochs, and its ``protocol`` block the dataset size and the schedules of the two frozen stages.
 
 Every stage runs in this process through the same ``run_fit`` / ``run_test`` as `strasnet fit` /
 `strasnet test` (:func:`strasnet.train.run_stage`, its config composed from the overrides below);
 run folders sit under ``OUT/runs``. Every checkpoint is chosen by the stage's label-free monitor on the
-validation split; the test split is read once, by the final evaluation.
+validation split (the oracle's on its validation loss against k: a ceiling may look at labels);
+the test split is read once, by the final evaluation.
 """
 
 from __future__ import annotations
@@ -117,6 +119,7 @@ def run_protocol(
         "bsup_ks": stage("bsup_ks", "fit", ["stage=baseline", *data, "tolerance=0"]),
         "bsup_soft_ks": stage("bsup_soft_ks", "fit", ["stage=baseline", *data]),
         "ours": stage("ours", "fit", ["stage=bottleneck", *data, f"stage.task.inpaint_ckpt={inpaint['best_ckpt']}"]),
+        "oracle_k": stage("oracle_k", "fit", ["stage=baseline", *data, "tolerance=0", "stage.task.target=k"]),
     }
     results = stage(
         "test", "test",

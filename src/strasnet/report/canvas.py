@@ -11,7 +11,8 @@ from strasnet.evaluation.tables import LABELS
 
 DPI = 100
 FIGSIZE = {"errors": (12.0, 7.0), "iou": (10.0, 4.5), "cv": (12.0, 4.5), "sweep": (9.0, 4.5)}
-COLORS = {"raw_ks": "#8c8c8c", "bsup_ks": "#e08a2c", "bsup_soft_ks": "#c9b12b", "ours": "#2f6fb5"}
+COLORS = {"raw_ks": "#8c8c8c", "bsup_ks": "#e08a2c", "bsup_soft_ks": "#c9b12b", "ours": "#2f6fb5",
+          "oracle_k": "#3a9a4a"}
 
 
 def figure_px(kind: str) -> tuple[int, int]:

@@ -2,6 +2,10 @@
 
 ``tolerance=0`` is BSupK_s (plain MSE to the measured kinematics); the bottleneck's tolerance
 gives BSupSoftK_s. Selection is label-free: the validation L_a against k_s.
+
+``target=k`` trains the same network on the true joints instead (``oracle_k``, tolerance 0 in
+the protocol): not a method but the ceiling, what an image of this size can give with perfect
+labels; its checkpoint is chosen on the validation loss against k. It needs data with k.
 """
 
 from __future__ import annotations
@@ -10,25 +14,39 @@ from typing import Sequence
 
 import torch
 
+from strasnet.errors import UsageError
 from strasnet.tasks.regression import RegressionTask
+
+TARGETS = {"ks": "ks_norm", "k": "k_norm"}  # stage.task.target -> the batch key L_a compares with
 
 
 class BaselineTask(RegressionTask):
     stage = "baseline"
     psi_prefix = "psi."
 
-    def __init__(self, robot: dict, image_size: Sequence[int], tolerance: float = 0.0, **kwargs):
+    def __init__(self, robot: dict, image_size: Sequence[int], tolerance: float = 0.0, target: str = "ks", **kwargs):
         super().__init__(robot, image_size, tolerance=tolerance, **kwargs)
+        if target not in TARGETS:
+            raise UsageError(f"stage.task.target: expected one of {sorted(TARGETS)}, got '{target}'")
         self.save_hyperparameters()
+        self.target = target
         self.psi = self.build_psi()
 
     @property
     def method(self) -> str:
+        if self.target == "k":
+            return "oracle_k"
         return "bsup_ks" if self.tolerance == 0.0 else "bsup_soft_ks"
+
+    def target_of(self, batch: dict) -> torch.Tensor:
+        """What L_a compares psi's output with: k_s, or for the oracle the true k (B, n), normalised."""
+        if self.target == "k" and not bool(batch["has_k"].all()):
+            raise UsageError("stage.task.target=k (oracle_k) needs ground-truth k for every frame; this data has none")
+        return batch[TARGETS[self.target]]
 
     def training_step(self, batch: dict, batch_idx: int) -> None:
         opt = self.optimizers()
-        loss = self.loss_a(self.psi(batch["image"]), batch["ks_norm"])
+        loss = self.loss_a(self.psi(batch["image"]), self.target_of(batch))
         if torch.isfinite(loss):
             opt.zero_grad(set_to_none=True)
             self.manual_backward(loss)
@@ -41,7 +59,7 @@ class BaselineTask(RegressionTask):
 
     def validation_step(self, batch: dict, batch_idx: int) -> None:
         k_hat_norm = self.psi(batch["image"])
-        loss_a = self.loss_a(k_hat_norm, batch["ks_norm"])
+        loss_a = self.loss_a(k_hat_norm, self.target_of(batch))
         self.log("val/loss_a", loss_a, sync_dist=True)
         self.log("val/select", loss_a, prog_bar=True, sync_dist=True)
         k_hat = self.robot.joints.denormalise(k_hat_norm)

@@ -2,7 +2,7 @@
 upgrade of strasnet 0.1 files, and the frozen parts a fit takes from another stage's file.
 
 Every checkpoint written since format 2 carries ``checkpoint["strasnet"]`` (``BaseTask.describe``):
-task class, stage, method (``ours`` / ``bsup_ks`` / ``bsup_soft_ks``), tolerance, robot, image
+task class, stage, method (``ours`` / ``bsup_ks`` / ``bsup_soft_ks`` / ``oracle_k``), tolerance, robot, image
 size, strasnet version. A file of strasnet 0.1 (format 1) has no such block: :func:`upgrade`
 infers it from the hyper-parameters and renames its weights to today's modules, in memory.
 """

@@ -5,7 +5,9 @@ or k are known. The IoU renders the predicted kinematics with the reference (VTK
 geometry the dataset's masks were made with, and compares per frame with the ground-truth masks
 (or, for data with k but no masks, with the reference render of k); frames where both masks are
 empty are left out of an instrument's mean. Writes results.json, results.md (Table II / III
-layout) and per_frame.csv (one row per frame and method, for figures).
+layout) and per_frame.csv (one row per frame and method, for figures). With an ``oracle_k`` row
+(psi trained on the true k) results.json also holds each method's ``gain_share``: the share of the
+gain raw k_s -> oracle it closes, per instrument and metric (None where the oracle is no better).
 """
 
 from __future__ import annotations
@@ -20,12 +22,12 @@ import numpy as np
 import torch
 
 from strasnet.evaluation.metrics import JointMAE, MaskIoU, per_frame_iou
-from strasnet.evaluation.tables import LABELS, results_markdown
+from strasnet.evaluation.tables import LABELS, gain_shares, results_markdown
 from strasnet.render.soft import SoftRenderer
 from strasnet.robot.config import robot_from_dict
 from strasnet.tasks.checkpoint import CheckpointError, describe, load_regressor, with_article
 
-METHOD_ORDER = ("raw_ks", "bsup_ks", "bsup_soft_ks", "ours")
+METHOD_ORDER = ("raw_ks", "bsup_ks", "bsup_soft_ks", "ours", "oracle_k")
 
 
 class EvaluationTask(L.LightningModule):
@@ -134,6 +136,9 @@ class EvaluationTask(L.LightningModule):
             "sources": self.method_info,
             "joints": {"names": list(joints.names), "kinds": list(joints.kinds), "units": list(joints.units)},
         }
+        shares = gain_shares(results)  # with an oracle_k row: each method's share of raw k_s -> oracle
+        if shares:
+            results["gain_share"] = shares
         if self.results_dir is not None and self.trainer.is_global_zero:
             out = Path(self.results_dir)
             out.mkdir(parents=True, exist_ok=True)

@@ -19,6 +19,11 @@ task_name: fit
 # Soft-MSE tolerance t of L_a, in normalised joint units ([0, 1] over the robot's ranges).
 tolerance: 0.1
 seed: 0
+# Weight decay of the regressors' optimisers (stage=baseline: psi; stage=bottleneck: psi and phi),
+# set here once so that BSupK_s, BSupSoftK_s and ours share it. Adam's L2 term, or with
+# decoupled_weight_decay AdamW's decay (p -= lr * weight_decay * p each step; docs/networks.md).
+weight_decay: 0.0
+decoupled_weight_decay: false
 # A checkpoint to test (strasnet test); for strasnet fit, the same as resume=PATH.
 ckpt: null
 # strasnet fit: continue a fit from a run folder or its checkpoint (PATH), or from this run's

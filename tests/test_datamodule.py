@@ -31,7 +31,7 @@ def test_batch_keys_shapes_dtypes(tiny_dataset):
     dm.setup("fit")
     b = _one_batch(dm.train_dataloader())
     assert set(b) == {
-        "image", "ks", "ks_norm", "k", "k_norm", "has_k", "masks", "has_masks", "frame", "day"
+        "image", "ks", "ks_norm", "k", "k_norm", "has_k", "masks", "has_masks", "frame", "day", "augmented"
     }
     assert b["image"].shape == (4, 3, 32, 40) and b["image"].dtype == torch.float32
     assert 0.0 <= b["image"].min() and b["image"].max() <= 1.0
@@ -202,6 +202,7 @@ def test_hydra_configs_instantiate(tmp_path, name, cls):
     from hydra.utils import instantiate
 
     data = OmegaConf.load(CONF / f"{name}.yaml")
+    data.pop("defaults")  # Hydra's: the data/augment group (tests/test_augment.py composes it)
     cfg = OmegaConf.create({"paths": {"data_dir": str(tmp_path)}, "seed": 7, "data": data})
     dm = instantiate(cfg.data)
     assert type(dm) is cls

@@ -1,5 +1,8 @@
 # In-vivo recordings over several days: measured k_s only, masks on each day's test frames.
 # Leave-one-day-out cross-validation: data.fold=<day> (e.g. a sweep over the days).
+defaults:
+  - augment: none        # photometric: train-split augmentation (conf/data/augment/)
+  - _self_
 _target_: strasnet.data.datamodule.InVivoDataModule
 root: ${paths.data_dir}/invivo
 batch_size: 8

@@ -1,4 +1,7 @@
 # Phantom recordings: measured k_s only, masks on the test frames (IoU).
+defaults:
+  - augment: none        # photometric: train-split augmentation (conf/data/augment/)
+  - _self_
 _target_: strasnet.data.datamodule.PhantomDataModule
 root: ${paths.data_dir}/phantom
 batch_size: 8

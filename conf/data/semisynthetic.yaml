@@ -1,5 +1,8 @@
 # Semi-synthetic dataset (rendered instruments on real backgrounds, ground truth k known).
 # Written by `strasnet generate`; format in docs/dataset-format.md.
+defaults:
+  - augment: none        # photometric: train-split augmentation (conf/data/augment/)
+  - _self_
 _target_: strasnet.data.datamodule.SemiSyntheticDataModule
 root: ${paths.data_dir}/semisynthetic
 batch_size: 8

@@ -8,3 +8,6 @@ cut: block4
 weights: imagenet
 head_channels: 128
 head_hidden: [256, 64]
+# Dropout before each linear layer of the heads, in training only (0: none); against
+# memorising k_s. The same regressor group serves BSupK_s, BSupSoftK_s and ours.
+head_dropout: 0.0

@@ -9,7 +9,8 @@ stage:
     regressor: ${regressor}
     tolerance: ${tolerance}
     lr: 5.0e-4
-    weight_decay: 0.0
+    weight_decay: ${weight_decay}  # one value for the three regressors (conf/config.yaml)
+    decoupled_weight_decay: ${decoupled_weight_decay}
     lr_schedule: cosine
     grad_clip: 1.0
 # The weights validated, tested and exported: an EMA with warm-up (Lightning's WeightAveraging;

@@ -25,7 +25,8 @@ stage:
     alpha_r: 0.015
     perceptual_backbone: efficientnet_lite0   # vgg16 for the paper's loss (needs its weights)
     perceptual_weights: imagenet
-    weight_decay: 0.0
+    weight_decay: ${weight_decay}  # one value for the three regressors (conf/config.yaml)
+    decoupled_weight_decay: ${decoupled_weight_decay}
     lr_schedule: cosine            # cosine | constant
     grad_clip: 1.0
 # The weights validated, tested and exported: an EMA with warm-up (Lightning's WeightAveraging;

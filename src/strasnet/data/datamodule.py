@@ -10,6 +10,10 @@ Splits: ``train`` / ``val`` / ``test`` come from frames.csv. ``val_fraction`` mo
 fraction of the train frames to validation (for datasets without a val split). ``fold=<day>``
 holds one day out (leave-one-day-out cross-validation): train and val use the other days'
 train and val frames, test uses the held-out day's frames that have masks.
+
+``augment`` (the ``data.augment`` block, ``conf/data/augment/``): photometric augmentation of the
+train split only, a function of (seed, epoch, frame); validation, test and predict frames are
+never changed (:mod:`strasnet.data.augment`). Every batch has ``augmented`` (bool per frame).
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import lightning as L
 import numpy as np
 from torch.utils.data import DataLoader
 
+from strasnet.data.augment import AugmentedFrames, EpochKeys, build_augment
 from strasnet.data.format.meta import load_meta
 from strasnet.data.format.reader import Dataset, read_dataset
 from strasnet.data.format.schema import DatasetError, FrameRecord, Problem
@@ -71,6 +76,7 @@ class StrasDataModule(L.LightningDataModule):
         check_images: bool = True,
         shuffle: bool = True,
         drop_last: bool = False,
+        augment: dict | None = None,
     ):
         super().__init__()
         if not 0.0 <= float(val_fraction) < 1.0:
@@ -88,6 +94,7 @@ class StrasDataModule(L.LightningDataModule):
         self.check_images = bool(check_images)
         self.shuffle = bool(shuffle)
         self.drop_last = bool(drop_last)
+        self.augment = build_augment(augment)  # None: the train frames as recorded
         self.save_hyperparameters()
         self._meta: dict | None = None
         self._robot: Robot | None = None
@@ -206,6 +213,8 @@ class StrasDataModule(L.LightningDataModule):
         splits = self.split_records()
         size = self.image_size
         self.train_set = FrameDataset(self.data, splits["train"], size)
+        if self.augment is not None:  # the train split only
+            self.train_set = AugmentedFrames(self.train_set, self.augment, self.seed)
         self.val_set = FrameDataset(self.data, splits["val"], size)
         self.test_set = FrameDataset(self.data, splits["test"], size)
 
@@ -221,12 +230,16 @@ class StrasDataModule(L.LightningDataModule):
             raise DatasetError(self.root, f"no {name} frame{need}{where}: {fix}")
 
     # --- loaders --------------------------------------------------------------------------
-    def _loader(self, ds: FrameDataset, train: bool) -> DataLoader:
+    def _loader(self, ds: FrameDataset | AugmentedFrames, train: bool) -> DataLoader:
         if ds is None:
             raise RuntimeError("call setup() before asking for a dataloader")
         # The order of every training epoch is a function of (seed, epoch): a resumed fit
-        # replays it (strasnet.data.order).
-        sampler = EpochSampler(len(ds), self.seed) if train and self.shuffle else None
+        # replays it (strasnet.data.order). Augmented frames take (index, epoch) keys.
+        sampler = None
+        if train and isinstance(ds, AugmentedFrames):
+            sampler = EpochKeys(len(ds), self.seed, shuffle=self.shuffle)
+        elif train and self.shuffle:
+            sampler = EpochSampler(len(ds), self.seed)
         return DataLoader(
             ds,
             batch_size=self.batch_size,

@@ -43,7 +43,8 @@ class FrameDataset(TorchDataset):
     An item: ``image`` (3, H, W) float in [0, 1]; ``ks``/``ks_norm`` (n,) float32 physical and
     normalised measured joints; ``k``/``k_norm`` (n,) ground truth (zeros when unknown) with
     ``has_k``; ``masks`` (I, H, W) float {0, 1} (zeros when unknown) with ``has_masks``;
-    ``frame`` int64 id; ``day`` as in frames.csv (int or str).
+    ``frame`` int64 id; ``day`` as in frames.csv (int or str); ``augmented`` bool, False here
+    (True for a training frame changed by ``strasnet.data.augment.AugmentedFrames``).
     """
 
     def __init__(
@@ -85,6 +86,7 @@ class FrameDataset(TorchDataset):
             "has_masks": torch.tensor(rec.masks is not None),
             "frame": torch.tensor(rec.frame, dtype=torch.int64),
             "day": rec.day,
+            "augmented": torch.tensor(False),
         }
 
 

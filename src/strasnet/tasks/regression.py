@@ -34,6 +34,7 @@ class RegressionTask(BaseTask):
         weight_decay: float = 0.0,
         lr_schedule: str = "cosine",
         grad_clip: float | None = 1.0,
+        decoupled_weight_decay: bool = False,
     ):
         super().__init__(robot, image_size)
         if lr_schedule not in ("cosine", "constant"):
@@ -42,6 +43,7 @@ class RegressionTask(BaseTask):
         self.tolerance = float(tolerance)
         self.soft_mse = SoftMSELoss(self.tolerance)  # L_a, tolerance in normalised units
         self.lr, self.weight_decay, self.lr_schedule, self.grad_clip = lr, weight_decay, lr_schedule, grad_clip
+        self.decoupled_weight_decay = bool(decoupled_weight_decay)
         self.regressor_spec = dict(regressor or {})
         self.eval_renderer = SoftRenderer(self.robot, *self.image_size)
         n, n_inst = self.robot.n_joints, len(self.robot.instruments)
@@ -86,7 +88,12 @@ class RegressionTask(BaseTask):
             self.clip_gradients(opt, gradient_clip_val=self.grad_clip, gradient_clip_algorithm="norm")
 
     def make_optimizer(self, params, lr: float):
-        opt = torch.optim.Adam(params, lr=lr, weight_decay=self.weight_decay)
+        """Adam with ``weight_decay`` as its L2 term (added to the gradient, then scaled by Adam's
+        per-parameter step), or with ``decoupled_weight_decay`` AdamW's decay (every step,
+        p -= lr * weight_decay * p, outside Adam's scaling; Loshchilov & Hutter): on every
+        parameter either way. With the cosine schedule, its learning rate."""
+        adam = torch.optim.AdamW if self.decoupled_weight_decay else torch.optim.Adam
+        opt = adam(params, lr=lr, weight_decay=self.weight_decay)
         if self.lr_schedule == "constant":
             return opt, None
         epochs = max(1, int(self.trainer.max_epochs or 1)) if self._trainer is not None else 1

@@ -1,0 +1,2 @@
+# No augmentation: the training frames as recorded (the default).
+enabled: false

@@ -11,7 +11,8 @@ stage:
     tolerance: ${tolerance}
     target: ks                     # ks (the method) | k: the true joints, the oracle_k ceiling (needs k; tolerance=0)
     lr: 5.0e-4
-    weight_decay: 0.0
+    weight_decay: ${weight_decay}  # one value for the three regressors (conf/config.yaml)
+    decoupled_weight_decay: ${decoupled_weight_decay}
     lr_schedule: cosine
     grad_clip: 1.0
 # The weights validated, tested and exported: an EMA with warm-up (Lightning's WeightAveraging;

@@ -12,6 +12,12 @@ stage:
     weight_decay: 0.0
     lr_schedule: cosine
     grad_clip: 1.0
+    # Label-free checkpoint choice (docs/criteria.md): every criterion is logged as
+    # val/crit/<name>; `select` names the one logged as val/select, which the checkpoint monitors.
+    # select (= loss_a) | loss_a | mse_ks | mae_ks | mask_ks | loss_a_rise | mse_ks_rise
+    select: select
+    criteria:
+      rise_min_delta: 0.0          # <base>_rise: stop at the first epoch not lower by this fraction
 # The weights validated, tested and exported: an EMA with warm-up (Lightning's WeightAveraging;
 # src/strasnet/tasks/callbacks.py). `callbacks.ema=null` trains without it.
 callbacks:

@@ -28,6 +28,15 @@ stage:
     weight_decay: 0.0
     lr_schedule: cosine            # cosine | constant
     grad_clip: 1.0
+    # Label-free checkpoint choice (docs/criteria.md): every criterion is logged as
+    # val/crit/<name>; `select` names the one logged as val/select, which the checkpoint monitors.
+    # select (alpha_a L_a + alpha_r L_r) | loss_a | mse_ks | mae_ks | mask_ks | loss_a_rise | mse_ks_rise
+    # | loss_r | loss_r_frozen<e> | mask_fg | dice_fg
+    select: select
+    criteria:
+      fg_threshold: 0.1            # foreground |x - x_b| > this (mean over RGB in [0, 1])
+      frozen_epochs: [0, 1]        # loss_r_frozen<e>: phi frozen at the validation of epoch e
+      rise_min_delta: 0.0          # <base>_rise: stop at the first epoch not lower by this fraction
 # The weights validated, tested and exported: an EMA with warm-up (Lightning's WeightAveraging;
 # src/strasnet/tasks/callbacks.py). `callbacks.ema=null` trains without it.
 callbacks:

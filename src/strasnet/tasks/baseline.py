@@ -1,7 +1,9 @@
 """BaselineTask: the regressor alone, trained on L_a against k_s (paper, section V).
 
 ``tolerance=0`` is BSupK_s (plain MSE to the measured kinematics); the bottleneck's tolerance
-gives BSupSoftK_s. Selection is label-free: the validation L_a against k_s.
+gives BSupSoftK_s. Selection is label-free: by default (``stage.task.select=select``) the
+validation L_a against k_s; the other criteria it logs are those of every regressor
+(:mod:`strasnet.tasks.criteria`: there is no x_b here, so no reconstruction or foreground one).
 """
 
 from __future__ import annotations
@@ -43,11 +45,9 @@ class BaselineTask(RegressionTask):
         k_hat_norm = self.psi(batch["image"])
         loss_a = self.loss_a(k_hat_norm, batch["ks_norm"])
         self.log("val/loss_a", loss_a, sync_dist=True)
-        self.log("val/select", loss_a, prog_bar=True, sync_dist=True)
-        k_hat = self.robot.joints.denormalise(k_hat_norm)
-        self.update_gt_metrics(batch, k_hat)
+        self.update_validation(batch, k_hat_norm, {"select": loss_a})
         if batch_idx == 0:
-            r = self.eval_renderer
+            r, k_hat = self.eval_renderer, self.robot.joints.denormalise(k_hat_norm)
             self.log_image_grid(
                 "val/image_ks_pred", [batch["image"], r.hard(batch["ks"]).float(), r.hard(k_hat).float()]
             )

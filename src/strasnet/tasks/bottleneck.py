@@ -6,7 +6,11 @@ one step each (manual optimisation, two Adam optimisers):
   1. psi on  alpha_a L_a(k_hat, k_s) + alpha_r L_r   (gradient through phi and rho into psi)
   2. phi on  L_r with k_hat detached                 (phi learns to paint instruments on x_b)
 Both steps come from one forward and one backward (see :meth:`BottleneckTask.step_losses`).
-Label-free selection: ``val/select`` = alpha_a L_a + alpha_r L_r on the validation split.
+Label-free selection: ``val/select`` is the criterion ``stage.task.select`` names; by default
+``select`` = alpha_a L_a + alpha_r L_r on the validation split. Beside the regressors' criteria
+(:mod:`strasnet.tasks.criteria`) the bottleneck logs ``loss_r``, ``loss_r_frozen<e>`` (val L_r
+through a copy of phi frozen at the validation of epoch e, ``stage.task.criteria.frozen_epochs``)
+and the agreement of m_hat with beta's foreground ``|x - x_b|`` (``mask_fg``, ``dice_fg``).
 
 The frozen parts come from other stages' checkpoints (``inpaint_ckpt``, ``physical_ckpt``), read
 when fitting starts; their architecture is recorded in this task's hyper-parameters
@@ -21,6 +25,7 @@ from typing import Any, Sequence
 import torch
 
 from strasnet.errors import UsageError
+from strasnet.evaluation.criteria import foreground, union
 from strasnet.losses.perceptual import PerceptualLoss
 from strasnet.models.backgroundizer import Backgroundizer
 from strasnet.models.bottleneck import KinematicBottleneck
@@ -28,6 +33,7 @@ from strasnet.models.decoder import UUNet
 from strasnet.models.inpaint import PartialConvUNet
 from strasnet.models.rho import build_rho
 from strasnet.tasks.checkpoint import stage_state, sub_state
+from strasnet.tasks.criteria import FrozenCopies
 from strasnet.tasks.regression import RegressionTask
 
 
@@ -64,6 +70,7 @@ class BottleneckTask(RegressionTask):
         phi = UUNet(mask_channels=len(self.robot.instruments), base=decoder_base, depth=decoder_depth)
         self.model = KinematicBottleneck(psi, rho, beta, phi)
         self.loss_r = PerceptualLoss(backbone=perceptual_backbone, weights=perceptual_weights, defer_weights=True)
+        self.frozen_phi = FrozenCopies(self.criteria_spec["frozen_epochs"])  # not parameters of the task
 
     # -- parts -----------------------------------------------------------------------------
     @property
@@ -156,11 +163,39 @@ class BottleneckTask(RegressionTask):
         l_a = self.loss_a(out.k_hat, batch["ks_norm"])
         l_r = self.loss_r(out.x_hat, x)
         self.log_dict({"val/loss_a": l_a, "val/loss_r": l_r}, sync_dist=True)
-        self.log("val/select", self.hparams.alpha_a * l_a + self.hparams.alpha_r * l_r, prog_bar=True, sync_dist=True)
-        self.update_gt_metrics(batch, self.robot.joints.denormalise(out.k_hat))
+        select = self.hparams.alpha_a * l_a + self.hparams.alpha_r * l_r
+        losses = {"select": select, "loss_r": l_r, **self.frozen_reconstruction(out, x, batch_idx)}
+        fg = foreground(x, out.x_b, self.criteria_spec["fg_threshold"])  # (B, 1, H, W)
+        self.criteria.agree("fg", union(out.m_hat), fg)
+        self.update_validation(batch, out.k_hat, losses)
         if batch_idx == 0:
             ks_mask = self.eval_renderer.hard(batch["ks"]).float()
             self.log_image_grid("val/image_ks_pred_xb_recon", [x, ks_mask, out.m_hat, out.x_b, out.x_hat])
+
+    # -- label-free criteria of the bottleneck (docs/criteria.md) ------------------------------
+    def criteria_layout(self) -> tuple[list[str], dict[str, tuple[str, str]]]:
+        means, agreements = super().criteria_layout()
+        frozen = [f"loss_r_frozen{e}" for e in self.criteria_spec["frozen_epochs"]]
+        return [*means, "loss_r", *frozen], {**agreements, "mask_fg": ("fg", "iou"), "dice_fg": ("fg", "dice")}
+
+    def frozen_reconstruction(self, out, x: torch.Tensor, batch_idx: int) -> dict[str, torch.Tensor]:
+        """``loss_r_frozen<e>``: L_r of phi as it was at the validation of epoch e (the copy is
+        taken at that validation's first batch, EMA weights swapped in) fed this epoch's m_hat;
+        NaN before epoch e."""
+        if batch_idx == 0 and not (self._trainer is not None and self.trainer.sanity_checking):
+            self.frozen_phi.take(self.model.phi, self.current_epoch)
+        nan = torch.tensor(float("nan"), device=x.device)
+        losses = {f"loss_r_frozen{e}": nan for e in self.frozen_phi.epochs}
+        for e, phi in self.frozen_phi.items(x.device):
+            losses[f"loss_r_frozen{e}"] = self.loss_r(phi(out.m_hat, out.x_b), x)
+        return losses
+
+    def criteria_state(self) -> dict[str, Any]:
+        return {**super().criteria_state(), "frozen_phi": self.frozen_phi.state()}
+
+    def load_criteria_state(self, state: dict[str, Any]) -> None:
+        super().load_criteria_state(state)
+        self.frozen_phi.load_state(state.get("frozen_phi", {}), self.model.phi)
 
     def configure_optimizers(self):
         opt_psi, s_psi = self.make_optimizer(self.model.psi.parameters(), self.lr)

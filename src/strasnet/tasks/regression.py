@@ -1,8 +1,10 @@
 """What the bottleneck and its baselines share: the regressor psi, schedules, the finite-loss
 guard, and the validation metrics.
 
-Model selection is label-free (paper's setting: no annotation): each task logs a label-free
-validation loss under ``val/select`` and the checkpoint callback monitors it. Ground-truth
+Model selection is label-free (paper's setting: no annotation): each task logs several label-free
+criteria under ``val/crit/<name>`` (:mod:`strasnet.tasks.criteria`, docs/criteria.md), one of
+which, ``stage.task.select``, it logs again as ``val/select``: the checkpoint callback monitors
+that. Ground-truth
 metrics (per-joint MAE where k is known, IoU where k or masks are) are logged for the reader
 under ``val/gt/...`` and never used to choose anything. The weights validated, tested and
 exported are an exponential moving average (``callbacks.ema``, :class:`~strasnet.tasks.callbacks.WarmupEMA`).
@@ -19,6 +21,9 @@ from strasnet.losses.soft_mse import SoftMSELoss
 from strasnet.models.regressor import Regressor, build_regressor
 from strasnet.render.soft import SoftRenderer
 from strasnet.tasks.base import BaseTask
+from strasnet.tasks.criteria import KS_MEANS, ValidationCriteria, check_select, criteria_settings
+
+CRITERIA_KEY = "strasnet_criteria"  # the criteria's state across epochs, in a fit's checkpoint
 
 
 class RegressionTask(BaseTask):
@@ -34,6 +39,8 @@ class RegressionTask(BaseTask):
         weight_decay: float = 0.0,
         lr_schedule: str = "cosine",
         grad_clip: float | None = 1.0,
+        select: str = "select",
+        criteria: dict | None = None,
     ):
         super().__init__(robot, image_size)
         if lr_schedule not in ("cosine", "constant"):
@@ -47,6 +54,10 @@ class RegressionTask(BaseTask):
         n, n_inst = self.robot.n_joints, len(self.robot.instruments)
         self.val_mae, self.val_iou, self.val_iou_ks = JointMAE(n), MaskIoU(n_inst), MaskIoU(n_inst)
         self.skipped_steps = 0
+        self.criteria_spec = criteria_settings(criteria)
+        means, agreements = self.criteria_layout()
+        self.criteria = ValidationCriteria(means, agreements, self.criteria_spec["rise_min_delta"])
+        self.select = check_select(select, self.criteria.names)
 
     # -- parts -----------------------------------------------------------------------------
     def build_psi(self) -> Regressor:
@@ -98,6 +109,47 @@ class RegressionTask(BaseTask):
             s.step()
 
     # -- validation ------------------------------------------------------------------------
+    def criteria_layout(self) -> tuple[list[str], dict[str, tuple[str, str]]]:
+        """The batch-mean criteria and the mask agreements (``{name: (state, iou|dice)}``) this
+        task logs; subclasses add their own."""
+        return list(KS_MEANS), {"mask_ks": ("ks", "iou")}
+
+    def update_validation(self, batch: dict, k_hat_norm: torch.Tensor, losses: dict[str, torch.Tensor]) -> None:
+        """One validation batch into the criteria and the ground-truth metrics. ``losses``: the
+        task's own batch-mean criteria (``select`` at least); k_hat_norm (B, n) normalised."""
+        n, ks_norm, c = k_hat_norm.shape[0], batch["ks_norm"], self.criteria
+        c.add("loss_a", self.loss_a(k_hat_norm, ks_norm), n)
+        c.add("mse_ks", ((k_hat_norm - ks_norm) ** 2).mean(), n)  # tolerance 0, whatever the task's
+        c.add("mae_ks", (k_hat_norm - ks_norm).abs().mean(), n)
+        for name, value in losses.items():
+            c.add(name, value, n)
+        k_hat = self.robot.joints.denormalise(k_hat_norm)
+        hat, ks_mask = self.eval_renderer.hard(k_hat), self.eval_renderer.hard(batch["ks"])  # (B, I, H, W)
+        c.agree("ks", hat, ks_mask)
+        self.update_gt_metrics(batch, k_hat, hat, ks_mask)
+
+    def log_criteria(self) -> None:
+        sanity = self._trainer is not None and self.trainer.sanity_checking
+        values = self.criteria.compute(advance=not sanity)
+        for name, v in values.items():
+            self.log(f"val/crit/{name}", v)
+        self.log("val/select", values[self.select], prog_bar=True)
+
+    def criteria_state(self) -> dict[str, Any]:
+        """What the criteria carry from epoch to epoch (into a fit's checkpoint)."""
+        return {"rises": self.criteria.state()}
+
+    def load_criteria_state(self, state: dict[str, Any]) -> None:
+        self.criteria.load_state(state.get("rises", {}))
+
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        super().on_save_checkpoint(checkpoint)
+        checkpoint[CRITERIA_KEY] = self.criteria_state()
+
+    def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        if CRITERIA_KEY in checkpoint:
+            self.load_criteria_state(checkpoint[CRITERIA_KEY])
+
     def gt_masks(self, batch: dict) -> torch.Tensor | None:
         """Ground-truth masks where the data has them, else rendered from k where known."""
         if bool(batch["has_masks"].all()):
@@ -106,13 +158,16 @@ class RegressionTask(BaseTask):
             return self.eval_renderer.hard(batch["k"]).float()
         return None
 
-    def update_gt_metrics(self, batch: dict, k_hat: torch.Tensor) -> None:
+    def update_gt_metrics(self, batch: dict, k_hat: torch.Tensor, hat: torch.Tensor | None = None,
+                          ks_mask: torch.Tensor | None = None) -> None:
+        """Ground truth only, for the reader; ``hat`` / ``ks_mask``: the renders of k_hat / k_s
+        when the caller has them."""
         if bool(batch["has_k"].all()):
             self.val_mae.update(k_hat, batch["k"])
         gt = self.gt_masks(batch)
         if gt is not None:
-            self.val_iou.update(self.eval_renderer.hard(k_hat), gt)
-            self.val_iou_ks.update(self.eval_renderer.hard(batch["ks"]), gt)
+            self.val_iou.update(self.eval_renderer.hard(k_hat) if hat is None else hat, gt)
+            self.val_iou_ks.update(self.eval_renderer.hard(batch["ks"]) if ks_mask is None else ks_mask, gt)
 
     def log_gt_metrics(self) -> None:
         names, inst = self.robot.joints.names, self.robot.instrument_names
@@ -127,5 +182,6 @@ class RegressionTask(BaseTask):
             m.reset()
 
     def on_validation_epoch_end(self) -> None:
+        self.log_criteria()
         self.log_gt_metrics()
         self.log("train/skipped_steps_total", float(self.skipped_steps))

@@ -51,5 +51,14 @@ bench-uncertainty: install
 	@test -n "$(MODELS)" -a -n "$(DATA)" || { echo 'usage: make bench-uncertainty MODELS="a.pt [b.pt ...]" DATA=DATASET [SPLIT=test]' >&2; exit 2; }
 	$(PY) -m strasnet.bench.uncertainty --models $(MODELS) --data $(DATA) --split $(or $(SPLIT),test) --out reports
 
+# The label-free checkpoint criteria against the validation ground truth, per epoch, over fits'
+# CSV logs (docs/criteria.md): reports/criteria-study.{json,md}.
+#   make bench-criteria RUNS="outputs/demo/runs outputs/bench-accuracy/seed0/runs/ours"
+# A path is a run folder (csv/metrics.csv) or a folder of them.
+.PHONY: bench-criteria
+bench-criteria: install
+	@test -n "$(RUNS)" || { echo 'usage: make bench-criteria RUNS="run_dir [run_dir ...]"' >&2; exit 2; }
+	$(PY) -m strasnet.bench.criteria --runs $(RUNS) --out reports
+
 clean:
 	rm -rf outputs logs

@@ -14,7 +14,7 @@ import torch
 import yaml
 from torchmetrics.functional import spearman_corrcoef
 
-from strasnet.bench.criteria import average_ranks, choose, spearman, study
+from strasnet.bench.criteria import average_ranks, choose, short_names, spearman, study
 from strasnet.bench.criteria_report import write_report
 from strasnet.errors import UsageError
 from strasnet.evaluation.criteria import MaskAgreement, UntilRise, foreground, union
@@ -192,6 +192,8 @@ def test_pooling_is_the_mean_of_the_per_run_rho_and_legacy_runs_are_read(tmp_pat
     write_run(tmp_path / "runs" / "b", legacy, tolerance=0.0)
     report = study([tmp_path / "runs"])  # a folder of runs
     assert [r["method"] for r in report["runs"]] == ["bsup_soft_ks", "bsup_ks"]
+    assert [r["run"] for r in report["runs"]] == ["runs/a", "runs/b"]
+    assert short_names([Path("x/demo/runs/ours"), Path("x/demo2/runs/ours")]) == ["demo/runs/ours", "demo2/runs/ours"]
     b = report["runs"][1]
     assert set(b["criteria"]) == {"select", "loss_a", "loss_a_rise", "last_epoch"}
     assert b["criteria"]["loss_a_rise"] == [3.0, 2.0, math.inf, math.inf, math.inf]

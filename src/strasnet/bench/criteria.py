@@ -157,7 +157,7 @@ def study_run(run: Path) -> dict[str, Any]:
     for target, g in gts.items():
         i = choose(g)
         best[target] = None if i is None else {"epoch": list(epochs)[i], "value": g[i]}
-    return {"run": f"{run.parent.name}/{run.name}", "dir": str(run), "method": run_method(run),
+    return {"run": run.name, "dir": str(run), "method": run_method(run),
             "epochs": list(epochs), "criteria": crits, "gt": gts, "rho": rho, "choice": choice, "best": best}
 
 
@@ -203,10 +203,23 @@ def _has_criteria(run: Path) -> bool:
     return any(h.startswith(CRIT) or h in LEGACY for h in header)
 
 
+def short_names(paths: Sequence[Path]) -> list[str]:
+    """The shortest trailing parts of each path (at least two) that tell the runs apart."""
+    parts = [Path(p).resolve().parts for p in paths]
+    for n in range(2, max((len(p) for p in parts), default=2) + 1):
+        names = ["/".join(p[-n:]) for p in parts]
+        if len(set(names)) == len(names):
+            return names
+    return [str(p) for p in paths]
+
+
 def study(paths: Sequence[Path]) -> dict[str, Any]:
-    runs = [study_run(r) for r in expand_runs(paths)]
+    found = expand_runs(paths)
+    runs = [study_run(r) for r in found]
+    for run, name in zip(runs, short_names(found)):
+        run["run"] = name
     methods = sorted({r["method"] for r in runs})
-    return {"schema": 1, "command": "make bench-criteria", "runs": runs,
+    return {"schema": 1, "command": "make bench-criteria", "inputs": [str(p) for p in paths], "runs": runs,
             "pooled": {"all": pool(runs), **{m: pool([r for r in runs if r["method"] == m]) for m in methods}}}
 
 

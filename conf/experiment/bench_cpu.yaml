@@ -32,3 +32,6 @@ protocol:
   physical: [data.train_size=4096, trainer.max_epochs=4]
   # 2400 background frames; 4 epochs reach the demo's hole loss
   inpaint: [trainer.max_epochs=4]
+  # overrides shared by every regressor (BSupK_s, BSupSoftK_s, ours, oracle_k), e.g.
+  # [data/augment=photometric, regressor.head_dropout=0.2]; the final evaluation takes none of them
+  regressors: []

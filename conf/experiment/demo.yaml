@@ -22,3 +22,6 @@ protocol:
   frames: 600
   physical: [data.train_size=4096, trainer.max_epochs=6]
   inpaint: []
+  # overrides shared by every regressor (BSupK_s, BSupSoftK_s, ours, oracle_k), e.g.
+  # [data/augment=photometric, regressor.head_dropout=0.2]; the final evaluation takes none of them
+  regressors: []

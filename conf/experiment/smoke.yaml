@@ -29,3 +29,6 @@ protocol:
   frames: 48
   physical: [data.train_size=64, data.val_size=16, data.test_size=16]
   inpaint: []
+  # overrides shared by every regressor (BSupK_s, BSupSoftK_s, ours, oracle_k), e.g.
+  # [data/augment=photometric, regressor.head_dropout=0.2]; the final evaluation takes none of them
+  regressors: []

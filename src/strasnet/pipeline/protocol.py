@@ -115,11 +115,14 @@ def run_protocol(
     phys_test = run_stage("test", [*common, "stage=physical", f"ckpt={physical['best_ckpt']}"], runs / "physical_test")
     inpaint = stage("inpaint", "fit", ["stage=inpaint", f"data.root={root}", *settings["inpaint"]])
     data = ["data=semisynthetic", f"data.root={root}"]
+    # The regressors' fits share one set of overrides (protocol.regressors, e.g.
+    # data/augment=photometric), so that the comparison stays fair; the evaluation needs none.
+    fit = [*data, *settings.get("regressors", [])]
     methods = {
-        "bsup_ks": stage("bsup_ks", "fit", ["stage=baseline", *data, "tolerance=0"]),
-        "bsup_soft_ks": stage("bsup_soft_ks", "fit", ["stage=baseline", *data]),
-        "ours": stage("ours", "fit", ["stage=bottleneck", *data, f"stage.task.inpaint_ckpt={inpaint['best_ckpt']}"]),
-        "oracle_k": stage("oracle_k", "fit", ["stage=baseline", *data, "tolerance=0", "stage.task.target=k"]),
+        "bsup_ks": stage("bsup_ks", "fit", ["stage=baseline", *fit, "tolerance=0"]),
+        "bsup_soft_ks": stage("bsup_soft_ks", "fit", ["stage=baseline", *fit]),
+        "ours": stage("ours", "fit", ["stage=bottleneck", *fit, f"stage.task.inpaint_ckpt={inpaint['best_ckpt']}"]),
+        "oracle_k": stage("oracle_k", "fit", ["stage=baseline", *fit, "tolerance=0", "stage.task.target=k"]),
     }
     results = stage(
         "test", "test",

@@ -10,7 +10,8 @@ tensors only)::
       "version": 1,
       "rho":  {"kind": "analytic" | "learned", "sharpness": float | None,
                "architecture": {"base_channels", "max_channels"} | None, "state": {...}},
-      "beta": {"base", "depth", "grid": [a, b], "expansion", "uncertainty_samples", "state": {...}},
+      "beta": {"base", "depth", "grid": [a, b], "expansion", "uncertainty_samples", "box_tolerance",
+               "box_levels", "state": {...}},
       "phi":  {"mask_channels", "image_channels", "base", "depth", "norm", "state": {...}},
       "loss_r": {"backbone", "layers", "layer_weights", "pixel", "weights", "state": {...}},
     }
@@ -29,7 +30,7 @@ from typing import Any, NamedTuple
 from torch import nn
 
 from strasnet.losses.perceptual import PerceptualLoss
-from strasnet.models.backgroundizer import Backgroundizer
+from strasnet.models.backgroundizer import Backgroundizer, expansion_options
 from strasnet.models.decoder import UUNet
 from strasnet.models.inpaint import PartialConvUNet
 from strasnet.models.rho import build_rho
@@ -46,12 +47,6 @@ class DecoderParts(NamedTuple):
     beta: Backgroundizer  # x (B, 3, H, W), k_s (B, n) physical -> (x_b, hole)
     phi: UUNet  # masks, x_b -> x_hat (B, 3, H, W)
     loss: PerceptualLoss  # L_r of the fit (pixel loss when its backbone was 'none')
-
-
-def _uncertainty_samples(hp: dict) -> int:
-    # BottleneckTask builds beta with the Backgroundizer's default; record it so a change of
-    # that default does not silently change exported files.
-    return int((hp.get("backgroundizer") or {}).get("uncertainty_samples", 16))
 
 
 def decoder_from_checkpoint(ckpt: dict, ckpt_path: str | Path) -> dict[str, Any]:
@@ -81,8 +76,7 @@ def decoder_from_checkpoint(ckpt: dict, ckpt_path: str | Path) -> dict[str, Any]
         "version": DECODER_VERSION,
         "rho": {"kind": kind, "sharpness": hp.get("rho_sharpness"), "architecture": hp.get("physical_module"),
                 "state": sub_state(state, "model.rho.")},
-        "beta": {"base": int(spec["base"]), "depth": int(spec["depth"]), "grid": [int(v) for v in spec["grid"]],
-                 "expansion": str(spec["expansion"]), "uncertainty_samples": _uncertainty_samples(hp),
+        "beta": {"base": int(spec["base"]), "depth": int(spec["depth"]), **expansion_options(spec),
                  "state": sub_state(state, "model.beta.")},
         "phi": {"mask_channels": n_instruments, "image_channels": 3, "base": int(hp.get("decoder_base", 16)),
                 "depth": int(hp.get("decoder_depth", 3)), "norm": "batch", "state": sub_state(state, "model.phi.")},
@@ -116,7 +110,7 @@ def build_decoder(content: dict[str, Any], robot: Robot, where: str = "") -> Dec
     _load(rho, r["state"], "rho", where)
     b = part["beta"]
     inpainter = PartialConvUNet(in_channels=3, base=b["base"], depth=b["depth"])
-    beta = Backgroundizer(robot, size, inpainter, b["grid"], b["expansion"], b["uncertainty_samples"])
+    beta = Backgroundizer(robot, size, inpainter, **expansion_options(b))
     _load(beta, b["state"], "beta", where)
     p = part["phi"]
     phi = UUNet(mask_channels=p["mask_channels"], image_channels=p["image_channels"], base=p["base"], depth=p["depth"],

@@ -4,25 +4,61 @@ m_s is rendered from k_s with the analytic renderer (the exact robot model, bina
 paper's "robot-renderer model equivalent to rho"), expanded to account for the error of k_s,
 and the covered part of x is inpainted by a partial-convolution U-Net.
 
-Expansion: ``grid`` is the paper's a x b grid (a cell is 1 if any pixel of m_s in it is 1);
-``uncertainty`` (beyond the paper, its own future work) is the union of the masks of k_s and
-of samples of k_s + N(0, sigma^2) with the robot's k_s noise model, optionally followed by the
-grid.
+Expansions (``expansion``; the hole is always the union over instruments):
+
+- ``grid``: the paper's a x b grid (a cell is 1 if any pixel of m_s in it is 1);
+- ``sampled`` (beyond the paper, its own future work): the union of the masks of k_s and of
+  ``uncertainty_samples`` draws of k_s + N(0, sigma^2), sigma the robot's k_s noise model
+  (``joints.noise_sigma``), drawn afresh at every call;
+- ``box``: the union of the masks at k_s and at a lattice of the box k_s +- t
+  (``box_tolerance`` t in normalised joint units, as L_a's tolerance; ``box_levels`` values per
+  joint, 2 = the corners); deterministic;
+- ``both`` / ``box+grid``: ``sampled`` / ``box`` followed by the grid;
+- ``none``: m_s itself (a reference for the leak measurement, ``strasnet.bench.mask_leak``).
+
+``uncertainty`` and ``uncertainty+grid``, the names of strasnet 0.1's checkpoints, are read as
+``sampled`` and ``both``.
 """
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Mapping
+from typing import Any, Sequence
 
 import torch
 from torch import nn
 
-from strasnet.render.grid import expand_to_grid, uncertainty_union_mask
+from strasnet.errors import UsageError
 from strasnet.models.inpaint import PartialConvUNet
+from strasnet.render.grid import box_offsets, expand_to_grid, offset_union_mask, uncertainty_union_mask
 from strasnet.render.soft import SoftRenderer
 from strasnet.robot.config import Robot
 
-EXPANSIONS = ("grid", "uncertainty", "uncertainty+grid")
+EXPANSIONS = ("grid", "sampled", "both", "box", "box+grid", "none")
+ALIASES = {"uncertainty": "sampled", "uncertainty+grid": "both"}  # names of older checkpoints
+# The options of the expansion an InpaintTask records, with the defaults older files lack.
+EXPANSION_DEFAULTS: dict[str, Any] = {
+    "grid": [6, 8], "expansion": "grid", "uncertainty_samples": 16, "box_tolerance": 0.1, "box_levels": 2,
+}
+
+
+def canonical_expansion(name: str) -> str:
+    """Today's name of an expansion (older names read as their aliases); UsageError if unknown."""
+    name = ALIASES.get(name, name)
+    if name not in EXPANSIONS:
+        known = ", ".join(EXPANSIONS + tuple(ALIASES))
+        raise UsageError(f"stage.task.expansion: expected one of {known}; got '{name}'")
+    return name
+
+
+def expansion_options(spec: Mapping[str, Any]) -> dict[str, Any]:
+    """The Backgroundizer's expansion keyword arguments from an InpaintTask's hyper-parameters or
+    a bottleneck's ``backgroundizer`` block (keys a file lacks take the defaults of strasnet 0.1)."""
+    out = {key: spec.get(key, default) for key, default in EXPANSION_DEFAULTS.items()}
+    out["grid"] = [int(v) for v in out["grid"]]
+    t = out["box_tolerance"]
+    out["box_tolerance"] = float(t) if isinstance(t, (int, float)) else [float(v) for v in t]
+    return out
 
 
 class Backgroundizer(nn.Module):
@@ -34,30 +70,47 @@ class Backgroundizer(nn.Module):
         grid: Sequence[int] = (6, 8),
         expansion: str = "grid",
         uncertainty_samples: int = 16,
+        box_tolerance: float | Sequence[float] = 0.1,
+        box_levels: int = 2,
     ):
         super().__init__()
-        if expansion not in EXPANSIONS:
-            raise ValueError(f"backgroundizer expansion: expected one of {EXPANSIONS}, got '{expansion}'")
         self.robot = robot
         self.grid = (int(grid[0]), int(grid[1]))
-        self.expansion = expansion
-        self.uncertainty_samples = uncertainty_samples
+        self.expansion = canonical_expansion(expansion)
+        self.uncertainty_samples = int(uncertainty_samples)
         self.renderer = SoftRenderer(robot, int(image_size[0]), int(image_size[1]))
         self.inpainter = inpainter
-        self.register_buffer(
-            "sigma", torch.as_tensor(robot.joints.noise_sigma, dtype=torch.float32), persistent=False
-        )
+        joints = robot.joints
+        self.register_buffer("sigma", torch.as_tensor(joints.noise_sigma, dtype=torch.float32), persistent=False)
+        t = torch.as_tensor(box_tolerance, dtype=torch.float32).expand(robot.n_joints)  # (n,) normalised
+        if bool((t < 0).any()):
+            raise UsageError(f"stage.task.box_tolerance must be >= 0, got {t.tolist()}")
+        half = t * torch.as_tensor(joints.span, dtype=torch.float32)  # (n,) physical (mm, deg)
+        groups = [joints.of_instrument(name) for name in robot.instrument_names]
+        self.register_buffer("box", box_offsets(half, groups, int(box_levels)), persistent=False)  # (L^3, n)
+
+    def _render(self, k: torch.Tensor) -> torch.Tensor:
+        return self.renderer.hard(k).float()  # (N, I, H, W)
 
     @torch.no_grad()
-    def hole_mask(self, ks: torch.Tensor) -> torch.Tensor:
-        """k_s (B, n) physical -> expanded hole mask (B, 1, H, W), 1 = to inpaint."""
-        if self.expansion == "grid":
-            m_s = self.renderer.hard(ks).float()  # (B, I, H, W)
-            return expand_to_grid(m_s, *self.grid)
-        union = uncertainty_union_mask(
-            ks, lambda k: self.renderer.hard(k).float(), self.sigma.to(ks), self.uncertainty_samples
-        )
-        return expand_to_grid(union, *self.grid) if self.expansion.endswith("grid") else union
+    def hole_mask(self, ks: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        """k_s (B, n) physical -> expanded hole mask (B, 1, H, W), 1 = to inpaint.
+
+        ``generator`` makes the draws of ``sampled`` / ``both`` reproducible (CPU generator)."""
+        kind = self.expansion.removesuffix("+grid")
+        if kind in ("grid", "none"):
+            union = self._render(ks).amax(1, keepdim=True)  # (B, 1, H, W)
+        elif kind in ("sampled", "both"):
+            sigma = self.sigma.to(ks)
+            if generator is None:
+                union = uncertainty_union_mask(ks, self._render, sigma, self.uncertainty_samples)
+            else:  # draws on the generator's device (CPU), then moved
+                noise = torch.randn(self.uncertainty_samples, *ks.shape, generator=generator, dtype=ks.dtype)
+                union = offset_union_mask(ks, self._render, noise.to(ks) * sigma)
+        else:  # box
+            union = offset_union_mask(ks, self._render, self.box.to(ks))
+        grid = self.expansion in ("grid", "both", "box+grid")
+        return expand_to_grid(union, *self.grid) if grid else union
 
     def forward(self, image: torch.Tensor, ks: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """image (B, 3, H, W) in [0, 1], k_s (B, n) -> x_b (B, 3, H, W), hole (B, 1, H, W)."""

@@ -22,7 +22,7 @@ import torch
 
 from strasnet.errors import UsageError
 from strasnet.losses.perceptual import PerceptualLoss
-from strasnet.models.backgroundizer import Backgroundizer
+from strasnet.models.backgroundizer import Backgroundizer, expansion_options
 from strasnet.models.bottleneck import KinematicBottleneck
 from strasnet.models.decoder import UUNet
 from strasnet.models.inpaint import PartialConvUNet
@@ -79,9 +79,9 @@ class BottleneckTask(RegressionTask):
         return build_rho(hp.physical, self.robot, self.image_size, hp.rho_sharpness, architecture)
 
     def build_beta(self, spec: dict) -> Backgroundizer:
-        """beta (frozen) from its architecture: ``{base, depth, grid, expansion}`` of an InpaintTask."""
+        """beta (frozen) from its architecture: ``{base, depth}`` and the expansion options of an InpaintTask."""
         inpainter = PartialConvUNet(in_channels=3, base=int(spec["base"]), depth=int(spec["depth"]))
-        beta = Backgroundizer(self.robot, self.image_size, inpainter, spec["grid"], spec["expansion"])
+        beta = Backgroundizer(self.robot, self.image_size, inpainter, **expansion_options(spec))
         return beta.eval().requires_grad_(False)
 
     def setup_fit(self) -> None:
@@ -94,7 +94,7 @@ class BottleneckTask(RegressionTask):
             if not hp.inpaint_ckpt:
                 raise UsageError("stage=bottleneck needs stage.task.inpaint_ckpt=PATH (an InpaintTask checkpoint)")
             inp, state = stage_state(hp.inpaint_ckpt, "InpaintTask", "stage.task.inpaint_ckpt", self.image_size)
-            hp.backgroundizer = {"base": inp["base"], "depth": inp["depth"], "grid": list(inp["grid"]), "expansion": inp["expansion"]}
+            hp.backgroundizer = {"base": inp["base"], "depth": inp["depth"], **expansion_options(inp)}
             self.model.beta = self.build_beta(hp.backgroundizer).to(self.device)
             self.model.beta.inpainter.load_state_dict(sub_state(state, "backgroundizer.inpainter."))
         if self.model.rho is None:  # physical=learned, first fit

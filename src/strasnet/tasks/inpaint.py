@@ -1,8 +1,9 @@
 """InpaintTask: train the backgroundizer's partial-convolution inpainting network.
 
-Paper section II-B / IV-A: trained on background-only images, the holes being grid-expanded
-masks of random kinematics (``BackgroundsDataModule`` draws them with the k_s noise model so
-they look like the masks seen later). Validation and test compare the inpainted holes with the
+Paper section II-B / IV-A: trained on background-only images, the holes being the expanded
+masks (``expansion``: the paper's grid, or a union over k_s's uncertainty, see
+:mod:`strasnet.models.backgroundizer`) of random kinematics (``BackgroundsDataModule`` draws them
+with the k_s noise model so they look like the masks seen later). Validation and test compare the inpainted holes with the
 true background (hole L1, PSNR and SSIM of the composed image) and, as a reference that needs
 no training, with OpenCV's Telea inpainting of the same holes.
 """
@@ -20,7 +21,7 @@ from torchmetrics.image import PeakSignalNoiseRatio, StructuralSimilarityIndexMe
 from strasnet.evaluation.tables import md_table
 from strasnet.losses.inpaint import InpaintingLoss
 from strasnet.losses.perceptual import PerceptualLoss
-from strasnet.models.backgroundizer import Backgroundizer
+from strasnet.models.backgroundizer import Backgroundizer, expansion_options
 from strasnet.models.inpaint import PartialConvUNet
 from strasnet.tasks.base import BaseTask
 
@@ -59,6 +60,9 @@ class InpaintTask(BaseTask):
         lr: float = 1e-3,
         grid: Sequence[int] = (6, 8),
         expansion: str = "grid",
+        uncertainty_samples: int = 16,
+        box_tolerance: float | Sequence[float] = 0.1,
+        box_levels: int = 2,
         perceptual_backbone: str = "efficientnet_lite0",
         perceptual_weights: str | None = "imagenet",
         w_valid: float = 1.0,
@@ -70,7 +74,8 @@ class InpaintTask(BaseTask):
         super().__init__(robot, image_size)
         self.save_hyperparameters()
         inpainter = PartialConvUNet(in_channels=3, base=base, depth=depth)
-        self.backgroundizer = Backgroundizer(self.robot, self.image_size, inpainter, grid, expansion)
+        self.backgroundizer = Backgroundizer(self.robot, self.image_size, inpainter,
+                                             **expansion_options(self.hparams))
         needs_features = w_perceptual > 0 or w_style > 0
         perceptual = (
             PerceptualLoss(backbone=perceptual_backbone, weights=perceptual_weights, defer_weights=True)
@@ -150,8 +155,8 @@ class InpaintTask(BaseTask):
         )
         md = (
             "# Backgroundizer (beta) on held-out backgrounds\n\n"
-            f"Image size {self.image_size[0]} x {self.image_size[1]}, holes: {results['expansion']} "
-            f"expansion on a {self.backgroundizer.grid[0]} x {self.backgroundizer.grid[1]} grid of masks "
+            f"Image size {self.image_size[0]} x {self.image_size[1]}, holes: the {results['expansion']} "
+            f"expansion (grid {self.backgroundizer.grid[0]} x {self.backgroundizer.grid[1]}) of masks "
             "of random kinematics. Hole L1 is the mean absolute error over hole pixels; PSNR and SSIM "
             "are on the composed image.\n\n" + "\n".join(table) + "\n"
         )

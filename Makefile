@@ -51,5 +51,13 @@ bench-uncertainty: install
 	@test -n "$(MODELS)" -a -n "$(DATA)" || { echo 'usage: make bench-uncertainty MODELS="a.pt [b.pt ...]" DATA=DATASET [SPLIT=test]' >&2; exit 2; }
 	$(PY) -m strasnet.bench.uncertainty --models $(MODELS) --data $(DATA) --split $(or $(SPLIT),test) --out reports
 
+# How much of the true instruments each of beta's hole-mask expansions leaves outside the hole, and
+# how much of the image it masks, on a dataset's split: reports/mask-leak.{json,md}.
+#   make bench-mask-leak DATA=outputs/demo/data [SPLIT=test] [EXPANSIONS="grid sampled both box:t=1sigma"]
+.PHONY: bench-mask-leak
+bench-mask-leak: install
+	@test -n "$(DATA)" || { echo 'usage: make bench-mask-leak DATA=DATASET [SPLIT=test] [EXPANSIONS="grid sampled ..."]' >&2; exit 2; }
+	$(PY) -m strasnet.bench.mask_leak --data $(DATA) --split $(or $(SPLIT),test) $(if $(EXPANSIONS),--expansions $(EXPANSIONS)) --out reports
+
 clean:
 	rm -rf outputs logs

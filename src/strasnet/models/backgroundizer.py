@@ -18,10 +18,16 @@ Expansions (``expansion``; the hole is always the union over instruments):
 
 ``uncertainty`` and ``uncertainty+grid``, the names of strasnet 0.1's checkpoints, are read as
 ``sampled`` and ``both``.
+
+Frozen (eval mode, as in the bottleneck and the fit score), beta keeps the holes it cut, keyed by
+the frame's k_s, up to ``cache_mb`` MiB (least recently used dropped first): a frame's hole is then
+rendered once per fit (the unions cost 9 to 17 renders a frame) and the draws of ``sampled`` are
+the same every epoch, as beta itself is. Training (the inpainting stage) always cuts afresh.
 """
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Mapping
 from typing import Any, Sequence
 
@@ -72,6 +78,7 @@ class Backgroundizer(nn.Module):
         uncertainty_samples: int = 16,
         box_tolerance: float | Sequence[float] = 0.1,
         box_levels: int = 2,
+        cache_mb: float = 64.0,
     ):
         super().__init__()
         self.robot = robot
@@ -88,6 +95,8 @@ class Backgroundizer(nn.Module):
         half = t * torch.as_tensor(joints.span, dtype=torch.float32)  # (n,) physical (mm, deg)
         groups = [joints.of_instrument(name) for name in robot.instrument_names]
         self.register_buffer("box", box_offsets(half, groups, int(box_levels)), persistent=False)  # (L^3, n)
+        self.cache_frames = int(cache_mb * 2**20 // (int(image_size[0]) * int(image_size[1])))  # bool holes
+        self._holes: OrderedDict[bytes, torch.Tensor] = OrderedDict()  # k_s bytes -> (H, W) bool
 
     def _render(self, k: torch.Tensor) -> torch.Tensor:
         return self.renderer.hard(k).float()  # (N, I, H, W)
@@ -96,7 +105,24 @@ class Backgroundizer(nn.Module):
     def hole_mask(self, ks: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
         """k_s (B, n) physical -> expanded hole mask (B, 1, H, W), 1 = to inpaint.
 
-        ``generator`` makes the draws of ``sampled`` / ``both`` reproducible (CPU generator)."""
+        ``generator`` makes the draws of ``sampled`` / ``both`` reproducible (a CPU generator) and
+        bypasses the cache."""
+        if self.training or generator is not None or self.cache_frames < 1:
+            return self._cut(ks, generator)
+        keys = [row.tobytes() for row in ks.detach().float().cpu().numpy()]
+        todo = [i for i, key in enumerate(keys) if key not in self._holes]
+        if todo:
+            for i, hole in zip(todo, self._cut(ks[todo])[:, 0] > 0.5):
+                self._holes[keys[i]] = hole
+        for key in keys:
+            self._holes.move_to_end(key)
+        holes = torch.stack([self._holes[key] for key in keys])[:, None].to(ks.device)  # (B, 1, H, W)
+        while len(self._holes) > max(self.cache_frames, len(keys)):
+            self._holes.popitem(last=False)
+        return holes.float()
+
+    def _cut(self, ks: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        """The expanded hole of every frame, rendered: (B, n) -> (B, 1, H, W) float."""
         kind = self.expansion.removesuffix("+grid")
         if kind in ("grid", "none"):
             union = self._render(ks).amax(1, keepdim=True)  # (B, 1, H, W)

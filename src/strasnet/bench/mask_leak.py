@@ -132,6 +132,7 @@ def collect(data: str | Path, split: str = "test", expansions: Sequence[str] = D
         "data": str(data), "split": split, "image_size": list(size), "seed": seed, "frames": frames,
         "truth_source": sources, "instruments": list(robot.instrument_names), "renderer": "analytic (SoftRenderer.hard)",
         "expansions": specs,
+        "torch_threads": torch.get_num_threads(),
         "ms_per_frame": {row: 1000.0 * s / max(1, len(frames)) for row, s in seconds.items()},
         "per_frame": per_row,
     }

@@ -103,7 +103,8 @@ def markdown(report: dict[str, Any]) -> str:
         "",
         "Leak: the share of a frame's true instrument pixels outside the hole (they stay in x_b); "
         "statistics over the frames with instrument pixels, `pooled` = all leaked pixels / all instrument "
-        "pixels. Area: the share of the image inside the hole. Percentages.",
+        "pixels. Area: the share of the image inside the hole. Percentages. ms / frame: wall time of the hole "
+        f"on this CPU, {report.get('torch_threads', '?')} torch thread(s), whatever else ran.",
         "",
         "| expansion | options | leak mean | median | p95 | max | pooled | frames leaking | frames > 10 % "
         "| area mean | area p95 | ms / frame |",

@@ -21,7 +21,7 @@ still scores badly (the real instruments stay in x_b where the hole missed them,
 instruments where the frame has background), but less sharply than with k_s, whose hole covers
 the real instruments; a score computed with k_s and one without are not comparable.
 
-Scores are deterministic: beta's ``uncertainty`` expansion samples k_s noise from a fixed seed.
+Scores are deterministic: beta's ``sampled`` expansion draws its k_s noise from a fixed seed.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ from strasnet.inference.decoder_part import build_decoder
 from strasnet.losses.perceptual import PerceptualLoss
 from strasnet.robot.config import Robot, robot_from_dict
 
-SEED = 0  # of beta's k_s samples (expansion 'uncertainty')
+SEED = 0  # of beta's k_s draws (expansion 'sampled')
 
 
 def per_frame_loss(loss: PerceptualLoss, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:

@@ -99,3 +99,25 @@ def test_seeded_draws_are_reproducible(robot, ks):
     one = b.hole_mask(ks, generator=torch.Generator().manual_seed(3))
     two = b.hole_mask(ks, generator=torch.Generator().manual_seed(3))
     assert torch.equal(one, two) and torch.all(one >= plain(robot, ks))
+
+
+def test_box_options_travel_from_the_inpaint_fit_to_the_bottleneck(tmp_path, make_dataset):
+    # stage=inpaint records the expansion and its options; the bottleneck's frozen beta cuts the same hole.
+    from strasnet.tasks.checkpoint import read_checkpoint
+    from strasnet.train import run_stage
+
+    data = make_dataset(tmp_path / "data", n=12, size=(32, 40))
+    tiny = ["experiment=smoke", "trainer.max_epochs=1", "trainer.limit_train_batches=1", "trainer.limit_val_batches=1",
+            "tolerance=0.05"]
+    inpaint = run_stage("fit", [*tiny, "stage=inpaint", f"data.images={data / 'images'}", "data.root=null",
+                                "stage.task.base=4", "stage.task.depth=2", "stage.task.w_perceptual=0",
+                                "stage.task.expansion=box", "stage.task.box_levels=3"], tmp_path / "inpaint")
+    hp = read_checkpoint(inpaint["best_ckpt"])["hyper_parameters"]
+    assert (hp["expansion"], hp["box_tolerance"], hp["box_levels"]) == ("box", 0.05, 3)  # t from the global tolerance
+    ours = run_stage("fit", [*tiny, "stage=bottleneck", "data=semisynthetic", f"data.root={data}",
+                             f"stage.task.inpaint_ckpt={inpaint['best_ckpt']}", "regressor.cut=layer1",
+                             "regressor.head_channels=8", "regressor.head_hidden=[8,8]", "stage.task.decoder_base=4",
+                             "stage.task.decoder_depth=2", "stage.task.perceptual_backbone=none"], tmp_path / "ours")
+    spec = read_checkpoint(ours["best_ckpt"])["hyper_parameters"]["backgroundizer"]
+    assert spec == {"base": 4, "depth": 2, "grid": [6, 8], "expansion": "box", "uncertainty_samples": 16,
+                    "box_tolerance": 0.05, "box_levels": 3}

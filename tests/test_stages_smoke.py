@@ -44,7 +44,8 @@ def pipeline(tmp_path_factory):
     base = tmp_path_factory.mktemp("smoke")
     data = generate_dataset(base / "data", frames=72, seed=3, size=(32, 40), days=1)
     runs = {}
-    runs["physical"] = (base / "physical", fit(base / "physical", "stage=physical", "trainer.limit_train_batches=40", "stage.task.lr=2e-3"))
+    runs["physical"] = (base / "physical", fit(base / "physical", "stage=physical", "trainer.limit_train_batches=40", "stage.task.lr=2e-3",
+                                              "stage.task.lr_schedule=onecycle", "stage.task.loss=bce+dice"))
     runs["inpaint"] = (base / "inpaint", fit(base / "inpaint", "stage=inpaint", f"data.root={data}"))
     d = ["data=semisynthetic", f"data.root={data}"]
     runs["bsup_ks"] = (base / "bsup_ks", fit(base / "bsup_ks", "stage=baseline", *d, "tolerance=0"))
@@ -78,6 +79,16 @@ def test_physical_module_learns_and_beats_an_untrained_network(pipeline):
     cli("test", "experiment=smoke", "stage=physical", f"ckpt={ckpt0}", f"hydra.run.dir={out0}")
     untrained = json.loads((out0 / "results.json").read_text())["iou"]
     assert trained > untrained + 0.1, (trained, untrained)
+
+
+def test_physical_onecycle_schedule_spans_the_fit(pipeline):
+    """lr_schedule=onecycle: one warm-up and decay over the fit's 3 x 40 steps, stepped per batch,
+    ending near lr / 1e4 (torch's OneCycleLR state in the last checkpoint)."""
+    from strasnet.tasks.checkpoint import read_checkpoint
+
+    state = read_checkpoint(pipeline["runs"]["physical"][1]["last_ckpt"])["lr_schedulers"][0]
+    assert state["total_steps"] == 3 * 40 and state["last_epoch"] == 3 * 40
+    assert state["_last_lr"][0] < 2e-3 / 1e3
 
 
 def test_checkpoints_load_with_weights_only(pipeline):

@@ -29,7 +29,7 @@ protocol:
   frames: 3000
   data_seed: 0    # one fixed benchmark dataset; SEED / --seeds vary the training only
   # learned rho, reported beside the analytic renderer the bottleneck uses
-  physical: [data.train_size=4096, trainer.max_epochs=4]
+  physical: [data.train_size=4096, trainer.max_epochs=8, stage.task.lr_schedule=onecycle, stage.task.lr=3e-3, stage.task.loss=bce+dice]
   # 2400 background frames; 4 epochs reach the demo's hole loss
   inpaint: [trainer.max_epochs=4]
   # overrides shared by every regressor (BSupK_s, BSupSoftK_s, ours, oracle_k), e.g.

@@ -11,5 +11,6 @@ stage:
     _target_: strasnet.tasks.physical.PhysicalModuleTask
     base_channels: 16   # CPU size; the paper-size experiments widen it
     max_channels: 128
-    lr: 5.0e-4
+    lr: 5.0e-4         # the peak with lr_schedule=onecycle
+    lr_schedule: constant   # constant | onecycle (warm-up to lr, then cosine down; per step)
     loss: bce  # bce | dice | bce+dice

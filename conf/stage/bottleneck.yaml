@@ -38,6 +38,10 @@ stage:
       fg_threshold: 0.1            # foreground |x - x_b| > this (mean over RGB in [0, 1])
       frozen_epochs: [0, 1]        # loss_r_frozen<e>: phi frozen at the validation of epoch e
       rise_min_delta: 0.0          # <base>_rise: stop at the first epoch not lower by this fraction
+    # beta is frozen: x_b (and its hole mask) of each dataset frame computed once per fit, kept in
+    # memory as uint8 | float16 | float32; off: beta at every step. Items a batch marks
+    # `augmented` always go through beta (src/strasnet/tasks/background_cache.py).
+    xb_cache: uint8
 # The weights validated, tested and exported: an EMA with warm-up (Lightning's WeightAveraging;
 # src/strasnet/tasks/callbacks.py). `callbacks.ema=null` trains without it.
 callbacks:

@@ -25,9 +25,19 @@ stage:
     alpha_r: 0.015
     perceptual_backbone: efficientnet_lite0   # vgg16 for the paper's loss (needs its weights)
     perceptual_weights: imagenet
-    weight_decay: 0.0
+    weight_decay: ${weight_decay}  # one value for the three regressors (conf/config.yaml)
+    decoupled_weight_decay: ${decoupled_weight_decay}
     lr_schedule: cosine            # cosine | constant
     grad_clip: 1.0
+    # Label-free checkpoint choice (docs/criteria.md): every criterion is logged as
+    # val/crit/<name>; `select` names the one logged as val/select, which the checkpoint monitors.
+    # select (alpha_a L_a + alpha_r L_r) | loss_a | mse_ks | mae_ks | mask_ks | loss_a_rise | mse_ks_rise
+    # | loss_r | loss_r_frozen<e> | mask_fg | dice_fg
+    select: select
+    criteria:
+      fg_threshold: 0.1            # foreground |x - x_b| > this (mean over RGB in [0, 1])
+      frozen_epochs: [0, 1]        # loss_r_frozen<e>: phi frozen at the validation of epoch e
+      rise_min_delta: 0.0          # <base>_rise: stop at the first epoch not lower by this fraction
     # beta is frozen: x_b (and its hole mask) of each dataset frame computed once per fit, kept in
     # memory as uint8 | float16 | float32; off: beta at every step. Items a batch marks
     # `augmented` always go through beta (src/strasnet/tasks/background_cache.py).

@@ -124,3 +124,25 @@ def test_cached_losses_equal_the_uncached_ones(tmp_path):
     # beta: 4 batches every step without the cache, the 8 frames once with it
     assert sum(n for c, n in calls if c == "off") == 4 + 4 + 4 + 2
     assert sum(n for c, n in calls if c == "uint8") == 8
+
+
+@pytest.mark.filterwarnings("ignore")
+def test_the_datamodules_batches_keep_the_contract(tmp_path, tiny_dataset):
+    """Frames of the real DataModule: cached when recorded, through beta at every step when the
+    train split is augmented (data.augment), and the losses those of beta at every step."""
+    from strasnet.data.datamodule import SemiSyntheticDataModule
+
+    tasks = {c: bottleneck(tmp_path, c) for c in ("off", "float32")}
+    tasks["float32"].load_state_dict(tasks["off"].state_dict())
+    for augment in (None, {"enabled": True, "brightness": 0.3, "noise": 0.02}):
+        dm = SemiSyntheticDataModule(tiny_dataset, batch_size=4, image_size=SIZE, augment=augment)
+        dm.setup("fit")
+        batch = next(iter(dm.train_dataloader()))
+        assert torch.equal(batch["augmented"], torch.full((4,), augment is not None))
+        cache = tasks["float32"].backgrounds
+        cache.clear()
+        losses = [torch.stack(tasks["float32"].step_losses(batch)).detach() for _ in range(2)]
+        assert (cache.reads, len(cache)) == ((0, 0) if augment else (4, 4))  # the second step read them
+        ref = torch.stack(tasks["off"].step_losses(batch)).detach()
+        for got in losses:
+            assert torch.allclose(got, ref, rtol=1e-5, atol=1e-7)

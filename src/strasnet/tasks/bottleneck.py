@@ -178,7 +178,7 @@ class BottleneckTask(RegressionTask):
 
     def validation_step(self, batch: dict, batch_idx: int) -> None:
         x = batch["image"]
-        out = self.model(x, batch["ks"])
+        out = self.model(x, batch["ks"], x_b=self.background_of(batch)[0])  # beta once per frame and fit
         l_a = self.loss_a(out.k_hat, batch["ks_norm"])
         l_r = self.loss_r(out.x_hat, x)
         self.log_dict({"val/loss_a": l_a, "val/loss_r": l_r}, sync_dist=True)

@@ -2,7 +2,9 @@
 # `make bench-accuracy`: the semi-synthetic protocol of Table II within 60 minutes per seed on a
 # 2-core CPU. Why these sizes (reports/bench-accuracy.md says more):
 # - 64 x 80 images: a bottleneck batch of 16 (psi + rho + phi + the perceptual loss, both
-#   optimiser steps) costs ~0.73 s on two threads; 96 x 128 costs ~2.4x and would leave ~4 epochs.
+#   optimiser steps) costs ~0.7 s on two threads in float32 with channels_last and the x_b cache
+#   (reports/bench-train-step.md); 128 x 160 costs ~2.4 s, so 10 epochs of 2400 frames would take
+#   about an hour for ours alone. This CPU has no native bf16 (emulated bf16 is 1.3-1.6x slower).
 # - 3000 frames (2400 train / 300 val / 300 test): more distinct images rather than more epochs
 #   over few; the generator makes them in ~2 min.
 # - psi = EfficientNet-Lite0 with its offline ImageNet weights, the stand-in for the paper's

@@ -13,7 +13,7 @@ the evaluation measures the float32 model that is exported. Any other value (``3
 convolution weights to channels_last when fitting starts (:class:`ChannelsLast`): psi, phi, beta's
 inpainter, the perceptual network, a learned rho, whatever the task holds. ``auto`` turns it on
 for a fit on the CPU, in float32 as in bf16 (oneDNN's convolutions run faster on channels_last:
-the bottleneck's float32 step took 0.71-0.74 of its contiguous time, measured in
+the bottleneck's float32 step took about three quarters of its contiguous time, measured in
 docs/networks.md, "Training speed"), and leaves GPUs as they were.
 """
 

@@ -6,7 +6,7 @@ import os
 import uuid
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Callable, Iterator, Mapping
 
 from omegaconf import OmegaConf
 
@@ -54,6 +54,16 @@ def write_atomically(path: str | os.PathLike, write: Callable[[Path], object]) -
     with atomic_file(path) as tmp:
         write(tmp)
     return Path(path)
+
+
+def write_texts(texts: Mapping[str | os.PathLike, str]) -> list[Path]:
+    """Each ``path: text`` of ``texts`` written with :func:`write_atomically` (its folder made if
+    needed), in order: a report's JSON and Markdown. Returns the paths."""
+    paths = []
+    for path, text in texts.items():
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        paths.append(write_atomically(path, lambda tmp, text=text: tmp.write_text(text)))
+    return paths
 
 if not OmegaConf.has_resolver("strasnet.cwd"):
     OmegaConf.register_new_resolver("strasnet.cwd", os.getcwd, use_cache=False)

@@ -12,6 +12,7 @@ from pathlib import Path
 from strasnet.bench.accuracy_results import REGRESSORS, instruments_of
 from strasnet.bench.paper import table_ii
 from strasnet.evaluation.tables import LABELS, ORACLE, gain_share_markdown, mae_key, md_head, md_row, md_table, results_table
+from strasnet.paths import write_texts
 from strasnet.pipeline.protocol import write_figures
 
 FIGURES = ("errors.png", "iou.png", "qualitative.png")
@@ -194,9 +195,6 @@ def write_report(report: dict, out_dir: Path, work: Path | None = None) -> tuple
             made = write_figures(test_dir) if missing else [test_dir / f for f in FIGURES]
             for figure in made:
                 shutil.copy(figure, out_dir / f"bench-accuracy-{figure.name}")
-    paths = out_dir / "bench-accuracy.json", out_dir / "bench-accuracy.md"
-    for path, text in zip(paths, (json.dumps(report, indent=2), to_markdown(report))):
-        tmp = path.with_suffix(path.suffix + ".tmp")
-        tmp.write_text(text)
-        tmp.replace(path)
-    return paths
+    json_path, md_path = write_texts({out_dir / "bench-accuracy.json": json.dumps(report, indent=2),
+                                      out_dir / "bench-accuracy.md": to_markdown(report)})
+    return json_path, md_path

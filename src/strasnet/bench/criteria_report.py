@@ -9,7 +9,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Sequence
 
-from strasnet.paths import write_atomically
+from strasnet.paths import write_texts
 
 ABOUT = {
     "select": "today's val/select (ours: alpha_a L_a + alpha_r L_r; baselines: L_a)",
@@ -131,5 +131,4 @@ def write_report(report: dict, out: Path) -> list[Path]:
     report = {**report, "created": datetime.now(timezone.utc).isoformat(timespec="seconds")}
     text = json.dumps(_clean(report), indent=2)
     md = markdown(report)
-    return [write_atomically(out / "criteria-study.json", lambda tmp: tmp.write_text(text)),
-            write_atomically(out / "criteria-study.md", lambda tmp: tmp.write_text(md))]
+    return write_texts({out / "criteria-study.json": text, out / "criteria-study.md": md})

@@ -12,7 +12,7 @@ from typing import Any
 
 import torch
 
-from strasnet.paths import write_atomically
+from strasnet.paths import write_texts
 
 ABOUT = {
     "m(k)": "the mask at the true joints k, not expanded: the renderer's own disagreement with the true masks",
@@ -134,5 +134,4 @@ def markdown(report: dict[str, Any]) -> str:
 def write_report(report: dict[str, Any], out: str | Path) -> list[Path]:
     out = Path(out)
     text, md = json.dumps(report, indent=1), markdown(report)
-    return [write_atomically(out / "mask-leak.json", lambda tmp: tmp.write_text(text)),
-            write_atomically(out / "mask-leak.md", lambda tmp: tmp.write_text(md))]
+    return write_texts({out / "mask-leak.json": text, out / "mask-leak.md": md})

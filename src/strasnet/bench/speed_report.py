@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from strasnet.evaluation.tables import md_table
+from strasnet.paths import write_texts
 
 
 def _size(row: dict[str, Any]) -> str:
@@ -197,8 +198,6 @@ def to_markdown(result: dict[str, Any]) -> str:
 def write_reports(result: dict[str, Any], out_dir: str | os.PathLike = "reports") -> tuple[Path, Path]:
     """``bench-speed.json`` and ``bench-speed.md`` in ``out_dir`` (created if needed)."""
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    json_path, md_path = out / "bench-speed.json", out / "bench-speed.md"
-    json_path.write_text(json.dumps(result, indent=2) + "\n")
-    md_path.write_text(to_markdown(result))
+    json_path, md_path = write_texts({out / "bench-speed.json": json.dumps(result, indent=2) + "\n",
+                                      out / "bench-speed.md": to_markdown(result)})
     return json_path, md_path

@@ -35,6 +35,7 @@ from strasnet.bench.speed_parts import regressor_spec
 from strasnet.bench.speed_psi import gemm_rates
 from strasnet.evaluation.tables import md_table
 from strasnet.inference.runtime import cpu_bf16_flags
+from strasnet.paths import write_texts
 from strasnet.robot.config import default_robot
 from strasnet.tasks.bottleneck import BottleneckTask
 
@@ -221,11 +222,8 @@ def main(argv: list[str] | None = None) -> None:
     command = "python -m strasnet.bench.speed_train " + " ".join(argv if argv is not None else sys.argv[1:])
     result = run(sizes, args.rounds, args.budget_s, not args.no_parts, args.threads, args.gemm_n,
                  command=command.strip())
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "bench-train-step.json").write_text(json.dumps(result, indent=2) + "\n")
-    md = to_markdown(result)
-    (out / "bench-train-step.md").write_text(md)
+    out, md = Path(args.out), to_markdown(result)
+    write_texts({out / "bench-train-step.json": json.dumps(result, indent=2) + "\n", out / "bench-train-step.md": md})
     print(md)
 
 

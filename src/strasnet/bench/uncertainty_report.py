@@ -11,7 +11,7 @@ from typing import Any
 import torch
 from torchmetrics.functional import spearman_corrcoef
 
-from strasnet.paths import write_atomically
+from strasnet.paths import write_texts
 
 # score -> (the error it is judged against, what that prediction is, per-joint score or per-frame)
 SCORES = {
@@ -121,5 +121,4 @@ def markdown(report: dict[str, Any]) -> str:
 def write_report(report: dict[str, Any], out: str | Path) -> list[Path]:
     out = Path(out)
     text, md = json.dumps(report, indent=1), markdown(report)
-    return [write_atomically(out / "bench-uncertainty.json", lambda tmp: tmp.write_text(text)),
-            write_atomically(out / "bench-uncertainty.md", lambda tmp: tmp.write_text(md))]
+    return write_texts({out / "bench-uncertainty.json": text, out / "bench-uncertainty.md": md})

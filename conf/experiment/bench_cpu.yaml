@@ -1,27 +1,29 @@
 # @package _global_
-# `make bench-accuracy`: the semi-synthetic protocol of Table II within 60 minutes per seed on a
-# 2-core CPU. Why these sizes (reports/bench-accuracy.md says more):
-# - 64 x 80 images: a bottleneck batch of 16 (psi + rho + phi + the perceptual loss, both
-#   optimiser steps) costs ~0.7 s on two threads in float32 with channels_last and the x_b cache
-#   (reports/bench-train-step.md); 128 x 160 costs ~2.4 s, so 10 epochs of 2400 frames would take
-#   about an hour for ours alone. This CPU has no native bf16 (emulated bf16 is 1.3-1.6x slower).
-# - 3000 frames (2400 train / 300 val / 300 test): more distinct images rather than more epochs
-#   over few; the generator makes them in ~2 min.
+# `make bench-accuracy`: the semi-synthetic protocol of Table II at 128 x 160 within 60 minutes per
+# seed on a 2-core CPU without native bf16 (experiment=bench_cpu_64x80 keeps the first size for
+# comparison). Why these sizes (reports/bench-accuracy.md says more):
+# - 128 x 160 images: the tip moves twice as many pixels per mm as at 64 x 80. Measured on 2
+#   threads, float32, channels_last, the x_b cache, batch 16 (a 20-batch pilot of every stage):
+#   ours ~2.6 s a batch with its validation, each psi-only regressor ~0.45 s, the inpainter ~0.9 s,
+#   the physical module ~1.5 s a batch of 64 pairs; generating 3000 frames ~4 min (once).
+# - 3000 frames (2400 train / 300 val / 300 test), the 64 x 80 benchmark's dataset size: more
+#   distinct images rather than more epochs over few, since every regressor starts to memorise
+#   k_s's noise after 2-3 epochs (issue 10's 64 x 80 runs).
+# - 3 epochs for all four regressors (450 batches each), checkpoint by the label-free val/select;
+#   ours alone is then ~20 min. t = 0.1, the nominal tolerance (a sweep of t does not fit).
 # - psi = EfficientNet-Lite0 with its offline ImageNet weights, the stand-in for the paper's
 #   ImageNet ResNet-50 (which this machine has no weights for); the same trunk for all methods.
-# - 10 epochs for all three regressors (1500 batches), checkpoint by the label-free val/select;
-#   t = 0.1, the nominal tolerance (a sweep of t does not fit the budget).
 defaults:
   - override /regressor: efficientnet_lite0
   - override /trainer: cpu
   - override /logger: many
 
 trainer:
-  max_epochs: 10
+  max_epochs: 3
   log_every_n_steps: 20
 
 data:
-  image_size: [64, 80]
+  image_size: [128, 160]
   batch_size: 16
 
 physical: analytic
@@ -30,10 +32,11 @@ tolerance: 0.1
 protocol:
   frames: 3000
   data_seed: 0    # one fixed benchmark dataset; SEED / --seeds vary the training only
-  # learned rho, reported beside the analytic renderer the bottleneck uses
-  physical: [data.train_size=4096, trainer.max_epochs=8, stage.task.lr_schedule=onecycle, stage.task.lr=3e-3, stage.task.loss=bce+dice]
-  # 2400 background frames; 4 epochs reach the demo's hole loss
-  inpaint: [trainer.max_epochs=4]
+  # learned rho, reported beside the analytic renderer the bottleneck uses: 256 one-cycle steps
+  # of 64 fresh pairs (~6 min here)
+  physical: [data.train_size=4096, trainer.max_epochs=4, stage.task.lr_schedule=onecycle, stage.task.lr=3e-3, stage.task.loss=bce+dice]
+  # 2400 background frames, 3 epochs (450 batches; the 64 x 80 benchmark took 600)
+  inpaint: [trainer.max_epochs=3]
   # overrides shared by every regressor (BSupK_s, BSupSoftK_s, ours, oracle_k), e.g.
   # [data/augment=photometric, regressor.head_dropout=0.2]; the final evaluation takes none of them
   regressors: []

@@ -42,12 +42,16 @@ bench-speed: install
 bench-train-step: install
 	$(PY) -m strasnet.bench.speed_train --out reports
 
-# Table II on a fixed-seed semi-synthetic benchmark (experiment=bench_cpu): seeds 0 and 1 one
-# after the other, under an hour each on 2 cores; `SEED=n` runs that seed alone. The report
-# (reports/bench-accuracy.{json,md}) holds every finished seed under outputs/bench-accuracy.
-.PHONY: bench-accuracy
+# Table II on a fixed-seed semi-synthetic benchmark at 128 x 160 (experiment=bench_cpu): seeds 0
+# and 1 one after the other, under an hour each on 2 cores; `SEED=n` runs that seed alone. The
+# report (reports/bench-accuracy.{json,md}) holds every finished seed under outputs/bench-accuracy.
+# bench-accuracy-64x80 is the same at the first size (experiment=bench_cpu_64x80), for comparison.
+.PHONY: bench-accuracy bench-accuracy-64x80
 bench-accuracy: install
 	$(PY) -m strasnet.bench.accuracy --seeds $(or $(SEED),0 1) --work outputs/bench-accuracy --out reports
+bench-accuracy-64x80: install
+	$(PY) -m strasnet.bench.accuracy --seeds $(or $(SEED),0 1) --experiment bench_cpu_64x80 \
+	  --name bench-accuracy-64x80 --work outputs/bench-accuracy-64x80 --out reports
 
 # Uncertainty scores (ensemble std, TTA std, fit score) against the true per-frame error on a
 # dataset with ground-truth k: reports/bench-uncertainty.{json,md}.

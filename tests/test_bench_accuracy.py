@@ -115,7 +115,7 @@ def test_report_only_without_seeds_fails_clearly(tmp_path):
     assert not (tmp_path / "rep").exists() or not list((tmp_path / "rep").iterdir())
 
 
-@pytest.mark.parametrize("experiment", ["smoke", "demo", "bench_cpu"])
+@pytest.mark.parametrize("experiment", ["smoke", "demo", "bench_cpu", "bench_cpu_64x80"])
 def test_protocol_blocks_compose_with_their_stages(experiment):
     settings = protocol_settings(experiment)
     assert settings["frames"] >= 8 and len(settings["image_size"]) == 2
@@ -128,6 +128,34 @@ def test_protocol_blocks_compose_with_their_stages(experiment):
 
 def test_bench_cpu_has_one_fixed_dataset():
     assert protocol_settings("bench_cpu")["data_seed"] == 0
+
+
+def test_the_benchmark_sizes():
+    """bench_cpu at 128 x 160; the first size kept as its own experiment, on the same dataset size."""
+    big, small = protocol_settings("bench_cpu"), protocol_settings("bench_cpu_64x80")
+    assert big["image_size"] == [128, 160] and small["image_size"] == [64, 80]
+    assert big["frames"] == small["frames"] and big["data_seed"] == small["data_seed"]
+
+
+def test_a_named_report_and_its_why(tmp_path):
+    """--name sets the report's files and command; `why` is the experiment config's header."""
+    table = {"raw_ks": RAW, "bsup_ks": BASE, "bsup_soft_ks": BASE, "ours": BASE}
+    (tmp_path / "seed0").mkdir()
+    (tmp_path / "seed0" / "results.json").write_text(json.dumps(fake_results(0, table, "bench_cpu_64x80")))
+    out = tmp_path / "rep"
+    argv = ["--report-only", "--work", str(tmp_path), "--out", str(out), "--experiment", "bench_cpu_64x80",
+            "--name", "bench-accuracy-64x80"]
+    assert accuracy.main(argv) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["bench-accuracy-64x80.json", "bench-accuracy-64x80.md"]
+    report = json.loads((out / "bench-accuracy-64x80.json").read_text())
+    assert report["command"] == "make bench-accuracy-64x80" and report["name"] == "bench-accuracy-64x80"
+    header = (CONF_DIR / "experiment" / "bench_cpu_64x80.yaml").read_text().splitlines()[1]
+    assert report["why"].splitlines()[0] == header.removeprefix("# ")
+    md = (out / "bench-accuracy-64x80.md").read_text()
+    assert report["why"] in md and "`bench-accuracy-64x80-errors.png`" in md
+    # The paper's 20400 frames x 100 epochs at 570 x 760 against 80 % of 3000 frames x 3 epochs at 64 x 80.
+    ratio = 570 * 760 * 20400 * 100 / (64 * 80 * 2400 * 3)
+    assert f"about {ratio:.0f} times" in md
 
 
 def test_bench_cpu_uses_the_pretrained_trunk_for_every_regressor():
@@ -185,11 +213,14 @@ def test_protocol_dataset_is_reused_only_when_it_matches(tmp_path):
     assert len((root / "frames.csv").read_text().strip().splitlines()) == 1 + 10
 
 
-def test_the_committed_report_is_its_json_rendered():
-    """reports/bench-accuracy.md is to_markdown of reports/bench-accuracy.json (paper's Table II
-    from conf/paper_table_ii.yaml), and its bar is check_bar of its mean."""
-    report = json.loads((REPORTS / "bench-accuracy.json").read_text())
-    assert to_markdown(report) == (REPORTS / "bench-accuracy.md").read_text()
+@pytest.mark.parametrize("name", ["bench-accuracy", "bench-accuracy-64x80"])
+def test_the_committed_report_is_its_json_rendered(name):
+    """reports/<name>.md is to_markdown of reports/<name>.json (paper's Table II from
+    conf/paper_table_ii.yaml), and its bar is check_bar of its mean."""
+    if not (REPORTS / f"{name}.json").is_file():
+        pytest.skip(f"reports/{name}.json not committed")
+    report = json.loads((REPORTS / f"{name}.json").read_text())
+    assert to_markdown(report) == (REPORTS / f"{name}.md").read_text()
     assert check_bar(report["results"]) == report["bar"]
     assert mean_results({int(s): r for s, r in report["per_seed"].items()}) == report["results"]
 

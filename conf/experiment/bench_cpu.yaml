@@ -1,7 +1,8 @@
 # @package _global_
 # `make bench-accuracy`: the semi-synthetic protocol of Table II at 128 x 160 within 60 minutes per
 # seed on a 2-core CPU without native bf16 (experiment=bench_cpu_64x80 keeps the first size for
-# comparison). Why these sizes (reports/bench-accuracy.md says more):
+# comparison). Seeds run one after the other with both cores (two side by side, one core each, ran
+# at half speed each: the step is memory-bound). Why these sizes:
 # - 128 x 160 images: the tip moves twice as many pixels per mm as at 64 x 80. Measured on 2
 #   threads, float32, channels_last, the x_b cache, batch 16 (a 20-batch pilot of every stage):
 #   ours ~2.6 s a batch with its validation, each psi-only regressor ~0.45 s, the inpainter ~0.9 s,

@@ -1,7 +1,7 @@
 # @package _global_
 # `make bench-accuracy-64x80`: the benchmark at its first size, kept for comparison with
 # experiment=bench_cpu (128 x 160). Table II's semi-synthetic protocol within 60 minutes per seed
-# on a 2-core CPU. Why these sizes (reports/bench-accuracy-64x80.md says more):
+# on a 2-core CPU. Why these sizes:
 # - 64 x 80 images: a bottleneck batch of 16 (psi + rho + phi + the perceptual loss, both
 #   optimiser steps) costs ~0.7 s on two threads in float32 with channels_last and the x_b cache
 #   (reports/bench-train-step.md); 128 x 160 costs ~2.4 s, so 10 epochs of 2400 frames would take

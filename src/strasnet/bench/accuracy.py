@@ -4,7 +4,7 @@
 :mod:`strasnet.pipeline.protocol` with ``experiment=bench_cpu`` once per training seed (the
 initialisations, the batch order, the physical module's pairs), each seed in ``WORK/seed<n>/``, all
 on one dataset generated once with the experiment's fixed ``protocol.data_seed`` in ``WORK/data``;
-then writes ``reports/bench-accuracy.json`` and ``.md`` from every seed folder there:
+then writes ``reports/bench-accuracy.json`` and ``.md`` (``--name`` sets the stem) from every seed folder there:
 
 - ``results``: the mean over seeds, in the layout of ``results.json``;
 - ``per_seed``: each seed's ``results.json`` (also its epochs, label-free best epochs, wall times);
@@ -39,7 +39,7 @@ from pathlib import Path
 import torch
 
 from strasnet.bench.accuracy_report import write_report
-from strasnet.bench.accuracy_results import EXPERIMENT, build_report, collect
+from strasnet.bench.accuracy_results import EXPERIMENT, NAME, build_report, collect
 from strasnet.pipeline.protocol import protocol_settings, run_protocol
 
 
@@ -76,6 +76,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--experiment", default=EXPERIMENT)
     p.add_argument("--work", type=Path, default=Path("outputs/bench-accuracy"), help="seed folders")
     p.add_argument("--out", type=Path, default=Path("reports"), help="where the report goes")
+    p.add_argument("--name", default=NAME, help="the report's file stem (its Makefile target)")
     p.add_argument("--parallel", action="store_true", help="run the seeds side by side")
     p.add_argument("--threads", type=int, default=None, help="torch threads per seed")
     p.add_argument("--no-report", action="store_true", help="run, write no report")
@@ -99,7 +100,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     per_seed = collect(work, args.experiment)
     if not per_seed:
         raise SystemExit(f"bench-accuracy: no finished seed of experiment={args.experiment} under {work}")
-    report = build_report(per_seed, args.experiment, work)
+    report = build_report(per_seed, args.experiment, work, args.name)
     json_path, md_path = write_report(report, args.out, work)
     print(md_path.read_text())
     print(f"wrote {json_path} and {md_path}")

@@ -9,7 +9,7 @@ import json
 import shutil
 from pathlib import Path
 
-from strasnet.bench.accuracy_results import REGRESSORS, instruments_of
+from strasnet.bench.accuracy_results import NAME, REGRESSORS, instruments_of
 from strasnet.bench.paper import table_ii
 from strasnet.evaluation.tables import LABELS, ORACLE, gain_share_markdown, mae_key, md_head, md_row, md_table, results_table
 from strasnet.paths import write_texts
@@ -17,21 +17,21 @@ from strasnet.pipeline.protocol import write_figures
 
 FIGURES = ("errors.png", "iou.png", "qualitative.png")
 
-WHY = """\
-One seed must finish within 60 minutes on this 2-core CPU. Seeds run one after the other, each
-with both cores: two seeds side by side, one core each, ran the bottleneck's steps at half speed
-each (the step is memory-bound), so that saves nothing.
-- Image size 64 x 80: one bottleneck batch of 16 (psi, rho, phi, the perceptual loss, both
-  optimiser steps) costs about 0.73 s on two threads; 96 x 128 costs about 2.4 times as much.
-- 3000 frames (2400 for training): distinct images rather than more passes over few.
-- psi is EfficientNet-Lite0 with its offline ImageNet weights, the stand-in for the paper's
-  ImageNet ResNet-50 (whose weights this machine does not have), for all three regressors;
-  10 epochs each (150 batches of 16 per epoch), the checkpoint chosen by each run's label-free
-  `val/select` (validation L_a on k_s, plus alpha_r L_r for ours): no ground truth enters a choice.
-- t = 0.1 (normalised), the nominal tolerance; the bottleneck's alpha_r = 0.015 and decoder
-  learning rate 1e-4 are the CPU defaults of conf/stage/bottleneck.yaml (both chosen label-free).
-- The paper trains on 20400 frames at 570 x 760 for 100 epochs on a GPU: about 7000 times the
-  pixels times training samples of this benchmark."""
+# The paper's semi-synthetic training: frames, epochs, image size (Sec. IV).
+PAPER_TRAINING = {"frames": 20400, "epochs": 100, "size": (570, 760)}
+
+
+def why_lines(report: dict) -> list[str]:
+    """Why this budget: the experiment config's own header (kept in the report as ``why``), and
+    how far this is from the paper's training."""
+    res, proto = report["results"], report["protocol"]
+    epochs = max((report["per_seed"][str(report["seeds"][0])].get("epochs") or {"": 0}).values())
+    ours = res["image_size"][0] * res["image_size"][1] * proto["frames"] * 0.8 * max(epochs, 1)
+    paper = PAPER_TRAINING["size"][0] * PAPER_TRAINING["size"][1] * PAPER_TRAINING["frames"] * PAPER_TRAINING["epochs"]
+    return ["", "## Why this budget", "", report.get("why", "").rstrip(), "",
+            f"The paper trains on {PAPER_TRAINING['frames']} frames at {PAPER_TRAINING['size'][0]} x "
+            f"{PAPER_TRAINING['size'][1]} for {PAPER_TRAINING['epochs']} epochs on a GPU: about "
+            f"{paper / ours:.0f} times the pixels times training samples of this benchmark."]
 
 
 def results_lines(report: dict) -> list[str]:
@@ -106,15 +106,15 @@ def stages_lines(report: dict) -> list[str]:
 
 def machine_lines(report: dict) -> list[str]:
     """The machine, the library versions, the figures."""
-    mach, ver, seeds = report["machine"], report["versions"], report["seeds"]
+    mach, ver, seeds, name = report["machine"], report["versions"], report["seeds"], report_name(report)
     return [
         "",
         f"Machine: {mach['cpu']}, {mach['cpu_count']} cores; {mach['platform']}.",
         "",
         "Versions: " + ", ".join(f"{k} {v}" for k, v in ver.items()) + ".",
         "",
-        f"Figures of seed {seeds[0]}'s test split: `bench-accuracy-errors.png` (per-joint errors), "
-        "`bench-accuracy-iou.png`, `bench-accuracy-qualitative.png` (image with k_s, predicted and true "
+        f"Figures of seed {seeds[0]}'s test split: `{name}-errors.png` (per-joint errors), "
+        f"`{name}-iou.png`, `{name}-qualitative.png` (image with k_s, predicted and true "
         "silhouettes; reconstruction; backgroundized image).",
     ]
 
@@ -148,10 +148,7 @@ def to_markdown(report: dict, paper: dict | None = None) -> str:
         *stages_lines(report),
         *machine_lines(report),
         *tip_lines(report),
-        "",
-        "## Why this budget",
-        "",
-        WHY,
+        *why_lines(report),
     ]
     return "\n".join(lines) + "\n"
 
@@ -184,9 +181,16 @@ def curves_markdown(report: dict) -> list[str]:
     return [*lines, ""]
 
 
+def report_name(report: dict) -> str:
+    """The report's file stem, which is also its Makefile target (``bench-accuracy``, ``bench-accuracy-64x80``)."""
+    return report.get("name", NAME)
+
+
 def write_report(report: dict, out_dir: Path, work: Path | None = None) -> tuple[Path, Path]:
-    """Write ``bench-accuracy.json`` and ``.md`` atomically (temp file, then rename), and copy the
-    first seed's figures (made from its test run if missing) as ``bench-accuracy-<figure>``."""
+    """Write ``<name>.json`` and ``.md`` atomically (temp file, then rename), and copy the first
+    seed's figures (made from its test run if missing) as ``<name>-<figure>``; the name is the
+    report's (default ``bench-accuracy``)."""
+    name = report_name(report)
     out_dir.mkdir(parents=True, exist_ok=True)
     if work is not None:
         test_dir = work / f"seed{report['seeds'][0]}" / "runs" / "test"
@@ -194,7 +198,7 @@ def write_report(report: dict, out_dir: Path, work: Path | None = None) -> tuple
             missing = [f for f in FIGURES if not (test_dir / f).is_file()]
             made = write_figures(test_dir) if missing else [test_dir / f for f in FIGURES]
             for figure in made:
-                shutil.copy(figure, out_dir / f"bench-accuracy-{figure.name}")
-    json_path, md_path = write_texts({out_dir / "bench-accuracy.json": json.dumps(report, indent=2),
-                                      out_dir / "bench-accuracy.md": to_markdown(report)})
+                shutil.copy(figure, out_dir / f"{name}-{figure.name}")
+    json_path, md_path = write_texts({out_dir / f"{name}.json": json.dumps(report, indent=2),
+                                      out_dir / f"{name}.md": to_markdown(report)})
     return json_path, md_path

@@ -16,6 +16,7 @@ import torch
 from strasnet.bench.machine import cpu_model, versions
 from strasnet.bench.paper import table_ii
 from strasnet.evaluation.tables import IOU_KEY, LABELS, ORACLE, gain_shares
+from strasnet.paths import CONF_DIR
 from strasnet.pipeline.protocol import protocol_settings
 from strasnet.pipeline.sweep import metrics_at_epoch
 from strasnet.robot.camera import project
@@ -23,6 +24,7 @@ from strasnet.robot.config import default_robot
 from strasnet.robot.kinematics import tip_positions
 
 EXPERIMENT = "bench_cpu"
+NAME = "bench-accuracy"  # the report's file stem and Makefile target
 REGRESSORS = ("bsup_ks", "bsup_soft_ks", "ours", "oracle_k")  # the protocol's trained regressors, as in its runs/
 
 
@@ -98,6 +100,17 @@ def check_bar(results: dict, paper: dict | None = None) -> list[dict]:
     return rows
 
 
+def config_header(experiment: str) -> str:
+    """The leading comment of ``conf/experiment/<experiment>.yaml`` (why its sizes), as text."""
+    lines = []
+    for line in (CONF_DIR / "experiment" / f"{experiment}.yaml").read_text().splitlines():
+        if not line.startswith("#"):
+            break
+        if not line.startswith("# @package"):
+            lines.append(line[2:] if line.startswith("# ") else line[1:])
+    return "\n".join(lines)
+
+
 def tip_sensitivity(size: Sequence[int], samples: int = 20000, seed: int = 0) -> dict[str, float]:
     """Median pixels the instrument tip moves per unit of each joint (its physical unit) at ``size``.
 
@@ -138,9 +151,10 @@ def validation_curves(seed_dir: Path, epochs: int, instruments: Sequence[str]) -
     return curves
 
 
-def build_report(per_seed: dict[int, dict], experiment: str = EXPERIMENT, work: Path | None = None) -> dict:
-    """The report dict of the finished seeds (``bench-accuracy.json``); ``work``: their folders,
-    for the validation curves."""
+def build_report(per_seed: dict[int, dict], experiment: str = EXPERIMENT, work: Path | None = None,
+                 name: str = NAME) -> dict:
+    """The report dict of the finished seeds (``<name>.json``); ``work``: their folders, for the
+    validation curves."""
     results = mean_results(per_seed)
     slowest = max(per_seed.values(), key=lambda r: r["wall_s"]["total"])
     iou = {s: r["physical_module"]["iou"] for s, r in per_seed.items()}
@@ -148,8 +162,10 @@ def build_report(per_seed: dict[int, dict], experiment: str = EXPERIMENT, work: 
         "schema": 1,
         "experiment": experiment,
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-        "command": "make bench-accuracy",
+        "name": name,
+        "command": f"make {name}",
         "protocol": protocol_settings(experiment),
+        "why": config_header(experiment),
         "seeds": list(per_seed),
         "results": results,
         "per_seed": {str(s): r for s, r in per_seed.items()},

@@ -82,6 +82,19 @@ def test_pixel_option_is_plain_mse_or_l1():
     assert torch.allclose(PerceptualLoss("none", pixel="l1")(a, b), F.l1_loss(a, b))
 
 
+def test_pixel_weight_adds_the_mean_absolute_pixel_difference(effnet_loss):
+    a, b = images(9), images(10)
+    with_pixels = PerceptualLoss("efficientnet_lite0", pixel_weight=50.0)
+    with_pixels.load_state_dict(effnet_loss.state_dict())
+    expect = effnet_loss(a, b) + 50.0 * (a - b).abs().mean()
+    assert torch.allclose(with_pixels(a, b), expect, rtol=1e-5)
+    # by hand, without features: 0.2 everywhere -> mse 0.04 + 3 * 0.2
+    x = torch.zeros(2, 3, 4, 4)
+    assert PerceptualLoss("none", pixel_weight=3.0)(x + 0.2, x).item() == pytest.approx(0.04 + 0.6)
+    with pytest.raises(ValueError, match="pixel_weight"):
+        PerceptualLoss("none", pixel_weight=-1.0)
+
+
 def test_layers_and_weights_combine_per_layer_mse(effnet_loss):
     a, b = images(7), images(8)
     fa, fb = effnet_loss.features(a), effnet_loss.features(b)

@@ -25,6 +25,9 @@ stage:
     alpha_r: 0.015
     perceptual_backbone: efficientnet_lite0   # vgg16 for the paper's loss (needs its weights)
     perceptual_weights: imagenet
+    # + pixel_weight * mean |x_hat - x| in L_r (0: the paper's perceptual loss alone); see
+    # docs/networks.md "Colour of x_hat"
+    pixel_weight: 0.0
     weight_decay: ${weight_decay}  # one value for the three regressors (conf/config.yaml)
     decoupled_weight_decay: ${decoupled_weight_decay}
     lr_schedule: cosine            # cosine | constant

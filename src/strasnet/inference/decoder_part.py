@@ -81,7 +81,8 @@ def decoder_from_checkpoint(ckpt: dict, ckpt_path: str | Path) -> dict[str, Any]
         "phi": {"mask_channels": n_instruments, "image_channels": 3, "base": int(hp.get("decoder_base", 16)),
                 "depth": int(hp.get("decoder_depth", 3)), "norm": "batch", "state": sub_state(state, "model.phi.")},
         "loss_r": {"backbone": backbone, "layers": list(probe.layers), "layer_weights": list(probe.layer_weights),
-                   "pixel": probe.pixel, "weights": hp.get("perceptual_weights", "imagenet"),
+                   "pixel": probe.pixel, "pixel_weight": float(hp.get("pixel_weight", 0.0)),
+                   "weights": hp.get("perceptual_weights", "imagenet"),
                    "state": {k: gamma[k] for k in probe.state_dict()}},
     }
 
@@ -119,7 +120,8 @@ def build_decoder(content: dict[str, Any], robot: Robot, where: str = "") -> Dec
     g = part["loss_r"]
     # weights="imagenet" + defer_weights: no file is read and no warning; the weights come from the file
     loss = PerceptualLoss(backbone=g["backbone"], layers=None if g["backbone"] == "none" else g["layers"],
-                          weights="imagenet", layer_weights=g["layer_weights"], pixel=g["pixel"], defer_weights=True)
+                          weights="imagenet", layer_weights=g["layer_weights"], pixel=g["pixel"], defer_weights=True,
+                          pixel_weight=g.get("pixel_weight", 0.0))
     _load(loss, g["state"], "perceptual network", where)
     loss.weights = g["weights"]  # what the fit used ('imagenet', a path, or None = random), for the record
     parts = DecoderParts(rho, beta, phi, loss)

@@ -49,6 +49,8 @@ def per_frame_loss(loss: PerceptualLoss, pred: torch.Tensor, target: torch.Tenso
     for w, a, b in zip(loss.layer_weights, fa, fb):
         d = (a - b).abs() if l1 else (a - b).square()  # (B, C_l, H_l, W_l)
         total = total + w * d.flatten(1).mean(1)
+    if loss.pixel_weight:
+        total = total + loss.pixel_weight * (pred - target).abs().flatten(1).mean(1)
     return total
 
 

@@ -16,6 +16,11 @@ at a few layers, averaged over the layers (``layer_weights`` changes the mix). B
 - ``'none'``: NOT perceptual, a plain pixel loss (``pixel='l2'`` mean squared error, or ``'l1'``)
   for ablations and tests.
 
+``pixel_weight`` > 0 adds ``pixel_weight * mean |pred - target|`` on the images themselves to the
+feature distance (default 0, the paper's loss): feature maps of an ImageNet network after its
+normalisation say little about an image's absolute colour and brightness, so a decoder trained
+on them alone may wash them out (docs/networks.md, "Colour of x_hat").
+
 The feature network never trains: its parameters have ``requires_grad=False`` and it stays in eval
 mode whatever ``.train()`` is called on the loss (BatchNorm statistics of EfficientNet are part of
 its ImageNet weights). Gradients flow to the images.
@@ -159,6 +164,7 @@ class PerceptualLoss(nn.Module):
         weights: ``'imagenet'`` (default), a state dict path, or ``None`` (random, warns).
         layer_weights: weight of each layer's mean squared difference; default ``1 / len(layers)``.
         pixel: ``'l2'`` or ``'l1'``, the distance of ``backbone='none'``.
+        pixel_weight: weight of an added mean absolute pixel difference (0: none, the paper's).
         defer_weights: build the network now and load ``weights`` only when
             :meth:`load_pretrained` is called (a task does when fitting starts, so that its
             checkpoint, which holds these weights, loads without the file).
@@ -172,13 +178,16 @@ class PerceptualLoss(nn.Module):
         layer_weights: Sequence[float] | None = None,
         pixel: str = "l2",
         defer_weights: bool = False,
+        pixel_weight: float = 0.0,
     ) -> None:
         super().__init__()
         if backbone not in BACKBONES:
             raise ValueError(f"PerceptualLoss: backbone='{backbone}' unknown; choose from {list(BACKBONES)}")
         if pixel not in ("l1", "l2"):
             raise ValueError(f"PerceptualLoss: pixel='{pixel}' unknown; choose 'l1' or 'l2'")
-        self.backbone, self.pixel = backbone, pixel
+        if pixel_weight < 0:
+            raise ValueError(f"PerceptualLoss: pixel_weight={pixel_weight} must be >= 0")
+        self.backbone, self.pixel, self.pixel_weight = backbone, pixel, float(pixel_weight)
         self.extractor: nn.Module | None = None
         if backbone == "none":
             self.layers: tuple[str, ...] = ("pixels",)
@@ -245,4 +254,7 @@ class PerceptualLoss(nn.Module):
     def forward(self, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         if pred.shape != target.shape:
             raise ValueError(f"PerceptualLoss: pred {tuple(pred.shape)} and target {tuple(target.shape)} differ")
-        return self.distance(self.features(pred), self.target_features(target))
+        loss = self.distance(self.features(pred), self.target_features(target))
+        if self.pixel_weight:
+            loss = loss + self.pixel_weight * F.l1_loss(pred, target)
+        return loss

@@ -61,6 +61,7 @@ class BottleneckTask(RegressionTask):
         alpha_r: float = 0.001,
         perceptual_backbone: str = "efficientnet_lite0",
         perceptual_weights: str | None = "imagenet",
+        pixel_weight: float = 0.0,
         backgroundizer: dict | None = None,
         physical_module: dict | None = None,
         xb_cache: str = "uint8",
@@ -74,7 +75,8 @@ class BottleneckTask(RegressionTask):
         beta = self.build_beta(backgroundizer) if backgroundizer else None
         phi = UUNet(mask_channels=len(self.robot.instruments), base=decoder_base, depth=decoder_depth)
         self.model = KinematicBottleneck(psi, rho, beta, phi)
-        self.loss_r = PerceptualLoss(backbone=perceptual_backbone, weights=perceptual_weights, defer_weights=True)
+        self.loss_r = PerceptualLoss(backbone=perceptual_backbone, weights=perceptual_weights, defer_weights=True,
+                                     pixel_weight=pixel_weight)
         self.frozen_phi = FrozenCopies(self.criteria_spec["frozen_epochs"])  # not parameters of the task
         # x_b of each dataset frame, computed once per fit (tasks/background_cache.py); "off": every step
         self.backgrounds = None if xb_cache == OFF else BackgroundCache(xb_cache, xb_cache_max_gb * 1e9)
@@ -181,7 +183,9 @@ class BottleneckTask(RegressionTask):
         out = self.model(x, batch["ks"], x_b=self.background_of(batch)[0])  # beta once per frame and fit
         l_a = self.loss_a(out.k_hat, batch["ks_norm"])
         l_r = self.loss_r(out.x_hat, x)
-        self.log_dict({"val/loss_a": l_a, "val/loss_r": l_r}, sync_dist=True)
+        # mean |x_hat - x| on the image (label-free): how well phi keeps colour and brightness
+        pixel_l1 = (out.x_hat.float() - x.float()).abs().mean()
+        self.log_dict({"val/loss_a": l_a, "val/loss_r": l_r, "val/pixel_l1": pixel_l1}, sync_dist=True)
         select = self.hparams.alpha_a * l_a + self.hparams.alpha_r * l_r
         losses = {"select": select, "loss_r": l_r, **self.frozen_reconstruction(out, x, batch_idx)}
         fg = foreground(x, out.x_b, self.criteria_spec["fg_threshold"])  # (B, 1, H, W)

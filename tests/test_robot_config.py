@@ -238,6 +238,16 @@ def test_normalise_round_trip_numpy_and_torch():
     torch.testing.assert_close(kt.grad, torch.as_tensor(1.0 / js.span))
 
 
+def test_scale_is_a_normalised_spread_in_physical_units():
+    """A spread of d in normalised units is d * (upper - lower): the difference of two denormalised joints."""
+    js = ROBOT.joints
+    kn, d = np.full(6, 0.25), np.linspace(0.01, 0.06, 6)
+    np.testing.assert_allclose(js.scale(d), js.denormalise(kn + d) - js.denormalise(kn))
+    dt = torch.as_tensor(d, dtype=torch.float32)[None]
+    assert js.scale(dt).dtype == torch.float32 and js.scale(dt).shape == (1, 6)
+    torch.testing.assert_close(js.scale(dt)[0], torch.as_tensor(js.scale(d), dtype=torch.float32))
+
+
 def test_example_yaml_of_the_docs_is_a_working_robot(tmp_path):
     """The minimal second robot printed in docs/robot.md loads and runs unchanged."""
     text = (Path(__file__).resolve().parents[1] / "docs" / "robot.md").read_text()

@@ -63,8 +63,6 @@ class FitScorer(nn.Module):
         super().__init__()
         self.robot = robot
         self.rho, self.beta, self.phi, self.loss = rho, beta, phi, loss
-        self.register_buffer("lower", torch.as_tensor(robot.joints.lower, dtype=torch.float32), persistent=False)
-        self.register_buffer("upper", torch.as_tensor(robot.joints.upper, dtype=torch.float32), persistent=False)
         self.eval().requires_grad_(False)
 
     @classmethod
@@ -78,13 +76,13 @@ class FitScorer(nn.Module):
         return super().train(False)  # frozen: BatchNorm statistics are the fit's
 
     def denormalise(self, k_norm: torch.Tensor) -> torch.Tensor:
-        return self.lower + k_norm * (self.upper - self.lower)
+        return self.robot.joints.denormalise(k_norm)
 
     @torch.no_grad()
     def reconstruct(self, x: torch.Tensor, k_hat_norm: torch.Tensor, ks: torch.Tensor | None = None):
         """(x_b, m_hat, x_hat) of frames x (B, 3, H, W) in [0, 1] under joints k_hat_norm (B, n)
         normalised; ``ks`` (B, n) physical units, or None to feed beta k_hat (module docstring)."""
-        n = self.lower.numel()
+        n = self.robot.n_joints
         size = (self.beta.renderer.height, self.beta.renderer.width)
         if x.dim() != 4 or x.shape[1] != 3 or tuple(x.shape[-2:]) != size:
             raise ValueError(f"FitScorer: x must be (B, 3, {size[0]}, {size[1]}) in [0, 1] (the model's size), "

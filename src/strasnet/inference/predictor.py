@@ -43,9 +43,6 @@ class Predictor:
         self.runners = [make_runner(m.psi, self.image_size, backend=backend, onnx_path=onnx if i == 0 else None,
                                     probe_batch=batch) for i, m in enumerate(members)]
         self.ensemble = Ensemble(members, tta=bool(tta) or None, runners=self.runners) if len(members) > 1 or tta else None
-        joints = self.robot.joints
-        self.lower = torch.as_tensor(joints.lower, dtype=torch.float32)
-        self.span = torch.as_tensor(joints.upper, dtype=torch.float32) - self.lower
         self.scorer = self._scorer(fit_score, first.path)
         self.models = [m.path for m in members]
 
@@ -80,9 +77,9 @@ class Predictor:
         """(k (B, n), std (B, n) or None, normalised k (B, n)) of images (B, 3, H, W)."""
         if self.ensemble is None:
             k_norm = self.runners[0](x).float()
-            return (self.lower + k_norm * self.span).numpy(), None, k_norm
+            return self.robot.joints.denormalise(k_norm).numpy(), None, k_norm
         k_norm, std = self.ensemble.predict_norm(x)
-        return (self.lower + k_norm * self.span).numpy(), (std * self.span).numpy(), k_norm
+        return self.robot.joints.denormalise(k_norm).numpy(), self.robot.joints.scale(std).numpy(), k_norm
 
     @torch.inference_mode()
     def fit(self, x: torch.Tensor, k_norm: torch.Tensor, ks: torch.Tensor | None = None) -> np.ndarray | None:

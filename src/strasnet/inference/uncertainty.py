@@ -151,9 +151,6 @@ class Ensemble:
         self.device = torch.device(device)
         for m in self.members:
             m.psi.to(self.device)
-        joints = self.members[0].robot.joints
-        self.lower = torch.as_tensor(joints.lower, dtype=torch.float32, device=self.device)
-        self.span = torch.as_tensor(joints.upper, dtype=torch.float32, device=self.device) - self.lower
         self.robot = self.members[0].robot
         self.image_size = tuple(int(v) for v in self.members[0].content["image_size"])
 
@@ -177,4 +174,4 @@ class Ensemble:
     def predict(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(mean, std), each (B, n) in physical units (the std scaled by each joint's range)."""
         mean, std = self.predict_norm(x)
-        return self.lower + mean * self.span, std * self.span
+        return self.robot.joints.denormalise(mean), self.robot.joints.scale(std)

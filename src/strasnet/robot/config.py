@@ -146,8 +146,13 @@ class JointSpace:
         return (k - lo) / span
 
     def denormalise(self, kn):
+        """[0, 1] over the configured ranges -> physical joints (numpy or torch, last dim n)."""
         lo, span = _like(self.lower, kn), _like(self.span, kn)
         return kn * span + lo
+
+    def scale(self, spread):
+        """A spread (std, error) in normalised units -> physical units (numpy or torch, last dim n)."""
+        return spread * _like(self.span, spread)
 
 
 @dataclass(frozen=True)

@@ -183,6 +183,19 @@ def test_the_study_ranks_chooses_and_pools_on_a_synthetic_run(tmp_path):
     assert "falls_rise" not in pooled and "loss_a_rise" not in pooled  # no loss_a logged
 
 
+def test_the_oracle_is_pooled_on_its_own_never_into_all(tmp_path):
+    """oracle_k's val/crit/* are losses against the true k: they must not vote in the label-free pool."""
+    write_run(tmp_path / "runs" / "a", synthetic_rows([9.0, 5.0, 6.0, 7.0, 8.0]))
+    oracle = write_run(tmp_path / "runs" / "oracle", synthetic_rows([5.0] * 5, [0.50, 0.55, 0.60, 0.65, 0.70]), tolerance=0.0)
+    hp = yaml.safe_load((oracle / "csv" / "hparams.yaml").read_text())
+    (oracle / "csv" / "hparams.yaml").write_text(yaml.safe_dump({**hp, "target": "k"}))
+    report = study([tmp_path / "runs"])
+    assert [r["method"] for r in report["runs"]] == ["bsup_soft_ks", "oracle_k"]
+    assert report["pooled"]["all"]["last_epoch"]["runs"] == 1
+    assert report["pooled"]["all"]["last_epoch"]["rho"]["iou_mean"] == pytest.approx(0.0)  # run a alone
+    assert report["pooled"]["oracle_k"]["last_epoch"]["rho"]["iou_mean"] == pytest.approx(1.0)
+
+
 def test_pooling_is_the_mean_of_the_per_run_rho_and_legacy_runs_are_read(tmp_path):
     a = write_run(tmp_path / "runs" / "a", synthetic_rows([9.0, 5.0, 6.0, 7.0, 8.0]))
     rising = [0.50, 0.55, 0.60, 0.65, 0.70]  # the latest epoch is the best: last_epoch's rho is +1

@@ -26,6 +26,7 @@ from typing import Any, Sequence
 
 from strasnet.errors import UserError
 from strasnet.evaluation.criteria import UntilRise
+from strasnet.evaluation.tables import ORACLE
 from strasnet.pipeline.sweep import read_yaml, run_joints
 
 CRIT, GT = "val/crit/", "val/gt/"
@@ -87,7 +88,7 @@ def run_method(run: Path) -> str:
     if "inpaint_ckpt" in hp or "alpha_r" in hp:
         return "ours"
     if hp.get("target") == "k":
-        return "oracle_k"
+        return ORACLE
     return "bsup_ks" if float(hp.get("tolerance", 0.0) or 0.0) == 0.0 else "bsup_soft_ks"
 
 
@@ -219,8 +220,11 @@ def study(paths: Sequence[Path]) -> dict[str, Any]:
     for run, name in zip(runs, short_names(found)):
         run["run"] = name
     methods = sorted({r["method"] for r in runs})
+    # The oracle's criteria are losses against the true k (a ceiling may look at labels): pooled on
+    # their own, never into "all", which is the label-free choice the study is for.
+    label_free = [r for r in runs if r["method"] != ORACLE]
     return {"schema": 1, "command": "make bench-criteria", "inputs": [str(p) for p in paths], "runs": runs,
-            "pooled": {"all": pool(runs), **{m: pool([r for r in runs if r["method"] == m]) for m in methods}}}
+            "pooled": {"all": pool(label_free), **{m: pool([r for r in runs if r["method"] == m]) for m in methods}}}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -107,7 +107,8 @@ def markdown(report: dict) -> str:
         "",
     ]
     for group, pooled in report["pooled"].items():
-        lines += [f"## {'All runs' if group == 'all' else group}", "", *pooled_table(pooled), ""]
+        title = "All label-free runs (every method but oracle_k, whose criteria look at k)" if group == "all" else group
+        lines += [f"## {title}", "", *pooled_table(pooled), ""]
     lines += ["## Epoch each criterion chooses (mean IoU and nMAE there)", "", *choice_table(runs), "", "## Criteria", ""]
     names = list(dict.fromkeys(n for r in runs for n in r["criteria"]))
     lines += [f"- `{n}`: {about(n)}" for n in names]

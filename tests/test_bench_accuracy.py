@@ -82,7 +82,7 @@ def test_bar_with_an_oracle_by_hand():
     assert rows["left t_mae_mm: raw k_s / 3.6"]["reachable"] is True  # oracle 1.0 <= 2.22
     assert rows["right IoU above the paper's"]["reachable"] is True  # oracle 0.95 > 0.854
     md = to_markdown({**_report_of(table), "bar": list(rows.values())})
-    assert "The oracle does not beat raw k_s on: right t_mae_mm" in md and "| oracle_k |" in md
+    assert "The oracle does not beat raw k_s by 5 % of raw's error (of 1 - IoU) on: right t_mae_mm" in md and "| oracle_k |" in md
 
 
 def _report_of(table: dict) -> dict:

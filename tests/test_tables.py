@@ -3,6 +3,8 @@ rendered table of today's STRAS results against one written by hand."""
 
 from __future__ import annotations
 
+import pytest
+
 from strasnet.evaluation.tables import (
     gain_share,
     gain_shares,
@@ -75,6 +77,11 @@ def test_gain_share_by_hand():
     assert gain_share(raw=0.3, method=0.75, oracle=0.8, higher_is_better=True) == (0.75 - 0.3) / (0.8 - 0.3)
     assert gain_share(raw=4.0, method=1.0, oracle=4.5, higher_is_better=False) is None  # oracle worse than raw
     assert gain_share(raw=4.0, method=1.0, oracle=4.0, higher_is_better=False) is None  # nothing to gain
+    # less than MIN_GAIN (5 %) of raw's error, or of 1 - raw's IoU, to gain: no share either
+    assert gain_share(raw=4.0, method=1.0, oracle=3.81, higher_is_better=False) is None
+    assert gain_share(raw=4.0, method=3.9, oracle=3.79, higher_is_better=False) == pytest.approx(0.1 / 0.21)
+    assert gain_share(raw=0.6, method=0.7, oracle=0.619, higher_is_better=True) is None
+    assert gain_share(raw=0.6, method=0.61, oracle=0.621, higher_is_better=True) == pytest.approx(0.01 / 0.021)
     assert gain_share(raw=4.0, method=5.0, oracle=2.0, higher_is_better=False) == -0.5  # worse than raw: negative
 
 
@@ -89,5 +96,5 @@ def test_gain_shares_table_of_stras_with_an_oracle():
     assert unreachable(res) == ["right t_mae_mm"]
     md = results_markdown(res)
     assert "| ours | 75 % | 77 % | 74 % | 70 % | - | 55 % | 67 % | 85 % |" in md  # the issue's hand-computed shares
-    assert "The oracle does not beat raw k_s on: right t_mae_mm" in md
+    assert "The oracle does not beat raw k_s by 5 % of raw's error (of 1 - IoU) on: right t_mae_mm" in md
     assert gain_shares(STRAS) == {}  # no oracle row, no shares

@@ -97,12 +97,19 @@ def results_markdown(results: dict, title: str | None = None) -> str:
 
 
 # -- the share of the achievable gain ---------------------------------------------------------
+# The least gain raw k_s -> oracle that a share is read against: this fraction of raw k_s's error
+# (of 1 - its IoU for IoU). Below it the denominator is noise (an oracle 0.001 mm better than raw
+# made a share of -131075 % at 128 x 160) and the metric counts as not reachable at this size.
+MIN_GAIN = 0.05
+
+
 def gain_share(raw: float, method: float, oracle: float, higher_is_better: bool) -> float | None:
     """``(raw - method) / (raw - oracle)`` for an error, ``(method - raw) / (oracle - raw)`` for a
     score: 1 = the oracle's result, 0 = no better than the measured k_s. None where the oracle
-    does not beat raw k_s (nothing to gain at this size)."""
+    does not beat raw k_s by :data:`MIN_GAIN` (nothing to gain at this size)."""
     gain = (oracle - raw) if higher_is_better else (raw - oracle)
-    if not gain > 0:
+    room = (1.0 - raw) if higher_is_better else raw
+    if not gain > MIN_GAIN * room:
         return None
     return ((method - raw) if higher_is_better else (raw - method)) / gain
 
@@ -123,7 +130,7 @@ def gain_shares(results: Mapping) -> dict[str, dict[str, dict[str, float | None]
 
 
 def unreachable(results: Mapping) -> list[str]:
-    """``"<instrument> <metric>"`` wherever the oracle does not beat raw k_s."""
+    """``"<instrument> <metric>"`` wherever the oracle does not beat raw k_s (by :data:`MIN_GAIN`)."""
     methods = results["methods"]
     raw, oracle = methods[RAW], methods[ORACLE]
     return [f"{inst} {key}" for inst in oracle for key in oracle[inst] if key in raw[inst]
@@ -146,7 +153,8 @@ def gain_share_markdown(results: Mapping) -> list[str]:
         *md_table(head, rows),
         "",
         "The oracle beats raw k_s everywhere." if not lost else
-        "The oracle does not beat raw k_s on: " + ", ".join(lost) + " (no share there).",
+        f"The oracle does not beat raw k_s by {100 * MIN_GAIN:.0f} % of raw's error (of 1 - IoU) on: "
+        + ", ".join(lost) + " (no share there).",
     ]
 
 

@@ -13,7 +13,7 @@ from pathlib import Path
 from rich.table import Table
 
 from strasnet.data.sequence import generate_sequence
-from strasnet.evaluation.tables import LABELS, ORACLE, gain_shares, metric_columns, unreachable
+from strasnet.evaluation.tables import LABELS, MIN_GAIN, ORACLE, gain_shares, metric_columns, unreachable
 from strasnet.inference.predict import run_predict
 from strasnet.pipeline.protocol import console, run_protocol
 from strasnet.train import compose_config
@@ -50,7 +50,8 @@ def print_table(results: dict, title: str) -> None:
     console.print(table)
     lost = unreachable(results)
     if lost:
-        console.print("the oracle does not beat raw k_s on " + ", ".join(lost) + ": nothing to gain there at this size")
+        console.print(f"the oracle does not beat raw k_s by {100 * MIN_GAIN:.0f} % on " + ", ".join(lost)
+                      + ": nothing to gain there at this size")
 
 
 def run_demo(out: Path, frames: int | None = None, size: tuple[int, int] | None = None, seed: int = 0) -> dict:

@@ -144,7 +144,7 @@ def test_a_named_report_and_its_why(tmp_path):
     (tmp_path / "seed0" / "results.json").write_text(json.dumps(fake_results(0, table, "bench_cpu_64x80")))
     out = tmp_path / "rep"
     argv = ["--report-only", "--work", str(tmp_path), "--out", str(out), "--experiment", "bench_cpu_64x80",
-            "--name", "bench-accuracy-64x80"]
+            "--name", "bench-accuracy-64x80", "--alongside", "nothing but an editor"]
     assert accuracy.main(argv) == 0
     assert sorted(p.name for p in out.iterdir()) == ["bench-accuracy-64x80.json", "bench-accuracy-64x80.md"]
     report = json.loads((out / "bench-accuracy-64x80.json").read_text())
@@ -153,6 +153,7 @@ def test_a_named_report_and_its_why(tmp_path):
     assert report["why"].splitlines()[0] == header.removeprefix("# ")
     md = (out / "bench-accuracy-64x80.md").read_text()
     assert report["why"] in md and "`bench-accuracy-64x80-errors.png`" in md
+    assert report["alongside"] == "nothing but an editor" and "meanwhile: nothing but an editor" in md
     # The paper's 20400 frames x 100 epochs at 570 x 760 against 80 % of 3000 frames x 3 epochs at 64 x 80.
     ratio = 570 * 760 * 20400 * 100 / (64 * 80 * 2400 * 3)
     assert f"about {ratio:.0f} times" in md

@@ -80,6 +80,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--parallel", action="store_true", help="run the seeds side by side")
     p.add_argument("--threads", type=int, default=None, help="torch threads per seed")
     p.add_argument("--no-report", action="store_true", help="run, write no report")
+    p.add_argument("--alongside", default=None, help="what else ran on the machine meanwhile (said in the report)")
     p.add_argument("--report-only", action="store_true", help="rewrite the report from the seed folders")
     args = p.parse_args(argv)
     work = args.work.resolve()
@@ -101,6 +102,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not per_seed:
         raise SystemExit(f"bench-accuracy: no finished seed of experiment={args.experiment} under {work}")
     report = build_report(per_seed, args.experiment, work, args.name)
+    if args.alongside:
+        report["alongside"] = args.alongside
     json_path, md_path = write_report(report, args.out, work)
     print(md_path.read_text())
     print(f"wrote {json_path} and {md_path}")

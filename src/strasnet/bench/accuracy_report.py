@@ -101,7 +101,10 @@ def stages_lines(report: dict) -> list[str]:
     stages = list(per_seed[str(seeds[0])]["wall_s"])
     rows = ([s, per_seed[str(s)].get("torch_threads", "?"),
              *(f"{per_seed[str(s)]['wall_s'].get(k, float('nan')):.0f}" for k in stages)] for s in seeds)
-    return lines + md_table(["seed", "torch threads", *stages], rows)
+    lines += md_table(["seed", "torch threads", *stages], rows)
+    if report.get("alongside"):
+        lines += ["", f"What else ran on the machine meanwhile: {report['alongside']}"]
+    return lines
 
 
 def machine_lines(report: dict) -> list[str]:

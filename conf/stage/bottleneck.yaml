@@ -16,8 +16,10 @@ stage:
     decoder_depth: 3
     lr: 5.0e-4                     # psi
     # phi. The paper: 1e-5 over ~56k steps. CPU runs are ~100x shorter; on the demo data the
-    # label-free val/loss_r after 6 epochs was 32.7 with 1e-4 against 60.7 with 1e-5.
-    lr_decoder: 1.0e-4
+    # label-free val/loss_r after 6 epochs was 32.7 with 1e-4 against 60.7 with 1e-5, and after
+    # the demo's 8 epochs 14.9 with 1e-3 against 34.5 with 1e-4 (x_hat keeps its colour: val
+    # mean |x_hat - x| 0.091 against 0.212; docs/networks.md "Colour of x_hat").
+    lr_decoder: 1.0e-3
     alpha_a: 10.0
     # The paper set alpha_a, alpha_r "to balance the magnitude of the two losses" (10, 0.001 with
     # VGG-16 features). With EfficientNet-Lite0 features L_r starts near 80 and L_a near 0.12 (demo

@@ -141,7 +141,8 @@ def test_a_named_report_and_its_why(tmp_path):
     """--name sets the report's files and command; `why` is the experiment config's header."""
     table = {"raw_ks": RAW, "bsup_ks": BASE, "bsup_soft_ks": BASE, "ours": BASE}
     (tmp_path / "seed0").mkdir()
-    (tmp_path / "seed0" / "results.json").write_text(json.dumps(fake_results(0, table, "bench_cpu_64x80")))
+    seed = {**fake_results(0, table, "bench_cpu_64x80"), "epochs": {"physical": 8, "inpaint": 4, "ours": 3}}
+    (tmp_path / "seed0" / "results.json").write_text(json.dumps(seed))
     out = tmp_path / "rep"
     argv = ["--report-only", "--work", str(tmp_path), "--out", str(out), "--experiment", "bench_cpu_64x80",
             "--name", "bench-accuracy-64x80", "--alongside", "nothing but an editor"]
@@ -154,7 +155,8 @@ def test_a_named_report_and_its_why(tmp_path):
     md = (out / "bench-accuracy-64x80.md").read_text()
     assert report["why"] in md and "`bench-accuracy-64x80-errors.png`" in md
     assert report["alongside"] == "nothing but an editor" and "meanwhile: nothing but an editor" in md
-    # The paper's 20400 frames x 100 epochs at 570 x 760 against 80 % of 3000 frames x 3 epochs at 64 x 80.
+    # The paper's 20400 frames x 100 epochs at 570 x 760 against 80 % of 3000 frames x the regressors'
+    # 3 epochs (not rho's 8) at 64 x 80.
     ratio = 570 * 760 * 20400 * 100 / (64 * 80 * 2400 * 3)
     assert f"about {ratio:.0f} times" in md
 

@@ -25,7 +25,8 @@ def why_lines(report: dict) -> list[str]:
     """Why this budget: the experiment config's own header (kept in the report as ``why``), and
     how far this is from the paper's training."""
     res, proto = report["results"], report["protocol"]
-    epochs = max((report["per_seed"][str(report["seeds"][0])].get("epochs") or {"": 0}).values())
+    run = report["per_seed"][str(report["seeds"][0])].get("epochs") or {}
+    epochs = max((run[m] for m in REGRESSORS if run.get(m)), default=0)  # the regressors', not rho's
     ours = res["image_size"][0] * res["image_size"][1] * proto["frames"] * 0.8 * max(epochs, 1)
     paper = PAPER_TRAINING["size"][0] * PAPER_TRAINING["size"][1] * PAPER_TRAINING["frames"] * PAPER_TRAINING["epochs"]
     return ["", "## Why this budget", "", report.get("why", "").rstrip(), "",

@@ -141,7 +141,8 @@ def test_a_named_report_and_its_why(tmp_path):
     """--name sets the report's files and command; `why` is the experiment config's header."""
     table = {"raw_ks": RAW, "bsup_ks": BASE, "bsup_soft_ks": BASE, "ours": BASE}
     (tmp_path / "seed0").mkdir()
-    seed = {**fake_results(0, table, "bench_cpu_64x80"), "epochs": {"physical": 8, "inpaint": 4, "ours": 3}}
+    seed = {**fake_results(0, table, "bench_cpu_64x80"), "epochs": {"physical": 8, "inpaint": 4, "ours": 3},
+            "best_epochs": {"physical": 7, "inpaint": 3, "ours": 2}}
     (tmp_path / "seed0" / "results.json").write_text(json.dumps(seed))
     out = tmp_path / "rep"
     argv = ["--report-only", "--work", str(tmp_path), "--out", str(out), "--experiment", "bench_cpu_64x80",

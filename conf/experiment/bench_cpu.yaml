@@ -36,7 +36,7 @@ protocol:
   frames: 3000
   data_seed: 0    # one fixed benchmark dataset; SEED / --seeds vary the training only
   # learned rho, reported beside the analytic renderer the bottleneck uses: 256 one-cycle steps
-  # of 64 fresh pairs (~6 min here)
+  # of 64 fresh pairs (6.6-7.3 min in the committed runs)
   physical: [data.train_size=4096, trainer.max_epochs=4, stage.task.lr_schedule=onecycle, stage.task.lr=3e-3, stage.task.loss=bce+dice]
   # 2400 background frames, 3 epochs (450 batches; the 64 x 80 benchmark took 600)
   inpaint: [trainer.max_epochs=3]

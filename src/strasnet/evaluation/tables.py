@@ -98,7 +98,7 @@ def results_markdown(results: dict, title: str | None = None) -> str:
 
 # -- the share of the achievable gain ---------------------------------------------------------
 # The least gain raw k_s -> oracle that a share is read against: this fraction of raw k_s's error
-# (of 1 - its IoU for IoU). Below it the denominator is noise (an oracle 0.001 mm better than raw
+# (of 1 - its IoU for IoU). Below it the denominator is noise (an oracle 0.0003 mm better than raw
 # made a share of -131075 % at 128 x 160) and the metric counts as not reachable at this size.
 MIN_GAIN = 0.05
 

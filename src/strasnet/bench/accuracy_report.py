@@ -11,6 +11,7 @@ from pathlib import Path
 
 from strasnet.bench.accuracy_results import NAME, REGRESSORS, instruments_of
 from strasnet.bench.paper import table_ii
+from strasnet.data.generate import SPLIT_SHARES
 from strasnet.evaluation.tables import LABELS, ORACLE, gain_share_markdown, mae_key, md_head, md_row, md_table, results_table
 from strasnet.paths import write_texts
 from strasnet.pipeline.protocol import write_figures
@@ -27,7 +28,8 @@ def why_lines(report: dict) -> list[str]:
     res, proto = report["results"], report["protocol"]
     run = report["per_seed"][str(report["seeds"][0])].get("epochs") or {}
     epochs = max((run[m] for m in REGRESSORS if run.get(m)), default=0)  # the regressors', not rho's
-    ours = res["image_size"][0] * res["image_size"][1] * proto["frames"] * 0.8 * max(epochs, 1)
+    train = proto["frames"] * SPLIT_SHARES[0]  # the protocol generates its dataset with the default shares
+    ours = res["image_size"][0] * res["image_size"][1] * train * max(epochs, 1)
     paper = PAPER_TRAINING["size"][0] * PAPER_TRAINING["size"][1] * PAPER_TRAINING["frames"] * PAPER_TRAINING["epochs"]
     return ["", "## Why this budget", "", report.get("why", "").rstrip(), "",
             f"The paper trains on {PAPER_TRAINING['frames']} frames at {PAPER_TRAINING['size'][0]} x "

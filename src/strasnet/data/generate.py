@@ -46,6 +46,8 @@ GENERATOR_NAME = "strasnet.data.generate"
 # Limits of `strasnet generate` (docs/reliability.md): the sampled joints of every frame stay in
 # memory (10^7 frames: about 1 GB), and one frame's supersampled render buffers (2^26 pixels,
 # e.g. 4096 x 4096 at supersample 2: a few GB in VTK).
+# Default shares of the splits (train, val, test) of a generated dataset.
+SPLIT_SHARES = (0.8, 0.1, 0.1)
 MAX_FRAMES = 10_000_000
 MAX_SIDE = 4096
 MAX_RENDER_PIXELS = 2**26
@@ -78,7 +80,7 @@ def _split_counts(n: int, fractions: Sequence[float]) -> list[int]:
 
 
 def assign_days_and_splits(
-    rng: np.random.Generator, frames: int, days: int, splits: Sequence[float] = (0.8, 0.1, 0.1)
+    rng: np.random.Generator, frames: int, days: int, splits: Sequence[float] = SPLIT_SHARES
 ) -> tuple[np.ndarray, list[str]]:
     """Day (1-based, int) and split name of every frame.
 
@@ -143,7 +145,7 @@ def _background_source(backgrounds, height: int, width: int) -> BackgroundSource
 
 
 def check_generate_options(out, frames: int, seed: int, height: int, width: int, days: int, ss: int,
-                           splits: Sequence[float] = (0.8, 0.1, 0.1)) -> None:
+                           splits: Sequence[float] = SPLIT_SHARES) -> None:
     """Refuse, before anything is written, options that cannot work (:class:`UsageError`, with
     the limit): the limits keep one frame's render buffers and the run's arrays in memory."""
     if not 1 <= frames <= MAX_FRAMES:
@@ -176,7 +178,7 @@ def generate_dataset(
     days: int = 1,
     backgrounds: str | Path | BackgroundSource | None = None,
     robot: Robot | None = None,
-    splits: Sequence[float] = (0.8, 0.1, 0.1),
+    splits: Sequence[float] = SPLIT_SHARES,
     supersample: int | None = None,
     overwrite: bool = False,
     progress: bool = True,

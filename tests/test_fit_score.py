@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 
 import strasnet.losses.perceptual as perceptual
 from strasnet.cli import app
-from strasnet.inference.fit_score import FitScorer, per_frame_loss
+from strasnet.inference.fit_score import FitScorer
 from strasnet.inference.model_file import export_model, load_model
 from strasnet.losses.perceptual import PerceptualLoss
 from strasnet.models.backgroundizer import Backgroundizer
@@ -103,7 +103,7 @@ def test_gamma_travels_in_the_file_and_no_imagenet_file_is_read(tmp_path, monkey
 def test_per_frame_loss_is_each_frame_alone():
     pred, target = torch.rand(4, 3, 16, 20), torch.rand(4, 3, 16, 20)
     for loss in (PerceptualLoss("none"), PerceptualLoss("none", pixel="l1"), PerceptualLoss("none", pixel_weight=5.0)):
-        per = per_frame_loss(loss, pred, target)
+        per = loss.per_frame(pred, target)
         assert torch.allclose(per.mean(), loss(pred, target))
         assert torch.allclose(per[2], loss(pred[2:3], target[2:3]))
 

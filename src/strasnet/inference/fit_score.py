@@ -38,22 +38,6 @@ from strasnet.robot.config import Robot, robot_from_dict
 SEED = 0  # of beta's k_s draws (expansion 'sampled')
 
 
-def per_frame_loss(loss: PerceptualLoss, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """``loss(pred, target)`` for every frame on its own: (B, 3, H, W) x 2 -> (B,); its mean over
-    the batch is ``loss(pred, target)`` (every frame has the same number of feature values)."""
-    if pred.shape != target.shape:
-        raise ValueError(f"per_frame_loss: pred {tuple(pred.shape)} and target {tuple(target.shape)} differ")
-    fa, fb = loss.features(pred), loss.features(target)
-    l1 = loss.extractor is None and loss.pixel == "l1"
-    total = pred.new_zeros(pred.shape[0])
-    for w, a, b in zip(loss.layer_weights, fa, fb):
-        d = (a - b).abs() if l1 else (a - b).square()  # (B, C_l, H_l, W_l)
-        total = total + w * d.flatten(1).mean(1)
-    if loss.pixel_weight:
-        total = total + loss.pixel_weight * (pred - target).abs().flatten(1).mean(1)
-    return total
-
-
 class FitScorer(nn.Module):
     """``score(x, k_hat_norm, ks=None) -> (B,)``: the reconstruction loss of every frame under
     its predicted joints. Built from a model file's content with :meth:`from_model`, or from
@@ -102,7 +86,7 @@ class FitScorer(nn.Module):
     def score(self, x: torch.Tensor, k_hat_norm: torch.Tensor, ks: torch.Tensor | None = None) -> torch.Tensor:
         """(B,) L_r of each frame's reconstruction; lower = better fit."""
         _, _, x_hat = self.reconstruct(x, k_hat_norm, ks)
-        return per_frame_loss(self.loss, x_hat, x)
+        return self.loss.per_frame(x_hat, x)
 
     @torch.no_grad()
     def relative(self, x: torch.Tensor, k_hat_norm: torch.Tensor, ks: torch.Tensor | None = None) -> torch.Tensor:
@@ -114,5 +98,5 @@ class FitScorer(nn.Module):
         demo's held-out frames it ranked frames by their true error with Spearman 0.35 against
         -0.14 for L_r itself (docs/predict.md)."""
         x_b, _, x_hat = self.reconstruct(x, k_hat_norm, ks)
-        return per_frame_loss(self.loss, x_hat, x) / per_frame_loss(self.loss, x_b, x).clamp_min(1e-12)
+        return self.loss.per_frame(x_hat, x) / self.loss.per_frame(x_b, x).clamp_min(1e-12)
 

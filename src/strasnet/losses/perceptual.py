@@ -251,6 +251,21 @@ class PerceptualLoss(nn.Module):
         with torch.no_grad():
             return self.features(target)
 
+    def per_frame(self, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """The loss of every frame on its own: (B, 3, H, W) x 2 -> (B,); its mean over the batch
+        is ``self(pred, target)`` (every frame has the same number of feature values)."""
+        if pred.shape != target.shape:
+            raise ValueError(f"PerceptualLoss: pred {tuple(pred.shape)} and target {tuple(target.shape)} differ")
+        fa, fb = self.features(pred), self.features(target)
+        l1 = self.extractor is None and self.pixel == "l1"
+        total = pred.new_zeros(pred.shape[0])
+        for w, a, b in zip(self.layer_weights, fa, fb):
+            d = (a - b).abs() if l1 else (a - b).square()  # (B, C_l, H_l, W_l)
+            total = total + w * d.flatten(1).mean(1)
+        if self.pixel_weight:
+            total = total + self.pixel_weight * (pred - target).abs().flatten(1).mean(1)
+        return total
+
     def forward(self, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         if pred.shape != target.shape:
             raise ValueError(f"PerceptualLoss: pred {tuple(pred.shape)} and target {tuple(target.shape)} differ")

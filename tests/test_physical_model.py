@@ -5,7 +5,9 @@ import math
 import pytest
 import torch
 
-from strasnet.models.physical import PhysicalModule, default_depth
+from strasnet.models.physical import PhysicalModule, architecture_of, default_depth
+from strasnet.models.rho import build_rho
+from strasnet.robot.config import default_robot
 
 
 def bar_masks(k: torch.Tensor, h: int, w: int) -> torch.Tensor:
@@ -35,9 +37,50 @@ def test_shapes_and_range(h, w):
     assert torch.allclose(net.logits(torch.zeros(1, 6)).sigmoid(), net(torch.zeros(1, 6)))
 
 
-def test_every_parameter_gets_a_gradient():
+@pytest.mark.parametrize("h,w,s", [(128, 160, 2), (37, 51, 2), (64, 80, 4)])
+def test_subpixel_stack_works_at_a_fraction_of_the_size(h, w, s):
+    net = PhysicalModule(height=h, width=w, base_channels=4, max_channels=16, subpixel=s)
+    inner = (math.ceil(h / s), math.ceil(w / s))
+    assert net.depth == default_depth(*inner)
+    assert net.seed_hw == (math.ceil(inner[0] / 2**net.depth), math.ceil(inner[1] / 2**net.depth))
+    assert net(torch.rand(2, 6)).shape == (2, 2, h, w)
+    assert net.body[-1].upscale_factor == s and net.body[-2].out_channels == 2 * s * s
+
+
+def test_subpixel_cells_map_onto_their_instrument_and_pixel():
+    """Hand-set last convolution: channel c of the stack's output is the constant c, so the
+    masks' logits at (i, j) must read instrument * s^2 + (i mod s) * s + (j mod s) (PixelShuffle's layout)."""
+    s, h, w = 2, 8, 12
+    net = PhysicalModule(height=h, width=w, base_channels=4, max_channels=8, subpixel=s)
+    last = net.body[-2]
+    with torch.no_grad():
+        last.weight.zero_()
+        last.bias.copy_(torch.arange(last.out_channels, dtype=torch.float32))
+    out = net.logits(torch.rand(1, 6))[0]
+    i, j = torch.meshgrid(torch.arange(h), torch.arange(w), indexing="ij")
+    for inst in range(2):
+        assert torch.equal(out[inst], (inst * s * s + (i % s) * s + (j % s)).float())
+
+
+def test_learned_rho_is_rebuilt_from_the_recorded_architecture():
+    robot = default_robot()
+    net = PhysicalModule(n_joints=robot.n_joints, n_instruments=len(robot.instruments), height=24, width=32,
+                         base_channels=4, max_channels=8, subpixel=2)
+    hparams = {"base_channels": 4, "max_channels": 8, "subpixel": 2, "lr": 1e-3}
+    assert architecture_of(hparams) == {"base_channels": 4, "max_channels": 8, "subpixel": 2}
+    rho = build_rho("learned", robot, (24, 32), architecture=architecture_of(hparams))
+    rho.net.load_state_dict(net.state_dict())  # same layers, same shapes
+    net.eval()
+    k = torch.rand(3, robot.n_joints)
+    assert torch.equal(rho(k), net(k))
+    old = build_rho("learned", robot, (24, 32), architecture={"base_channels": 4, "max_channels": 8})
+    assert old.net.subpixel == 1  # files from before subpixel: the full-resolution stack
+
+
+@pytest.mark.parametrize("s", [1, 2])
+def test_every_parameter_gets_a_gradient(s):
     torch.manual_seed(1)
-    net = PhysicalModule(height=37, width=51, base_channels=8)
+    net = PhysicalModule(height=37, width=51, base_channels=8, subpixel=s)
     k = torch.rand(4, 6)
     torch.nn.functional.binary_cross_entropy_with_logits(net.logits(k), bar_masks(k, 37, 51)).backward()
     for name, p in net.named_parameters():

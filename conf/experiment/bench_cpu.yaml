@@ -35,9 +35,10 @@ tolerance: 0.1
 protocol:
   frames: 3000
   data_seed: 0    # one fixed benchmark dataset; SEED / --seeds vary the training only
-  # learned rho, reported beside the analytic renderer the bottleneck uses: 256 one-cycle steps
-  # of 64 fresh pairs (6.6-7.3 min in the committed runs)
-  physical: [data.train_size=4096, trainer.max_epochs=4, stage.task.lr_schedule=onecycle, stage.task.lr=3e-3, stage.task.loss=bce+dice]
+  # learned rho, reported beside the analytic renderer the bottleneck uses: 640 one-cycle steps
+  # of 64 fresh pairs, its stack at 64 x 80 with a sub-pixel output (docs/networks.md, "The
+  # learned rho"): ~0.3 s a step for the network, ~0.5 s for rendering the pairs
+  physical: [data.train_size=4096, trainer.max_epochs=10, stage.task.subpixel=2, stage.task.lr_schedule=onecycle, stage.task.lr=3e-3, stage.task.loss=bce+dice]
   # 2400 background frames, 3 epochs (450 batches; the 64 x 80 benchmark took 600)
   inpaint: [trainer.max_epochs=3]
   # overrides shared by every regressor (BSupK_s, BSupSoftK_s, ours, oracle_k), e.g.

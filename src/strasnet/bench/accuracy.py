@@ -17,6 +17,8 @@ Seeds run one after the other with torch's default threads (``--threads`` to set
 ``--parallel`` runs them side by side instead, one process and ``cpu_count // seeds`` threads each;
 on a 2-core machine that saves nothing (the bottleneck's step is memory-bound and took twice as
 long with two seeds side by side). ``--report-only`` rewrites the report from the seed folders.
+``--rerun STAGE ...`` fits only those stages again in finished seed folders and reuses the rest
+(:func:`strasnet.pipeline.protocol.run_protocol`); the report says which, and when.
 
 Nothing here looks at test labels before the final evaluation of each seed: checkpoints are
 chosen by each stage's label-free validation monitor, epochs and t are fixed by the experiment
@@ -40,17 +42,17 @@ import torch
 
 from strasnet.bench.accuracy_report import write_report
 from strasnet.bench.accuracy_results import EXPERIMENT, NAME, build_report, collect
-from strasnet.pipeline.protocol import protocol_settings, run_protocol
+from strasnet.pipeline.protocol import FITS, protocol_settings, run_protocol
 
 
-def run_seed(work: Path, seed: int, experiment: str = EXPERIMENT) -> dict:
-    """One seed of the protocol in ``work/seed<n>``; returns its results."""
+def run_seed(work: Path, seed: int, experiment: str = EXPERIMENT, rerun: Sequence[str] | None = None) -> dict:
+    """One seed of the protocol in ``work/seed<n>`` (only the ``rerun`` stages, if given); returns its results."""
     # A fixed data seed: one dataset in WORK/data for every seed; else each seed's own.
     shared = protocol_settings(experiment).get("data_seed") is not None
-    return run_protocol(work / f"seed{seed}", experiment, seed=seed, data_dir=work if shared else None)
+    return run_protocol(work / f"seed{seed}", experiment, seed=seed, data_dir=work if shared else None, rerun=rerun)
 
 
-def run_parallel(work: Path, seeds: Sequence[int], experiment: str, threads: int) -> None:
+def run_parallel(work: Path, seeds: Sequence[int], experiment: str, threads: int, rerun: Sequence[str] | None = None) -> None:
     """One child process per seed, ``threads`` torch threads each; waits for all, fails if any did."""
     env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
     procs = {}
@@ -58,7 +60,7 @@ def run_parallel(work: Path, seeds: Sequence[int], experiment: str, threads: int
         (work / f"seed{seed}").mkdir(parents=True, exist_ok=True)
         log = open(work / f"seed{seed}" / "bench.log", "w")
         cmd = [sys.executable, "-m", "strasnet.bench.accuracy", "--seeds", str(seed), "--work", str(work),
-               "--experiment", experiment, "--threads", str(threads), "--no-report"]
+               "--experiment", experiment, "--threads", str(threads), "--no-report", *(["--rerun", *rerun] if rerun else [])]
         procs[seed] = (subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env), log)
         print(f"seed {seed}: pid {procs[seed][0].pid}, log {log.name}", flush=True)
     failed = []
@@ -82,6 +84,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--no-report", action="store_true", help="run, write no report")
     p.add_argument("--alongside", default=None, help="what else ran on the machine meanwhile (said in the report)")
     p.add_argument("--report-only", action="store_true", help="rewrite the report from the seed folders")
+    p.add_argument("--rerun", nargs="+", choices=FITS, default=None, metavar="STAGE",
+                   help=f"fit only these stages again in finished seed folders ({', '.join(FITS)})")
     args = p.parse_args(argv)
     work = args.work.resolve()
     threads = args.threads
@@ -89,12 +93,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         t0 = time.perf_counter()
         if args.parallel and len(args.seeds) > 1:
             threads = threads or max(1, (os.cpu_count() or 1) // len(args.seeds))
-            run_parallel(work, args.seeds, args.experiment, threads)
+            run_parallel(work, args.seeds, args.experiment, threads, args.rerun)
         else:
             if threads:
                 torch.set_num_threads(threads)
             for seed in args.seeds:
-                run_seed(work, seed, args.experiment)
+                run_seed(work, seed, args.experiment, args.rerun)
         print(f"bench-accuracy: seeds {args.seeds} in {time.perf_counter() - t0:.0f} s", flush=True)
     if args.no_report:
         return 0

@@ -92,7 +92,8 @@ def stages_lines(report: dict) -> list[str]:
         "",
         f"- Physical module: the bottleneck uses the analytic renderer (`physical=analytic`); the learned "
         f"rho is trained with `{' '.join(proto['physical'])}` and reaches IoU {phys['mean']:.3f} on its "
-        f"test pairs (per seed: {', '.join(f'{v:.3f}' for v in phys['per_seed'].values())}).",
+        f"test pairs (per seed: {', '.join(f'{v:.3f}' for v in phys['per_seed'].values())})"
+        + _agreement_clause(phys.get("analytic_vs_reference") or {}) + ".",
         *(f"- Epochs run / label-free best epoch (0-based), seed {s}: "
           + ", ".join(f"{k} {r['epochs'][k]}/{r['best_epochs'][k]}" for k in r["epochs"])
           for s, r in ((s, per_seed[str(s)]) for s in seeds)),
@@ -105,9 +106,22 @@ def stages_lines(report: dict) -> list[str]:
     rows = ([s, per_seed[str(s)].get("torch_threads", "?"),
              *(f"{per_seed[str(s)]['wall_s'].get(k, float('nan')):.0f}" for k in stages)] for s in seeds)
     lines += md_table(["seed", "torch threads", *stages], rows)
+    for seed, reruns in (report.get("rerun") or {}).items():
+        said = "; ".join(f"{', '.join(r['stages'])} on {r['when']}" for r in reruns)
+        lines += ["", f"Seed {seed}: stages re-run (`--rerun`) in its finished folder: {said}; the other stages, and "
+                      "their times, are those of the first run, and its `total` is the sum of the stages."]
     if report.get("alongside"):
         lines += ["", f"What else ran on the machine meanwhile: {report['alongside']}"]
     return lines
+
+
+def _agreement_clause(floor: dict) -> str:
+    """", the analytic renderer ... agrees with VTK at IoU x" where the seeds measured it."""
+    known = {s: v for s, v in floor.items() if v is not None}
+    if not known:
+        return ""
+    return (f"; on the same pairs the analytic renderer it learns from agrees with the VTK reference at IoU "
+            f"{', '.join(f'{v:.4f}' for v in known.values())} (seed {', '.join(known)})")
 
 
 def machine_lines(report: dict) -> list[str]:

@@ -158,6 +158,7 @@ def build_report(per_seed: dict[int, dict], experiment: str = EXPERIMENT, work: 
     results = mean_results(per_seed)
     slowest = max(per_seed.values(), key=lambda r: r["wall_s"]["total"])
     iou = {s: r["physical_module"]["iou"] for s, r in per_seed.items()}
+    floor = {s: (r["physical_module"].get("analytic_vs_reference") or {}).get("iou") for s, r in per_seed.items()}
     return {
         "schema": 1,
         "experiment": experiment,
@@ -169,7 +170,10 @@ def build_report(per_seed: dict[int, dict], experiment: str = EXPERIMENT, work: 
         "seeds": list(per_seed),
         "results": results,
         "per_seed": {str(s): r for s, r in per_seed.items()},
-        "physical_iou": {"mean": sum(iou.values()) / len(iou), "per_seed": {str(s): v for s, v in iou.items()}},
+        "physical_iou": {"mean": sum(iou.values()) / len(iou), "per_seed": {str(s): v for s, v in iou.items()},
+                         # the analytic renderer (rho's teacher) against VTK on the same pairs
+                         "analytic_vs_reference": {str(s): v for s, v in floor.items()}},
+        "rerun": {str(s): r["rerun"] for s, r in per_seed.items() if r.get("rerun")},
         "wall_s": slowest["wall_s"],
         "bar": check_bar(results),
         "gain_share": gain_shares(results),

@@ -9,7 +9,7 @@ tensors only)::
     decoder = {
       "version": 1,
       "rho":  {"kind": "analytic" | "learned", "sharpness": float | None,
-               "architecture": {"base_channels", "max_channels"} | None, "state": {...}},
+               "architecture": {"base_channels", "max_channels", "subpixel"} | None, "state": {...}},
       "beta": {"base", "depth", "grid": [a, b], "expansion", "uncertainty_samples", "box_tolerance",
                "box_levels", "state": {...}},
       "phi":  {"mask_channels", "image_channels", "base", "depth", "norm", "state": {...}},

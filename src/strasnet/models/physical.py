@@ -15,14 +15,30 @@ at full resolution, capped at ``max_channels``.
 
 One output channel per instrument (paper: one image with a single channel; per-instrument masks
 are what this code base's data and IoU metrics carry; their union is the paper's mask).
+
+``subpixel = s > 1`` ends the stack at 1 / s of the size instead (the convolutions at full
+resolution are most of the cost): its last 3 x 3 convolution gives ``s * s`` channels per
+instrument, which ``nn.PixelShuffle(s)`` rearranges into the s x s pixels that each cell stands
+for (a sub-pixel convolution). Edges stay at full-resolution precision, since every output pixel
+has its own filter. ``ARCHITECTURE`` names the arguments a trained module must be rebuilt with.
 """
 
 from __future__ import annotations
 
 import math
 
+from typing import Any, Mapping
+
 import torch
 from torch import nn
+
+ARCHITECTURE = ("base_channels", "max_channels", "subpixel")
+
+
+def architecture_of(hparams: Mapping[str, Any]) -> dict[str, int]:
+    """The :data:`ARCHITECTURE` entries of a PhysicalModuleTask's hyper-parameters (files written
+    before ``subpixel`` existed lack it: those modules are the default, 1)."""
+    return {k: int(hparams[k]) for k in ARCHITECTURE if k in hparams}
 
 
 def default_depth(height: int, width: int, max_seed: int = 8) -> int:
@@ -45,6 +61,8 @@ class PhysicalModule(nn.Module):
         max_channels: cap of the widths near the seed.
         norm: BatchNorm after every convolution (generator style); off gives a per-sample mapping
             that is identical in train and eval mode.
+        subpixel: the stack works at 1 / subpixel of (height, width) and a sub-pixel
+            convolution gives the full size (1: the paper's full-resolution stack).
     """
 
     def __init__(
@@ -57,18 +75,21 @@ class PhysicalModule(nn.Module):
         depth: int | None = None,
         max_channels: int = 512,
         norm: bool = True,
+        subpixel: int = 1,
     ) -> None:
         super().__init__()
-        if min(n_joints, n_instruments, height, width, base_channels) < 1:
+        if min(n_joints, n_instruments, height, width, base_channels, subpixel) < 1:
             raise ValueError(
                 f"PhysicalModule: n_joints={n_joints}, n_instruments={n_instruments}, height={height}, "
-                f"width={width}, base_channels={base_channels}; all must be >= 1"
+                f"width={width}, base_channels={base_channels}, subpixel={subpixel}; all must be >= 1"
             )
-        d = default_depth(height, width) if depth is None else int(depth)
+        inner_h, inner_w = math.ceil(height / subpixel), math.ceil(width / subpixel)  # the stack's output
+        d = default_depth(inner_h, inner_w) if depth is None else int(depth)
         if d < 1:
             raise ValueError(f"PhysicalModule: depth={depth}; must be >= 1")
         self.n_joints, self.n_instruments, self.height, self.width, self.depth = n_joints, n_instruments, height, width, d
-        self.seed_hw = (math.ceil(height / 2**d), math.ceil(width / 2**d))
+        self.subpixel = subpixel
+        self.seed_hw = (math.ceil(inner_h / 2**d), math.ceil(inner_w / 2**d))
         widths = [min(base_channels * 2 ** (d - j), max_channels) for j in range(d + 1)]  # seed -> full res
         self.seed_channels = widths[0]
 
@@ -86,7 +107,9 @@ class PhysicalModule(nn.Module):
             layers += [nn.Conv2d(c_in, c_in, 3, padding=1, bias=not norm), *norm_act(c_in)]
             # kernel 4, stride 2, padding 1: exactly doubles the size, no checkerboard offset
             layers += [nn.ConvTranspose2d(c_in, c_out, 4, stride=2, padding=1, bias=not norm), *norm_act(c_out)]
-        layers.append(nn.Conv2d(widths[-1], n_instruments, 3, padding=1))
+        layers.append(nn.Conv2d(widths[-1], n_instruments * subpixel**2, 3, padding=1))
+        if subpixel > 1:
+            layers.append(nn.PixelShuffle(subpixel))  # (I s^2, h, w) -> (I, h s, w s)
         self.body = nn.Sequential(*layers)
 
     def logits(self, k: torch.Tensor) -> torch.Tensor:
@@ -94,7 +117,7 @@ class PhysicalModule(nn.Module):
         if k.dim() != 2 or k.shape[1] != self.n_joints:
             raise ValueError(f"PhysicalModule: k must be (B, {self.n_joints}) normalised joints, got {tuple(k.shape)}")
         seed = self.fc(k).view(k.shape[0], self.seed_channels, *self.seed_hw)  # (B, C0, h0, w0)
-        out = self.body(seed)  # (B, I, h0 * 2^d, w0 * 2^d)
+        out = self.body(seed)  # (B, I, h0 * 2^d * subpixel, w0 * 2^d * subpixel)
         return out[..., : self.height, : self.width]
 
     def forward(self, k: torch.Tensor) -> torch.Tensor:

@@ -15,7 +15,7 @@ from typing import Any, Mapping, Sequence
 import torch
 from torch import nn
 
-from strasnet.models.physical import PhysicalModule
+from strasnet.models.physical import PhysicalModule, architecture_of
 from strasnet.render.soft import SoftRenderer
 from strasnet.robot.config import Robot
 
@@ -50,7 +50,7 @@ def build_rho(
     architecture: Mapping[str, Any] | None = None,
 ) -> nn.Module:
     """A frozen rho of the given kind; ``learned`` needs the ``architecture`` of the trained
-    physical module (``base_channels``, ``max_channels``: its task's hyper-parameters)."""
+    physical module (its task's hyper-parameters named in ``models.physical.ARCHITECTURE``)."""
     if kind == "analytic":
         rho: nn.Module = AnalyticRho(robot, image_size, sharpness)
     elif kind == "learned":
@@ -62,8 +62,7 @@ def build_rho(
                 n_instruments=len(robot.instruments),
                 height=int(image_size[0]),
                 width=int(image_size[1]),
-                base_channels=int(architecture["base_channels"]),
-                max_channels=int(architecture["max_channels"]),
+                **architecture_of(architecture),
             )
         )
     else:

@@ -11,6 +11,11 @@ Every stage runs in this process through the same ``run_fit`` / ``run_test`` as 
 run folders sit under ``OUT/runs``. Every checkpoint is chosen by the stage's label-free monitor on the
 validation split (the oracle's on its validation loss against k: a ceiling may look at labels);
 the test split is read once, by the final evaluation.
+
+``rerun`` fits only the named stages again in a seed folder that holds a finished run, reusing
+the others' checkpoints (a changed stage of an hour-long benchmark costs its own minutes); ours
+follows inpaint (it trains on beta), and the final evaluation always runs again. The results
+record which stages were re-run, and when; the reused stages keep their recorded wall times.
 """
 
 from __future__ import annotations
@@ -18,6 +23,8 @@ from __future__ import annotations
 import json
 import shutil
 import time
+from collections.abc import Sequence
+from datetime import datetime, timezone
 from pathlib import Path
 
 import torch
@@ -29,8 +36,12 @@ from strasnet.data.generate import generate_dataset
 from strasnet.data.preview import write_preview
 from strasnet.data.validate import check_data_report
 from strasnet.errors import UsageError
+from strasnet.evaluation.renderers import renderer_agreement
 from strasnet.pipeline.report import write_any_report
-from strasnet.train import compose_config, run_stage
+from strasnet.robot.config import robot_from_dict
+from strasnet.train import build_datamodule, compose_config, run_stage
+
+FITS = ("physical", "inpaint", "bsup_ks", "bsup_soft_ks", "ours", "oracle_k")  # the protocol's fits, in order
 
 console = Console(width=150)  # the results table is wide; never fold it
 
@@ -77,6 +88,7 @@ def run_protocol(
     frames: int | None = None,
     size: tuple[int, int] | None = None,
     data_dir: Path | None = None,
+    rerun: Sequence[str] | None = None,
 ) -> dict:
     """Run every stage for one seed; writes ``out/results.{json,md}`` and returns the results.
 
@@ -84,6 +96,7 @@ def run_protocol(
     dataset is generated with the experiment's ``protocol.data_seed`` when it sets one (a fixed
     benchmark dataset, shared by every training seed), else with ``seed``; it lives in
     ``data_dir`` (default ``out``)``/data`` and is reused there when it validates and matches.
+    ``rerun``: the stages (of :data:`FITS`) to fit again in ``out``; the others are reused.
     """
     settings = protocol_settings(experiment)
     frames = frames or settings["frames"]
@@ -92,17 +105,27 @@ def run_protocol(
     data_seed = seed if data_seed is None else int(data_seed)
     out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)
-    (out / "results.json").unlink(missing_ok=True)  # a run that fails leaves no stale result
     runs = out / "runs"
-    shutil.rmtree(runs, ignore_errors=True)  # every stage is trained afresh; no stale checkpoints
+    previous = _previous_run(out, experiment, seed, rerun)
+    (out / "results.json").unlink(missing_ok=True)  # a run that fails leaves no stale result
+    refit = set(FITS) if previous is None else set(rerun) | ({"ours"} if "inpaint" in rerun else set())
+    if previous is None:
+        shutil.rmtree(runs, ignore_errors=True)  # every stage is trained afresh; no stale checkpoints
+    else:
+        for key in [*refit, "test"] + (["physical_test"] if "physical" in refit else []):
+            shutil.rmtree(runs / key, ignore_errors=True)
     wall: dict[str, float] = {}
     t0 = time.perf_counter()
     root = make_dataset(Path(data_dir or out).resolve(), frames, size, data_seed)
-    wall["dataset"] = time.perf_counter() - t0
+    wall["dataset"] = time.perf_counter() - t0 if previous is None else previous["wall_s"]["dataset"]
 
     common = [f"experiment={experiment}", f"data.image_size=[{size[0]},{size[1]}]", f"seed={seed}"]
 
     def stage(key: str, entry: str, overrides: list[str]) -> dict:
+        if key not in refit and key != "test":
+            console.print(f"[green]reusing {entry} {key} (seed {seed}) from {runs / key}")
+            wall[key] = previous["wall_s"][key]
+            return _reused_fit(runs / key)
         t = time.perf_counter()
         console.rule(f"[bold]{entry} {key} (seed {seed})")
         summary = run_stage(entry, [*common, *overrides], runs / key)
@@ -112,7 +135,13 @@ def run_protocol(
     # The learned rho is trained and reported; the bottleneck runs with the exact analytic
     # renderer (physical=analytic), so rho gets a short schedule of its own.
     physical = stage("physical", "fit", ["stage=physical", *settings["physical"]])
-    phys_test = run_stage("test", [*common, "stage=physical", f"ckpt={physical['best_ckpt']}"], runs / "physical_test")
+    if "physical" in refit:
+        test_pairs = [*common, "stage=physical"]
+        phys_test = run_stage("test", [*test_pairs, f"ckpt={physical['best_ckpt']}"], runs / "physical_test")
+        # the floor under any learned rho: the analytic renderer against VTK on the same test pairs
+        phys_test["analytic_vs_reference"] = reference_agreement(test_pairs)
+    else:
+        phys_test = previous["physical_module"]
     inpaint = stage("inpaint", "fit", ["stage=inpaint", f"data.root={root}", *settings["inpaint"]])
     data = ["data=semisynthetic", f"data.root={root}"]
     # The regressors' fits share one set of overrides (protocol.regressors, e.g.
@@ -128,17 +157,20 @@ def run_protocol(
         "test", "test",
         ["stage=evaluate", *data, *(f"stage.task.methods.{m}={s['best_ckpt']}" for m, s in methods.items())],
     )
-    wall["total"] = time.perf_counter() - t0
+    wall["total"] = time.perf_counter() - t0 if previous is None else sum(wall.values())
     results["seed"] = seed
     results["data_seed"] = data_seed
     results["torch_threads"] = torch.get_num_threads()
     results["experiment"] = experiment
-    results["physical_module"] = {"iou": phys_test.get("iou"), "instruments": phys_test.get("instruments")}
+    results["physical_module"] = {k: phys_test.get(k) for k in ("iou", "instruments", "analytic_vs_reference")}
     fits = {"physical": physical, "inpaint": inpaint, **methods}
     results["epochs"] = {k: s.get("epochs") for k, s in fits.items()}
     results["model_files"] = {k: s.get("model_file") for k, s in methods.items()}
     results["best_epochs"] = {k: _best_epoch(s) for k, s in fits.items()}
     results["wall_s"] = {k: round(v, 1) for k, v in wall.items()}
+    if previous is not None:
+        when = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+        results["rerun"] = [*previous.get("rerun", []), {"stages": [k for k in FITS if k in refit], "when": when}]
     (out / "results.json").write_text(json.dumps(results, indent=2))
     md = (runs / "test" / "results.md").read_text()
     md += f"\nPhysical module (learned rho) IoU on its test pairs: {phys_test.get('iou', float('nan')):.3f}\n"
@@ -148,6 +180,49 @@ def run_protocol(
     for figure in write_figures(runs / "test"):
         shutil.copy(figure, out / figure.name)
     return results
+
+
+def reference_agreement(overrides: list[str]) -> dict:
+    """:func:`renderer_agreement` on the test pairs of the physical stage composed from ``overrides``."""
+    cfg = compose_config("config", overrides)
+    pairs = build_datamodule(cfg)
+    pairs.setup("test")
+    robot = robot_from_dict(OmegaConf.to_container(cfg.robot, resolve=True))
+    return renderer_agreement(robot, cfg.data.image_size, pairs.test_set.k.numpy())
+
+
+def _previous_run(out: Path, experiment: str, seed: int, rerun: Sequence[str] | None) -> dict | None:
+    """The finished results of ``out`` that ``rerun`` builds on (None when everything is fitted)."""
+    if rerun is None:
+        return None
+    unknown = sorted(set(rerun) - set(FITS))
+    if unknown or not rerun:
+        raise UsageError(f"rerun: expected stages among {', '.join(FITS)}, got {', '.join(unknown) or 'none'}")
+    path = out / "results.json"
+    if not path.is_file():
+        raise UsageError(f"rerun {' '.join(rerun)}: {path} is missing; run the whole seed first")
+    previous = json.loads(path.read_text())
+    if previous.get("experiment") != experiment or previous.get("seed") != seed:
+        raise UsageError(f"rerun: {path} holds experiment={previous.get('experiment')} seed={previous.get('seed')}, "
+                         f"not experiment={experiment} seed={seed}")
+    return previous
+
+
+def _reused_fit(run_dir: Path) -> dict:
+    """The summary (``fit.json``) of a finished fit, its file paths moved to where ``run_dir`` is now."""
+    path = run_dir / "fit.json"
+    summary = json.loads(path.read_text()) if path.is_file() else {}
+    if summary.get("status") != "finished":
+        raise UsageError(f"rerun: {path} is not a finished fit; re-run that stage too")
+    recorded = Path(summary["output_dir"])
+    for key in ("best_ckpt", "last_ckpt", "model_file"):
+        if summary.get(key):
+            try:
+                summary[key] = str(run_dir / Path(summary[key]).relative_to(recorded))
+            except ValueError:
+                pass  # recorded outside its run folder: keep it as it is
+    summary["output_dir"] = str(run_dir)
+    return summary
 
 
 def write_figures(test_dir: Path) -> list[Path]:

@@ -33,6 +33,7 @@ from strasnet.models.backgroundizer import Backgroundizer, expansion_options
 from strasnet.models.bottleneck import KinematicBottleneck
 from strasnet.models.decoder import UUNet
 from strasnet.models.inpaint import PartialConvUNet
+from strasnet.models.physical import architecture_of
 from strasnet.models.rho import build_rho
 from strasnet.tasks.background_cache import OFF, BackgroundCache
 from strasnet.tasks.checkpoint import stage_state, sub_state
@@ -117,7 +118,7 @@ class BottleneckTask(RegressionTask):
             if not hp.physical_ckpt:
                 raise UsageError("physical=learned needs stage.task.physical_ckpt=PATH (a PhysicalModuleTask checkpoint)")
             php, state = stage_state(hp.physical_ckpt, "PhysicalModuleTask", "stage.task.physical_ckpt", self.image_size)
-            hp.physical_module = {"base_channels": php["base_channels"], "max_channels": php["max_channels"]}
+            hp.physical_module = architecture_of(php)
             self.model.rho = self.build_rho(hp.physical_module).to(self.device)
             self.model.rho.net.load_state_dict(sub_state(state, "net."))
 

@@ -18,6 +18,7 @@ import torch
 
 from strasnet.errors import UserError
 from strasnet.evaluation.tables import LABELS
+from strasnet.models.physical import architecture_of
 from strasnet.models.regressor import Regressor, build_regressor
 from strasnet.robot.config import robot_from_dict
 from strasnet.tasks.base import CHECKPOINT_FORMAT, INFO_KEY
@@ -156,7 +157,7 @@ def upgrade(ckpt: dict, path: str | Path) -> dict:
                     raise CheckpointError(f"checkpoint {path}: strasnet 0.1 file with a learned rho whose architecture "
                                           f"is recorded only in {phys}, which is gone; put that file back to load it")
                 php = torch.load(phys, map_location="cpu", weights_only=True)["hyper_parameters"]
-                hp["physical_module"] = {"base_channels": php["base_channels"], "max_channels": php["max_channels"]}
+                hp["physical_module"] = architecture_of(php)
         state = new
     robot = robot_from_dict(hp["robot"])
     tolerance = hp.get("tolerance")

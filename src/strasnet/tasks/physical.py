@@ -43,6 +43,7 @@ class PhysicalModuleTask(BaseTask):
         loss: str = "bce",
         dice_weight: float = 1.0,
         lr_schedule: str = "constant",
+        subpixel: int = 1,
     ):
         super().__init__(robot, image_size)
         if loss not in ("bce", "dice", "bce+dice"):
@@ -57,6 +58,7 @@ class PhysicalModuleTask(BaseTask):
             width=self.image_size[1],
             base_channels=base_channels,
             max_channels=max_channels,
+            subpixel=subpixel,
         )
         n_inst = len(self.robot.instruments)
         self.val_iou = MaskIoU(n_inst)

@@ -1,0 +1,67 @@
+"""``run_protocol(..., rerun=...)``: only the named stages are fitted again in a finished seed
+folder (moved since, as benchmark folders are); the rest are reused, file for file."""
+
+import shutil
+
+import pytest
+
+from strasnet.errors import UsageError
+from strasnet.pipeline.protocol import FITS, run_protocol
+
+
+def _ckpt(seed_dir, key):
+    return next((seed_dir / "runs" / key / "checkpoints").glob("best-*.ckpt"))
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    first = tmp_path_factory.mktemp("protocol") / "first" / "seed0"
+    results = run_protocol(first, "smoke", seed=0)
+    moved = first.parent.parent / "moved" / "seed0"
+    shutil.move(str(first), moved)  # fit.json's paths now point to a folder that is gone
+    return moved, results
+
+
+def test_a_whole_run_records_the_renderers_agreement(finished):
+    _, results = finished
+    floor = results["physical_module"]["analytic_vs_reference"]
+    assert floor["frames"] == 512  # the physical test's own pairs (stage default test_size)
+    assert 0.98 <= floor["iou"] <= 1.0  # the soft and the VTK renderer draw the same capsules
+    assert "rerun" not in results
+
+
+def test_rerun_fits_only_the_named_stage(finished):
+    seed_dir, first = finished
+    kept = {k: _ckpt(seed_dir, k).stat().st_mtime_ns for k in FITS if k != "physical"}
+    before = _ckpt(seed_dir, "physical").stat().st_mtime_ns
+    again = run_protocol(seed_dir, "smoke", seed=0, rerun=["physical"])
+    assert {k: _ckpt(seed_dir, k).stat().st_mtime_ns for k in kept} == kept  # not one file rewritten
+    assert _ckpt(seed_dir, "physical").stat().st_mtime_ns > before
+    assert [r["stages"] for r in again["rerun"]] == [["physical"]]
+    for key in kept:
+        assert again["wall_s"][key] == first["wall_s"][key]
+    stages = {k: v for k, v in again["wall_s"].items() if k != "total"}
+    assert again["wall_s"]["total"] == pytest.approx(sum(stages.values()), abs=0.2)
+    # the evaluation ran again, on the reused methods' checkpoints at their new place
+    assert again["methods"].keys() == first["methods"].keys()
+    assert again["methods"]["ours"] == first["methods"]["ours"]
+    assert (seed_dir / "results.json").is_file()
+
+
+def test_rerun_of_the_inpainter_refits_ours_too(finished):
+    seed_dir, _ = finished
+    bsup = _ckpt(seed_dir, "bsup_ks").stat().st_mtime_ns
+    again = run_protocol(seed_dir, "smoke", seed=0, rerun=["inpaint"])
+    assert again["rerun"][-1]["stages"] == ["inpaint", "ours"]  # ours trains on beta
+    assert len(again["rerun"]) == 2  # the history of re-runs is kept
+    assert _ckpt(seed_dir, "bsup_ks").stat().st_mtime_ns == bsup
+
+
+def test_rerun_refuses_unknown_stages_and_unfinished_folders(tmp_path, finished):
+    seed_dir, _ = finished
+    with pytest.raises(UsageError, match="expected stages among physical"):
+        run_protocol(seed_dir, "smoke", seed=0, rerun=["nope"])
+    with pytest.raises(UsageError, match="results.json is missing"):
+        run_protocol(tmp_path / "seed0", "smoke", seed=0, rerun=["physical"])
+    with pytest.raises(UsageError, match="seed=0, not experiment=smoke seed=1"):
+        run_protocol(seed_dir, "smoke", seed=1, rerun=["physical"])

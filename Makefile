@@ -46,9 +46,11 @@ bench-train-step: install
 # and 1 one after the other, under an hour each on 2 cores; `SEED=n` runs that seed alone. The
 # report (reports/bench-accuracy.{json,md}) holds every finished seed under outputs/bench-accuracy.
 # bench-accuracy-64x80 is the same at the first size (experiment=bench_cpu_64x80), for comparison.
+# `RERUN="physical ours"` fits only those stages again in the finished seed folders.
 .PHONY: bench-accuracy bench-accuracy-64x80
 bench-accuracy: install
-	$(PY) -m strasnet.bench.accuracy --seeds $(or $(SEED),0 1) --work outputs/bench-accuracy --out reports
+	$(PY) -m strasnet.bench.accuracy --seeds $(or $(SEED),0 1) --work outputs/bench-accuracy --out reports \
+	  $(if $(RERUN),--rerun $(RERUN))
 bench-accuracy-64x80: install
 	$(PY) -m strasnet.bench.accuracy --seeds $(or $(SEED),0 1) --experiment bench_cpu_64x80 \
 	  --name bench-accuracy-64x80 --work outputs/bench-accuracy-64x80 --out reports

@@ -107,6 +107,26 @@ def test_report_from_seed_folders(tmp_path):
     md = (tmp_path / "rep" / "bench-accuracy.md").read_text()
     assert "Seed 0:" in md and "Seed 1:" in md and "The bar:" in md and "torch 2." in md
     assert not list((tmp_path / "rep").glob("*.tmp"))
+    assert "agrees with the VTK reference" not in md and "re-run" not in md  # neither was recorded
+
+
+def test_report_says_what_was_rerun_and_the_renderers_agreement(tmp_path):
+    table = {"raw_ks": RAW, "bsup_ks": BASE, "bsup_soft_ks": BASE, "ours": BASE}
+    for seed in (0, 1):
+        r = fake_results(seed, table)
+        r["physical_module"]["analytic_vs_reference"] = {"iou": 0.9991 - seed / 1e4}
+        if seed == 1:
+            r["rerun"] = [{"stages": ["physical", "ours"], "when": "2026-12-17 16:21 UTC"}]
+        (tmp_path / f"seed{seed}").mkdir()
+        (tmp_path / f"seed{seed}" / "results.json").write_text(json.dumps(r))
+    assert accuracy.main(["--report-only", "--work", str(tmp_path), "--out", str(tmp_path / "rep")]) == 0
+    report = json.loads((tmp_path / "rep" / "bench-accuracy.json").read_text())
+    assert report["physical_iou"]["analytic_vs_reference"] == {"0": 0.9991, "1": 0.999}
+    assert set(report["rerun"]) == {"1"}
+    md = (tmp_path / "rep" / "bench-accuracy.md").read_text()
+    assert "agrees with the VTK reference at IoU 0.9991, 0.9990 (seed 0, 1)" in md
+    assert "Seed 1: stages re-run (`--rerun`) in its finished folder: physical, ours on 2026-12-17 16:21 UTC" in md
+    assert "Seed 0: stages re-run" not in md
 
 
 def test_report_only_without_seeds_fails_clearly(tmp_path):

@@ -14,8 +14,10 @@
 #   ours alone is then ~20 min. t = 0.1, the nominal tolerance (a sweep of t does not fit).
 # - psi = EfficientNet-Lite0 with its offline ImageNet weights, the stand-in for the paper's
 #   ImageNet ResNet-50 (which this machine has no weights for); the same trunk for all methods.
-# - The committed report's runs (2026-12-17) trained phi with lr_decoder 1e-4, the default until
-#   later that day, when the demo-scale colour study made it 1e-3 (conf/stage/bottleneck.yaml).
+# - The committed report's runs (2026-12-17) first trained phi with lr_decoder 1e-4, the default
+#   until the demo-scale colour study made it 1e-3 (conf/stage/bottleneck.yaml); ours and rho (now
+#   sub-pixel) were then re-run in both seed folders with `--rerun physical ours`, the other stages
+#   reused (the report says when).
 defaults:
   - override /regressor: efficientnet_lite0
   - override /trainer: cpu

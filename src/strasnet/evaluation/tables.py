@@ -152,10 +152,16 @@ def gain_share_markdown(results: Mapping) -> list[str]:
         "",
         *md_table(head, rows),
         "",
-        "The oracle beats raw k_s everywhere." if not lost else
-        f"The oracle does not beat raw k_s by {100 * MIN_GAIN:.0f} % of raw's error (of 1 - IoU) on: "
-        + ", ".join(lost) + " (no share there).",
+        unreachable_sentence(lost),
     ]
+
+
+def unreachable_sentence(lost: list[str]) -> str:
+    """The sentence under a table of gain shares: where the oracle does not beat raw k_s."""
+    if not lost:
+        return "The oracle beats raw k_s everywhere."
+    return (f"The oracle does not beat raw k_s by {100 * MIN_GAIN:.0f} % of raw's error (of 1 - IoU) on: "
+            + ", ".join(lost) + " (no share there).")
 
 
 def _percent(share: float | None) -> str:

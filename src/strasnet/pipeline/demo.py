@@ -13,7 +13,7 @@ from pathlib import Path
 from rich.table import Table
 
 from strasnet.data.sequence import generate_sequence
-from strasnet.evaluation.tables import LABELS, MIN_GAIN, ORACLE, gain_shares, metric_columns, unreachable
+from strasnet.evaluation.tables import LABELS, ORACLE, gain_shares, metric_columns, unreachable, unreachable_sentence
 from strasnet.inference.predict import run_predict
 from strasnet.pipeline.protocol import console, run_protocol
 from strasnet.train import compose_config
@@ -48,10 +48,7 @@ def print_table(results: dict, title: str) -> None:
         cells = ["-" if per[i].get(k) is None else f"{100 * per[i][k]:.0f} %" for i in instruments for k, _, _ in columns]
         table.add_row(LABELS.get(m, m), *cells)
     console.print(table)
-    lost = unreachable(results)
-    if lost:
-        console.print(f"the oracle does not beat raw k_s by {100 * MIN_GAIN:.0f} % on " + ", ".join(lost)
-                      + ": nothing to gain there at this size")
+    console.print(unreachable_sentence(unreachable(results)))
 
 
 def run_demo(out: Path, frames: int | None = None, size: tuple[int, int] | None = None, seed: int = 0) -> dict:

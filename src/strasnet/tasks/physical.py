@@ -8,6 +8,8 @@ renderer); IoU is the mean of per-frame IoUs (see ``strasnet.evaluation.metrics`
 the first 15 % of the fit, then cosine down to ``lr / 1e4``). Measured at 64 x 80 (800 steps of 64
 fresh pairs, bce+dice, one thread): one-cycle to 3e-3 reached test IoU 0.92, where the constant
 5e-4 of 384 steps reached 0.86; CoordConv inputs added nothing (0.918 against 0.920).
+``subpixel``: the network's stack at 1 / s of the size and a sub-pixel output (docs/networks.md,
+"The learned rho"; about 5x cheaper a step at 128 x 160).
 """
 
 from __future__ import annotations

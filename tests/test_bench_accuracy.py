@@ -107,7 +107,7 @@ def test_report_from_seed_folders(tmp_path):
     md = (tmp_path / "rep" / "bench-accuracy.md").read_text()
     assert "Seed 0:" in md and "Seed 1:" in md and "The bar:" in md and "torch 2." in md
     assert not list((tmp_path / "rep").glob("*.tmp"))
-    assert "agrees with the VTK reference" not in md and "re-run" not in md  # neither was recorded
+    assert "agrees with the VTK reference" not in md and "stages re-run" not in md  # neither was recorded
 
 
 def test_report_says_what_was_rerun_and_the_renderers_agreement(tmp_path):

@@ -26,7 +26,6 @@ has its own filter. ``ARCHITECTURE`` names the arguments a trained module must b
 from __future__ import annotations
 
 import math
-
 from typing import Any, Mapping
 
 import torch

@@ -107,13 +107,16 @@ def run_protocol(
     out.mkdir(parents=True, exist_ok=True)
     runs = out / "runs"
     previous = _previous_run(out, experiment, seed, rerun)
-    (out / "results.json").unlink(missing_ok=True)  # a run that fails leaves no stale result
     refit = set(FITS) if previous is None else set(rerun) | ({"ours"} if "inpaint" in rerun else set())
+    # read (and check) every reused fit before anything is deleted: a folder that cannot be
+    # reused is refused while it is still whole
+    reused = {key: _reused_fit(runs / key) for key in FITS if key not in refit}
     if previous is None:
         shutil.rmtree(runs, ignore_errors=True)  # every stage is trained afresh; no stale checkpoints
     else:
         for key in [*refit, "test"] + (["physical_test"] if "physical" in refit else []):
             shutil.rmtree(runs / key, ignore_errors=True)
+    (out / "results.json").unlink(missing_ok=True)  # a run that fails leaves no stale result
     wall: dict[str, float] = {}
     t0 = time.perf_counter()
     root = make_dataset(Path(data_dir or out).resolve(), frames, size, data_seed)
@@ -122,10 +125,10 @@ def run_protocol(
     common = [f"experiment={experiment}", f"data.image_size=[{size[0]},{size[1]}]", f"seed={seed}"]
 
     def stage(key: str, entry: str, overrides: list[str]) -> dict:
-        if key not in refit and key != "test":
+        if key in reused:
             console.print(f"[green]reusing {entry} {key} (seed {seed}) from {runs / key}")
             wall[key] = previous["wall_s"][key]
-            return _reused_fit(runs / key)
+            return reused[key]
         t = time.perf_counter()
         console.rule(f"[bold]{entry} {key} (seed {seed})")
         summary = run_stage(entry, [*common, *overrides], runs / key)

@@ -2,9 +2,12 @@
 _target_: strasnet.data.pairs.KinematicPairsDataModule
 robot: ${robot}
 image_size: [64, 80]
-# analytic: the soft renderer at high sharpness, fresh pairs every epoch;
+# analytic: the soft renderer at high sharpness, fresh pairs every epoch (unless fresh: false);
 # reference: the VTK renderer, a fixed pool rendered once (cached in cache_dir).
 renderer: analytic
+# false: one pool of train_size analytic pairs rendered before the first epoch (and cached) instead
+# of train_size new pairs rendered every epoch; the reference renderer always uses a pool
+fresh: true
 train_size: 4096
 val_size: 256
 test_size: 512

@@ -17,7 +17,7 @@
 # - The committed report's runs (2026-12-17) first trained phi with lr_decoder 1e-4, the default
 #   until the demo-scale colour study made it 1e-3 (conf/stage/bottleneck.yaml); ours and rho (now
 #   sub-pixel) were then re-run in both seed folders with `--rerun physical ours`, the other stages
-#   reused (the report says when).
+#   reused, and rho once more with its pool of pairs (`--rerun physical`; the report says when).
 defaults:
   - override /regressor: efficientnet_lite0
   - override /trainer: cpu
@@ -37,10 +37,11 @@ tolerance: 0.1
 protocol:
   frames: 3000
   data_seed: 0    # one fixed benchmark dataset; SEED / --seeds vary the training only
-  # learned rho, reported beside the analytic renderer the bottleneck uses: 640 one-cycle steps
-  # of 64 fresh pairs, its stack at 64 x 80 with a sub-pixel output (docs/networks.md, "The
-  # learned rho"): ~0.3 s a step for the network, ~0.5 s for rendering the pairs
-  physical: [data.train_size=4096, trainer.max_epochs=10, stage.task.subpixel=2, stage.task.lr_schedule=onecycle, stage.task.lr=3e-3, stage.task.loss=bce+dice]
+  # learned rho, reported beside the analytic renderer the bottleneck uses: one pool of 8192
+  # analytic pairs rendered once (~70 s), then 1536 one-cycle steps of 64 (12 epochs), its stack at
+  # 64 x 80 with a sub-pixel output (docs/networks.md, "The learned rho"): ~0.3 s a step; fresh
+  # pairs would cost another ~0.5 s a step for rendering
+  physical: [data.train_size=8192, data.fresh=false, trainer.max_epochs=12, stage.task.subpixel=2, stage.task.lr_schedule=onecycle, stage.task.lr=3e-3, stage.task.loss=bce+dice]
   # 2400 background frames, 3 epochs (450 batches; the 64 x 80 benchmark took 600)
   inpaint: [trainer.max_epochs=3]
   # overrides shared by every regressor (BSupK_s, BSupSoftK_s, ours, oracle_k), e.g.

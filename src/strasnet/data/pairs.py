@@ -1,9 +1,12 @@
 """Pairs (k, m) for the physical module rho: kinematics drawn in the robot's ranges, masks rendered.
 
 The validation and test pairs are fixed by the seed. Training pairs are drawn afresh every
-epoch when the analytic renderer makes the masks (cheap, batched, on the training device, in
-``on_after_batch_transfer``); with the reference (VTK) renderer a fixed pool of ``train_size``
-pairs is rendered once and cached on disk under ``cache_dir`` when one is given.
+epoch when the analytic renderer makes the masks (batched, on the training device, in
+``on_after_batch_transfer``); with the reference (VTK) renderer, or with ``fresh=False``, a fixed
+pool of ``train_size`` pairs is rendered once and cached on disk under ``cache_dir`` when one is
+given. At 128 x 160 on two CPU threads rendering 64 fresh pairs costs about as much as a step of
+the sub-pixel rho, so a pool rendered once buys about twice the steps in the same time
+(docs/networks.md, "The learned rho").
 """
 
 from __future__ import annotations
@@ -97,6 +100,7 @@ class KinematicPairsDataModule(L.LightningDataModule):
         num_workers: int = 0,
         seed: int = 0,
         cache_dir: str | None = None,
+        fresh: bool = True,
     ):
         super().__init__()
         if renderer not in RENDERERS:
@@ -108,6 +112,7 @@ class KinematicPairsDataModule(L.LightningDataModule):
         self.train_size, self.val_size, self.test_size = train_size, val_size, test_size
         self.batch_size, self.num_workers, self.seed = batch_size, num_workers, seed
         self.cache_dir = Path(cache_dir) if cache_dir else None
+        self.fresh = bool(fresh) and renderer == "analytic"  # the reference renderer always uses a pool
         self.soft = SoftRenderer(self.robot, *self.image_size)
         self.train_set = self.val_set = self.test_set = None
 
@@ -144,7 +149,7 @@ class KinematicPairsDataModule(L.LightningDataModule):
             # Distinct streams for the three splits; the test pairs never depend on the training.
             self.val_set = self._fixed("val", self.val_size, self.seed + 1)
             self.test_set = self._fixed("test", self.test_size, self.seed + 2)
-            if self.renderer_kind == "analytic":
+            if self.fresh:
                 self.train_set = FreshKinematics(self.robot, self.train_size)
             else:
                 self.train_set = self._fixed("train", self.train_size, self.seed + 3)

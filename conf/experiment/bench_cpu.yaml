@@ -38,9 +38,9 @@ protocol:
   frames: 3000
   data_seed: 0    # one fixed benchmark dataset; SEED / --seeds vary the training only
   # learned rho, reported beside the analytic renderer the bottleneck uses: one pool of 8192
-  # analytic pairs rendered once (~70 s), then 1536 one-cycle steps of 64 (12 epochs), its stack at
-  # 64 x 80 with a sub-pixel output (docs/networks.md, "The learned rho"): ~0.3 s a step; fresh
-  # pairs would cost another ~0.5 s a step for rendering
+  # analytic pairs rendered once (~1 min), then 12 epochs of it in one-cycle steps of 16 pairs
+  # (data.batch_size above; 6144 steps, ~0.065 s each), its stack at 64 x 80 with a sub-pixel
+  # output (docs/networks.md, "The learned rho"); fresh pairs would add ~0.13 s of rendering a step
   physical: [data.train_size=8192, data.fresh=false, trainer.max_epochs=12, stage.task.subpixel=2, stage.task.lr_schedule=onecycle, stage.task.lr=3e-3, stage.task.loss=bce+dice]
   # 2400 background frames, 3 epochs (450 batches; the 64 x 80 benchmark took 600)
   inpaint: [trainer.max_epochs=3]

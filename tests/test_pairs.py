@@ -17,7 +17,8 @@ def _epoch(dm: KinematicPairsDataModule) -> tuple[torch.Tensor, torch.Tensor]:
     ks, ms = [], []
     for batch in dm.train_dataloader():
         batch = dm.on_after_batch_transfer(batch, 0)
-        ks.append(batch["k"]), ms.append(batch["masks"])
+        ks.append(batch["k"])
+        ms.append(batch["masks"])
     return torch.cat(ks), torch.cat(ms)
 
 

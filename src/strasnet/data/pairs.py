@@ -4,9 +4,9 @@ The validation and test pairs are fixed by the seed. Training pairs are drawn af
 epoch when the analytic renderer makes the masks (batched, on the training device, in
 ``on_after_batch_transfer``); with the reference (VTK) renderer, or with ``fresh=False``, a fixed
 pool of ``train_size`` pairs is rendered once and cached on disk under ``cache_dir`` when one is
-given. At 128 x 160 on two CPU threads rendering 64 fresh pairs costs about as much as a step of
-the sub-pixel rho, so a pool rendered once buys about twice the steps in the same time
-(docs/networks.md, "The learned rho").
+given. At 128 x 160 on two CPU threads rendering a batch of fresh pairs costs more than the
+sub-pixel rho's step itself, so a pool rendered once buys two to three times the steps in the same
+time (docs/networks.md, "The learned rho").
 """
 
 from __future__ import annotations

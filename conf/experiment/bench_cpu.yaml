@@ -17,7 +17,8 @@
 # - The committed report's runs (2026-12-17) first trained phi with lr_decoder 1e-4, the default
 #   until the demo-scale colour study made it 1e-3 (conf/stage/bottleneck.yaml); ours and rho (now
 #   sub-pixel) were then re-run in both seed folders with `--rerun physical ours`, the other stages
-#   reused, and rho once more with its pool of pairs (`--rerun physical`; the report says when).
+#   reused, and rho once more with its pool of pairs and again with its stack at 32 x 40 (each
+#   `--rerun physical`; the report says when).
 defaults:
   - override /regressor: efficientnet_lite0
   - override /trainer: cpu
@@ -38,10 +39,11 @@ protocol:
   frames: 3000
   data_seed: 0    # one fixed benchmark dataset; SEED / --seeds vary the training only
   # learned rho, reported beside the analytic renderer the bottleneck uses: one pool of 8192
-  # analytic pairs rendered once (~1 min), then 12 epochs of it in one-cycle steps of 16 pairs
-  # (data.batch_size above; 6144 steps, ~0.065 s each), its stack at 64 x 80 with a sub-pixel
-  # output (docs/networks.md, "The learned rho"); fresh pairs would add ~0.13 s of rendering a step
-  physical: [data.train_size=8192, data.fresh=false, trainer.max_epochs=12, stage.task.subpixel=2, stage.task.lr_schedule=onecycle, stage.task.lr=3e-3, stage.task.loss=bce+dice]
+  # analytic pairs rendered once (~1 min), then 40 epochs of it in one-cycle steps of 32 pairs
+  # (10240 steps), its stack at 32 x 40 with a sub-pixel output of 4 x 4 pixels a cell
+  # (docs/networks.md, "The learned rho": as accurate a step as the stack at 64 x 80, 3x cheaper;
+  # steps of 32 learn more per pair than steps of 64)
+  physical: [data.train_size=8192, data.fresh=false, data.batch_size=32, trainer.max_epochs=40, stage.task.subpixel=4, stage.task.lr_schedule=onecycle, stage.task.lr=3e-3, stage.task.loss=bce+dice]
   # 2400 background frames, 3 epochs (450 batches; the 64 x 80 benchmark took 600)
   inpaint: [trainer.max_epochs=3]
   # overrides shared by every regressor (BSupK_s, BSupSoftK_s, ours, oracle_k), e.g.

@@ -129,8 +129,8 @@ def test_v0_regressors_give_the_outputs_of_strasnet_0_1():
     for method in ("bsup_ks", "ours"):
         net, meta = load_regressor(V0 / f"{method}.ckpt")
         assert meta["method"] == method and meta["format"] == 1
-        with torch.no_grad():
-            assert torch.equal(net(expected["x"]), expected[method])
+        with torch.no_grad():  # recorded on another CPU: float32 kernels may differ there by an ulp
+            torch.testing.assert_close(net(expected["x"]), expected[method], rtol=0, atol=1e-6)
 
 
 def test_v0_bottleneck_loads_whole_and_reconstructs_as_before():
@@ -143,8 +143,11 @@ def test_v0_bottleneck_loads_whole_and_reconstructs_as_before():
         assert any("0.1 defaults" in str(w.message) for w in caught)
     with torch.no_grad():
         out = task.model(expected["x"], expected["ks"])
-    for key in ("k_hat", "m_hat", "x_b", "x_hat"):
-        assert torch.allclose(getattr(out, key), expected[key], atol=1e-6), key
+    # Recorded on another CPU, whose float32 kernels may differ by an ulp. The renderer's sharp
+    # sigmoid edge turns an ulp of k_hat (3e-8) into up to ~2e-4 of m_hat at edge pixels; a wrongly
+    # loaded psi would move k_hat, and so m_hat, by orders of magnitude more.
+    for key, atol in (("k_hat", 1e-6), ("m_hat", 1e-3), ("x_b", 1e-6), ("x_hat", 1e-6)):
+        torch.testing.assert_close(getattr(out, key), expected[key], rtol=0, atol=atol, msg=key)
     baseline = load_task(V0 / "bsup_ks.ckpt")
     assert isinstance(baseline, BaselineTask) and baseline.method == "bsup_ks"
 

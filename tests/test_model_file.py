@@ -70,8 +70,8 @@ def test_export_of_a_strasnet_0_1_checkpoint(tmp_path):
     assert res.exit_code == 0, res.output
     psi, _, content = load_model(tmp_path / "m.pt")
     expected = torch.load(V0 / "expected.pt", weights_only=True)
-    with torch.no_grad():
-        assert torch.equal(psi(expected["x"]), expected["bsup_ks"])
+    with torch.no_grad():  # recorded on another CPU: float32 kernels may differ there by an ulp
+        torch.testing.assert_close(psi(expected["x"]), expected["bsup_ks"], rtol=0, atol=1e-6)
     assert content["provenance"]["checkpoint_strasnet_version"] == "0.1"
 
 

@@ -23,7 +23,9 @@ from strasnet.bench.timing import time_calls
 from strasnet.robot.config import default_robot
 
 pytestmark = pytest.mark.filterwarnings("ignore")
-TINY = {"sizes": [(16, 20)], "batch": 2, "runs": 2, "budget_s": 0.05, "warmup_s": 0.0, "backends": ["float32", "bf16-cl"]}
+# gemm_n 128: on a CPU without native bf16, the default 2048 GEMM takes about a minute a call in bf16
+TINY = {"sizes": [(16, 20)], "batch": 2, "runs": 2, "budget_s": 0.05, "warmup_s": 0.0, "backends": ["float32", "bf16-cl"],
+        "gemm_n": 128}
 
 
 def _positive(row: dict, keys: tuple[str, ...]) -> None:
@@ -50,7 +52,7 @@ def test_report_structure(result, tmp_path):
     ]
     gemm = result["gemm"]["cpu"]
     for key in ("float32", "bf16"):
-        assert gemm[key]["n"] == 2048 and gemm[key]["gflop_per_s"] == pytest.approx(2 * 2048**3 / gemm[key]["ms"] / 1e6)
+        assert gemm[key]["n"] == 128 and gemm[key]["gflop_per_s"] == pytest.approx(2 * 128**3 / gemm[key]["ms"] / 1e6)
     for r in result["regressors"]:
         assert r["device"] == "cpu" and r["batch"] == 2
         _positive(r, ("parameters_M", "latency_ms", "latency_min_ms", "latency_runs", "frames_per_s",
@@ -82,7 +84,7 @@ def test_report_structure(result, tmp_path):
     assert md == to_markdown(result)
     assert "| resnet18 (resnet18 / layer2) |" in md and "efficientnet_lite0 / block4" in md
     assert m["cpu"] in md and "16 x 20" in md and "## Goals (issue 11)" in md and "## Whole loops" in md
-    assert "GEMM 2048 x 2048, measured in this run" in md
+    assert "GEMM 128 x 128, measured in this run" in md
 
 
 def test_time_calls_measures_what_it_calls():
@@ -111,7 +113,7 @@ def test_main_writes_both_files(tmp_path, capsys):
     pytest.importorskip("onnxscript")
     assert main(["--sizes", "16x20", "--regressors", "resnet18", "--parts", "regressors", "--devices", "cpu",
                  "--backends", "float32,onnx", "--latency-only", "--runs", "1", "--budget-s", "0",
-                 "--warmup-s", "0", "--batch", "2", "--out", str(tmp_path)]) == 0
+                 "--warmup-s", "0", "--batch", "2", "--gemm-n", "128", "--out", str(tmp_path)]) == 0
     data = json.loads((tmp_path / "bench-speed.json").read_text())
     assert data["command"].startswith("python -m strasnet.bench.speed --sizes 16x20")
     assert data["soft_renderer"] == [] and data["reference_renderer"] == []

@@ -11,8 +11,8 @@
   ``conf/regressor/`` (the paper's ResNet-50 cut after layer2, EfficientNet-Lite0; ResNet-18 on
   request), built with random weights: the arithmetic does not depend on them, and no weights
   file is needed. Each row has psi's GFLOP per frame (``FlopCounterMode``), the GFLOP/s reached
-  and its fraction of the machine's float32 and bf16 GEMM rates (2048 x 2048, timed in the same
-  run, :mod:`strasnet.bench.speed_psi`), and the largest |difference| of its normalised joints to
+  and its fraction of the machine's float32 and bf16 GEMM rates (``--gemm-n``, 2048 x 2048 by default, timed in the
+  same run, :mod:`strasnet.bench.speed_psi`), and the largest |difference| of its normalised joints to
   float32's (random weights and image: indicative of bf16's cost, not a trained model's error).
   The goals of issue 11 are checked at the end (:mod:`strasnet.bench.speed_goals`).
 - the analytic soft renderer (``render/soft.py``): time per batch of 16 random joint vectors,
@@ -60,7 +60,7 @@ from strasnet.bench.speed_parts import (
     opengl_renderer,
     regressor_spec,
 )
-from strasnet.bench.speed_psi import bench_psi, build_psi, gemm_rates, gflop_per_frame
+from strasnet.bench.speed_psi import GEMM_N, bench_psi, build_psi, gemm_rates, gflop_per_frame
 from strasnet.bench.speed_predict import predict_loops
 from strasnet.bench.speed_report import to_markdown, write_reports
 from strasnet.inference.model_file import load_model
@@ -106,6 +106,7 @@ def run_benchmark(
     warmup_s: float = 0.5,
     backends: Sequence[str] = PSI_BACKENDS,
     max_call_s: float = 10.0,
+    gemm_n: int = GEMM_N,
     loops: Sequence[Mapping[str, Any]] = (),
     models: Sequence[str | Path] = (),
     robot: Robot | None = None,
@@ -154,6 +155,7 @@ def run_benchmark(
             "sizes": [list(s) for s in sizes],
             "backends": list(backends),
             "max_call_s": max_call_s,
+            "gemm_n": gemm_n,
             "cudnn_benchmark": bool(torch.backends.cudnn.benchmark),
         },
         "paper_ms_per_image": PAPER_MS,
@@ -165,7 +167,7 @@ def run_benchmark(
     }
     for device in devices:
         if psis:
-            gemm = result["gemm"][device] = gemm_rates(device, **timing)
+            gemm = result["gemm"][device] = gemm_rates(device, n=gemm_n, **timing)
             log(f"GEMM {device}: " + ", ".join(f"{k} {v['gflop_per_s']:.0f} GFLOP/s" for k, v in gemm.items()))
         for name, spec, make_net, net_sizes in psis:
             net = make_net().to(device)
@@ -261,6 +263,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--runs", type=int, default=20, help="most timed calls per measurement (default 20)")
     p.add_argument("--budget-s", type=float, default=None, help="seconds of timed calls per measurement (default 2)")
     p.add_argument("--warmup-s", type=float, default=0.5, help="seconds of warm-up calls, at least one (default 0.5)")
+    p.add_argument("--gemm-n", type=int, default=GEMM_N,
+                   help="size of the GEMM whose float32 / bf16 rates are reported (default 2048; emulated "
+                        "bf16 runs a 2048 GEMM in about a minute a call)")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     p.add_argument("--out", default="reports", help="folder of bench-speed.json / .md (default reports)")
     args = p.parse_args(argv)
@@ -283,6 +288,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             backends=pick("backends", list(PSI_BACKENDS)),
             models=args.models,
             loops=predict_loops(args.predict_model, log=_log) if args.predict_model else (),
+            gemm_n=args.gemm_n,
             max_call_s=0.0 if (args.latency_only or preset.get("latency_only")) else args.max_call_s,
             log=_log,
             command=" ".join(["python -m strasnet.bench.speed", *(sys.argv[1:] if argv is None else argv)]),

@@ -11,9 +11,10 @@
   ``conf/regressor/`` (the paper's ResNet-50 cut after layer2, EfficientNet-Lite0; ResNet-18 on
   request), built with random weights: the arithmetic does not depend on them, and no weights
   file is needed. Each row has psi's GFLOP per frame (``FlopCounterMode``), the GFLOP/s reached
-  and its fraction of the machine's float32 and bf16 GEMM rates (``--gemm-n``, 2048 x 2048 by default, timed in the
-  same run, :mod:`strasnet.bench.speed_psi`), and the largest |difference| of its normalised joints to
-  float32's (random weights and image: indicative of bf16's cost, not a trained model's error).
+  and its fraction of the machine's float32 and bf16 GEMM rates (2048 x 2048 unless ``--gemm-n``
+  says, timed in the same run, :mod:`strasnet.bench.speed_psi`), and the largest |difference| of
+  its normalised joints to float32's (random weights and image: indicative of bf16's cost, not a
+  trained model's error).
   The goals of issue 11 are checked at the end (:mod:`strasnet.bench.speed_goals`).
 - the analytic soft renderer (``render/soft.py``): time per batch of 16 random joint vectors,
   forward alone (evaluation: hard masks, IoU) and forward + backward to k (training: the

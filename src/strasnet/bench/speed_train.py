@@ -32,7 +32,7 @@ import torch
 
 from strasnet.bench.machine import busy_processes, cpu_model, load_averages, versions
 from strasnet.bench.speed_parts import regressor_spec
-from strasnet.bench.speed_psi import gemm_rates
+from strasnet.bench.speed_psi import GEMM_N, gemm_rates
 from strasnet.evaluation.tables import md_table
 from strasnet.inference.runtime import cpu_bf16_flags
 from strasnet.paths import write_texts
@@ -134,7 +134,7 @@ def time_rounds(rows: dict[str, Callable[[], None]], rounds: int, budget_s: floa
 
 
 def run(sizes=SIZES, rounds: int = 5, budget_s: float = 300.0, parts: bool = True, threads: int = 2,
-        gemm_n: int = 2048, log: Callable[[str], None] = print, command: str | None = None) -> dict[str, Any]:
+        gemm_n: int = GEMM_N, log: Callable[[str], None] = print, command: str | None = None) -> dict[str, Any]:
     """Every size's step rows (and parts), as one JSON-ready dict."""
     torch.set_num_threads(threads)
     started = time.perf_counter()
@@ -215,7 +215,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--budget-s", type=float, default=300.0, help="per size: no new round after this")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--no-parts", action="store_true", help="the whole steps only")
-    ap.add_argument("--gemm-n", type=int, default=2048, help="size of the GEMM whose float32 / bf16 rates are reported")
+    ap.add_argument("--gemm-n", type=int, default=GEMM_N, help="size of the GEMM whose float32 / bf16 rates are reported")
     ap.add_argument("--out", default="reports", help="folder of bench-train-step.{json,md}")
     args = ap.parse_args(argv)
     sizes = [tuple(int(v) for v in s.lower().split("x")) for s in args.sizes]

@@ -127,3 +127,26 @@ def test_sigterm_during_cv_stops_the_fold_cleanly(tmp_path):
     assert "error: fit interrupted by SIGTERM at step 1" in res.stderr
     (summary,) = list((tmp_path / "cv").rglob("fit.json"))
     assert json.loads(summary.read_text())["status"] == "interrupted"
+
+
+def test_a_sigint_that_lands_in_a_destructor_still_stops_the_fit():
+    """Raised where it lands, a KeyboardInterrupt inside ``__del__`` is printed and swallowed;
+    during a fit the SIGINT only marks itself pending, the Interruption callback raises it at the
+    next batch boundary, and a second SIGINT raises at once."""
+    from strasnet.errors import signals_to_lightning, sigint_pending
+    from strasnet.tasks.interrupt import Interruption
+
+    class SignalsWhenCollected:
+        def __del__(self):
+            os.kill(os.getpid(), signal.SIGINT)
+
+    callback = Interruption()
+    with signals_to_lightning():
+        callback.on_train_batch_start(None, None, None, 0)  # nothing pending: returns
+        SignalsWhenCollected()  # collected at once: the signal arrives inside __del__
+        assert sigint_pending[0]
+        with pytest.raises(KeyboardInterrupt):
+            callback.on_train_batch_start(None, None, None, 1)
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGINT)
+    assert not sigint_pending[0] and signal.getsignal(signal.SIGINT) is signal.default_int_handler

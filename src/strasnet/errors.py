@@ -10,6 +10,7 @@ SIGTERM or SIGINT that stopped a command cleanly (docs/reliability.md).
 from __future__ import annotations
 
 import signal
+import threading
 from contextlib import contextmanager
 from typing import Iterator
 
@@ -52,16 +53,36 @@ def raise_on_sigterm() -> None:
     signal.signal(signal.SIGTERM, _raise_interrupted)
 
 
+# A SIGINT received during a fit, not yet acted on (see signals_to_lightning).
+sigint_pending = [False]
+
+
+def _defer_sigint(signum, frame) -> None:
+    if sigint_pending[0]:  # a second Ctrl+C: stop where it stands
+        raise KeyboardInterrupt
+    sigint_pending[0] = True
+
+
 @contextmanager
 def signals_to_lightning() -> Iterator[None]:
     """While a Trainer runs: SIGTERM is Lightning's (it stops the loop at the next step, and
-    keeps SLURM's auto-requeue); the handler above does nothing."""
+    keeps SLURM's auto-requeue); the handler above does nothing. SIGINT only sets
+    :data:`sigint_pending`, which the fit's ``Interruption`` callback turns into a
+    KeyboardInterrupt at the next batch boundary: raised wherever the signal happened to land
+    (a ``__del__``, a garbage-collector callback), Python may print and swallow it, and the fit
+    would run on; a second SIGINT stops at once."""
     global _handing_to_lightning
     saved, _handing_to_lightning = _handing_to_lightning, True
+    main = threading.current_thread() is threading.main_thread()
+    saved_int = signal.signal(signal.SIGINT, _defer_sigint) if main else None
+    sigint_pending[0] = False
     try:
         yield
     finally:
         _handing_to_lightning = saved
+        sigint_pending[0] = False
+        if main:
+            signal.signal(signal.SIGINT, saved_int)
 
 
 class InputError(UserError, ValueError):

@@ -1,8 +1,9 @@
 """A fit stopped by SIGTERM or SIGINT, and run folders of runs that failed on bad input.
 
-Lightning stops a fit at the next step on SIGTERM (``SIGTERMException``) and turns SIGINT into
-``sys.exit(1)``; :class:`Interruption` remembers which it was, so that the caller can write
-``fit.json`` with ``"status": "interrupted"`` and exit 143 / 130 (docs/reliability.md).
+Lightning stops a fit at the next step on SIGTERM (``SIGTERMException``); a SIGINT is held
+until the next batch boundary (``errors.signals_to_lightning``), where :class:`Interruption`
+raises the KeyboardInterrupt that Lightning turns into ``sys.exit(1)``. It remembers which it
+was, so that the caller can write ``fit.json`` with ``"status": "interrupted"`` and exit 143 / 130 (docs/reliability.md).
 :func:`user_errors_of_run`: a run that a user error stops before it wrote anything of its own
 leaves no stub run folder behind, and its error reaches the CLI as one line.
 """
@@ -21,7 +22,7 @@ import lightning as L
 from hydra.errors import InstantiationException
 from lightning.pytorch.utilities.exceptions import SIGTERMException
 
-from strasnet.errors import Interrupted, UsageError, UserError
+from strasnet.errors import Interrupted, UsageError, UserError, sigint_pending
 from strasnet.paths import write_atomically
 
 # What Hydra writes into a run folder before the task runs.
@@ -40,6 +41,12 @@ class Interruption(L.Callback):
 
     def on_train_start(self, trainer, pl_module) -> None:
         training_started[0] = True  # from here on, the run folder holds the run's work
+
+    def _stop_on_sigint(self, *_) -> None:
+        if sigint_pending[0]:  # set by the SIGINT handler of signals_to_lightning
+            raise KeyboardInterrupt
+
+    on_train_batch_start = on_train_batch_end = on_validation_batch_start = _stop_on_sigint
 
     def on_exception(self, trainer, pl_module, exception: BaseException) -> None:
         if isinstance(exception, SIGTERMException):

@@ -18,6 +18,9 @@ defaults:
 task_name: fit
 # Soft-MSE tolerance t of L_a, in normalised joint units ([0, 1] over the robot's ranges).
 tolerance: 0.1
+# range: t as above (the paper's), one value for every joint; noise: t in multiples of each
+# joint's noise sigma (robot.joints.noise_sigma), t_j = t * sigma_j / range_j (docs/networks.md).
+tolerance_unit: range
 seed: 0
 # Weight decay of the regressors' optimisers (stage=baseline: psi; stage=bottleneck: psi and phi),
 # set here once so that BSupK_s, BSupSoftK_s and ours share it. Adam's L2 term, or with

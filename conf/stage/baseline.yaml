@@ -9,6 +9,7 @@ stage:
     _target_: strasnet.tasks.baseline.BaselineTask
     regressor: ${regressor}
     tolerance: ${tolerance}
+    tolerance_unit: ${tolerance_unit}   # range | noise (conf/config.yaml)
     target: ks                     # ks (the method) | k: the true joints, the oracle_k ceiling (needs k; tolerance=0)
     lr: 5.0e-4
     weight_decay: ${weight_decay}  # one value for the three regressors (conf/config.yaml)

@@ -8,6 +8,7 @@ stage:
     _target_: strasnet.tasks.bottleneck.BottleneckTask
     regressor: ${regressor}
     tolerance: ${tolerance}
+    tolerance_unit: ${tolerance_unit}   # range | noise (conf/config.yaml)
     physical: ${physical}          # analytic | learned
     physical_ckpt: null            # PhysicalModuleTask checkpoint when physical=learned, read when fitting starts
     inpaint_ckpt: ???              # InpaintTask checkpoint (the backgroundizer), read when fitting starts

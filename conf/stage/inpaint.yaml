@@ -25,6 +25,7 @@ stage:
     expansion: grid
     uncertainty_samples: 16
     box_tolerance: ${tolerance}   # normalised joint units, a scalar or one per joint
+    box_tolerance_unit: ${tolerance_unit}   # noise: a scalar box_tolerance in multiples of each joint's sigma
     box_levels: 2                 # 2: the corners; 3: corners, edge midpoints and centre
     # Offline default: EfficientNet-Lite0 with real ImageNet weights (shipped in a PyPI wheel).
     # The paper's VGG-16: perceptual_backbone=vgg16 with its ImageNet file in the torch hub cache

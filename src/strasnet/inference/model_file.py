@@ -9,7 +9,8 @@ plain dictionary that ``torch.load(..., weights_only=True)`` reads with no other
   ``image_size`` (height, width);
 - ``joints``: names, kinds, units and the ranges that normalise them (psi predicts
   ``(k - lower) / (upper - lower)``); ``input``: images RGB in [0, 1], normalised inside psi;
-- ``method`` (``ours`` / ``bsup_ks`` / ``bsup_soft_ks`` / ``oracle_k``) and ``tolerance`` (normalised units);
+- ``method`` (``ours`` / ``bsup_ks`` / ``bsup_soft_ks`` / ``oracle_k``), ``tolerance`` and
+  ``tolerance_unit`` (``range``: normalised units; ``noise``: multiples of each joint's noise sigma);
 - ``provenance``: strasnet version, git revision (when the code is a git checkout), the task's
   hyper-parameters, the training run's composed config (its ``.hydra/config.yaml``), and the
   SHA-256 of the training dataset's frames.csv (when that file is still there);
@@ -100,6 +101,7 @@ def model_from_checkpoint(ckpt_path: str | Path, with_decoder: bool = False) -> 
         "version": MODEL_VERSION,
         "method": meta["method"],
         "tolerance": float(meta["tolerance"]),
+        "tolerance_unit": meta.get("tolerance_unit", "range"),
         "image_size": [h, w],
         "input": {"channels": "RGB", "range": [0.0, 1.0], "normalisation": "inside psi (its trunk's mean / std)"},
         "psi": sub_state(ckpt["state_dict"], meta["psi_prefix"]),

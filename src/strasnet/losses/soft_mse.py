@@ -6,7 +6,9 @@ regressor where the solution probably lies without pulling it onto the wrong k_s
 plain MSE (the BSupK_s baseline).
 
 Units: k_hat, k_s and t are in *normalised* joint units (the robot's joint ranges mapped to
-[0, 1]); :func:`tolerance_physical` converts t back to mm / deg for reports.
+[0, 1]); :func:`tolerance_physical` converts t back to mm / deg for reports. A tolerance can also
+be given in multiples of each joint's measurement noise (``tolerance_unit: noise``, the robot's
+``joints.noise_sigma``): :func:`tolerance_per_joint` turns either form into normalised units.
 """
 
 from __future__ import annotations
@@ -19,6 +21,31 @@ from torch import nn
 
 Tolerance = float | Sequence[float] | np.ndarray | torch.Tensor
 REDUCTIONS = ("mean", "sum", "none")
+# What a tolerance t counts in: ``range``, a fraction of each joint's range (the paper's normalised
+# units); ``noise``, multiples of each joint's noise sigma (robot ``joints.noise_sigma``).
+TOLERANCE_UNITS = ("range", "noise")
+
+
+def tolerance_per_joint(tolerance: float, unit: str, joint_space) -> np.ndarray:
+    """``tolerance`` in ``unit`` (:data:`TOLERANCE_UNITS`) -> normalised units per joint, (n,).
+
+    ``noise``: t_j = tolerance * sigma_j / span_j, so that every joint accepts the same share of
+    its measurement error (with one normalised t, a joint whose noise is small against its range
+    is barely supervised: STRAS's right translation has sigma 0.083 of its range, the left ones
+    0.21). Every joint then needs a noise sigma > 0 in the robot config."""
+    if unit not in TOLERANCE_UNITS:
+        raise ValueError(f"tolerance_unit: expected one of {', '.join(TOLERANCE_UNITS)}, got {unit!r}")
+    if not float(tolerance) >= 0:
+        raise ValueError(f"tolerance: must be >= 0, got {tolerance!r}")
+    span = np.asarray(joint_space.span, dtype=np.float64)
+    if unit == "range":
+        return np.full(span.shape, float(tolerance))
+    sigma = np.asarray(joint_space.noise_sigma, dtype=np.float64)
+    missing = [n for n, v in zip(joint_space.names, sigma) if not v > 0]
+    if missing and float(tolerance) > 0:
+        raise ValueError(f"tolerance_unit=noise needs robot.joints.noise_sigma > 0 for every joint; "
+                         f"missing or 0: {', '.join(missing)}")
+    return float(tolerance) * sigma / span
 
 
 def _check_shape(t: torch.Tensor, n: int, who: str) -> None:

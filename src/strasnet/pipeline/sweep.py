@@ -18,6 +18,7 @@ from typing import Any
 
 import yaml
 
+from strasnet.losses.soft_mse import tolerance_per_joint
 from strasnet.robot.config import JointSpace, robot_from_dict
 
 _BEST_EPOCH = re.compile(r"best-(\d+)")
@@ -113,12 +114,14 @@ def read_run(job: Path) -> dict | None:
 
 
 def _tolerance_physical(job: Path, config: dict) -> dict[str, float] | None:
-    """t * span per joint (mm, deg), from the robot the task trained with."""
+    """The tolerance per joint in physical units (mm, deg), from the robot the task trained with:
+    t * span, or t * sigma with ``tolerance_unit=noise``."""
     t = finite(config.get("tolerance"))
     joints = run_joints(job) if t is not None else None
     if joints is None:
         return None
-    return {name: float(t * s) for name, s in zip(joints.names, joints.span)}
+    t_norm = tolerance_per_joint(t, config.get("tolerance_unit") or "range", joints)
+    return {name: float(v * s) for name, v, s in zip(joints.names, t_norm, joints.span)}
 
 
 def mean_gt_iou(run: dict) -> float | None:

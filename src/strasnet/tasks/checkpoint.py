@@ -66,7 +66,8 @@ def describe(meta: dict[str, Any]) -> str:
     """``'a BSupSoftK_s checkpoint (BaselineTask, t=0.1)'``, ``'an InpaintTask checkpoint'``."""
     method = meta.get("method")
     if method:
-        return f"{with_article(LABELS.get(method, method))} checkpoint ({meta['task']}, t={meta.get('tolerance'):g})"
+        unit = " sigma" if meta.get("tolerance_unit") == "noise" else ""  # t in multiples of the noise
+        return f"{with_article(LABELS.get(method, method))} checkpoint ({meta['task']}, t={meta.get('tolerance'):g}{unit})"
     return f"{with_article(meta['task'])} checkpoint"
 
 

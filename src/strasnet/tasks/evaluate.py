@@ -62,7 +62,9 @@ class EvaluationTask(L.LightningModule):
                                       f"{list(self.robot.joints.names)}")
             self.regressors[name] = net
             self.method_info[name] = {"checkpoint": str(path), "method": meta["method"], "task": meta["task"],
-                                      "tolerance": meta.get("tolerance")}
+                                      "tolerance": meta.get("tolerance"),
+                                      "tolerance_unit": meta.get("tolerance_unit", "range"),
+                                      "tolerance_joints": meta.get("tolerance_joints")}
         names = ["raw_ks", *self.regressors.keys()]
         n, n_inst = self.robot.n_joints, len(self.robot.instruments)
         self.mae = torch.nn.ModuleDict({m: JointMAE(n) for m in names})

@@ -18,9 +18,11 @@ import torch
 from torchmetrics import MeanMetric, MetricCollection
 from torchmetrics.image import PeakSignalNoiseRatio, StructuralSimilarityIndexMeasure
 
+from strasnet.errors import UsageError
 from strasnet.evaluation.tables import md_table
 from strasnet.losses.inpaint import InpaintingLoss
 from strasnet.losses.perceptual import PerceptualLoss
+from strasnet.losses.soft_mse import tolerance_per_joint
 from strasnet.models.backgroundizer import Backgroundizer, expansion_options
 from strasnet.models.inpaint import PartialConvUNet
 from strasnet.tasks.base import BaseTask
@@ -62,6 +64,7 @@ class InpaintTask(BaseTask):
         expansion: str = "grid",
         uncertainty_samples: int = 16,
         box_tolerance: float | Sequence[float] = 0.1,
+        box_tolerance_unit: str = "range",
         box_levels: int = 2,
         perceptual_backbone: str = "efficientnet_lite0",
         perceptual_weights: str | None = "imagenet",
@@ -73,6 +76,11 @@ class InpaintTask(BaseTask):
     ):
         super().__init__(robot, image_size)
         self.save_hyperparameters()
+        if box_tolerance_unit != "range":  # recorded in normalised units, one per joint, as beta reads it
+            if not isinstance(box_tolerance, (int, float)):
+                raise UsageError(f"stage.task.box_tolerance_unit={box_tolerance_unit} takes a scalar box_tolerance")
+            t = tolerance_per_joint(float(box_tolerance), box_tolerance_unit, self.robot.joints)
+            self.hparams.update(box_tolerance=t.tolist(), box_tolerance_unit="range")
         inpainter = PartialConvUNet(in_channels=3, base=base, depth=depth)
         self.backgroundizer = Backgroundizer(self.robot, self.image_size, inpainter,
                                              **expansion_options(self.hparams))

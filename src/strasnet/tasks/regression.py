@@ -17,7 +17,7 @@ from typing import Any, Sequence
 import torch
 
 from strasnet.evaluation.metrics import JointMAE, MaskIoU
-from strasnet.losses.soft_mse import SoftMSELoss
+from strasnet.losses.soft_mse import SoftMSELoss, tolerance_per_joint
 from strasnet.models.regressor import Regressor, build_regressor
 from strasnet.render.soft import SoftRenderer
 from strasnet.tasks.base import BaseTask
@@ -35,6 +35,7 @@ class RegressionTask(BaseTask):
         image_size: Sequence[int],
         regressor: dict | None = None,
         tolerance: float = 0.1,
+        tolerance_unit: str = "range",
         lr: float = 5e-4,
         weight_decay: float = 0.0,
         lr_schedule: str = "cosine",
@@ -47,8 +48,11 @@ class RegressionTask(BaseTask):
         if lr_schedule not in ("cosine", "constant"):
             raise ValueError(f"stage.task.lr_schedule: expected cosine or constant, got '{lr_schedule}'")
         self.automatic_optimization = False
-        self.tolerance = float(tolerance)
-        self.soft_mse = SoftMSELoss(self.tolerance)  # L_a, tolerance in normalised units
+        self.tolerance, self.tolerance_unit = float(tolerance), tolerance_unit
+        # L_a, its tolerance per joint in normalised units
+        self.tolerance_joints = tolerance_per_joint(self.tolerance, tolerance_unit, self.robot.joints)
+        # (a scalar buffer in range units, as in the checkpoints written before tolerance_unit)
+        self.soft_mse = SoftMSELoss(self.tolerance if tolerance_unit == "range" else self.tolerance_joints)
         self.lr, self.weight_decay, self.lr_schedule, self.grad_clip = lr, weight_decay, lr_schedule, grad_clip
         self.decoupled_weight_decay = bool(decoupled_weight_decay)
         self.regressor_spec = dict(regressor or {})
@@ -76,6 +80,7 @@ class RegressionTask(BaseTask):
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "method": self.method, "tolerance": self.tolerance,
+                "tolerance_unit": self.tolerance_unit, "tolerance_joints": self.tolerance_joints.tolist(),
                 "psi_prefix": self.psi_prefix, "regressor": self.regressor_spec}
 
     def setup_fit(self) -> None:

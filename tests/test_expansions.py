@@ -2,6 +2,7 @@
 
 import itertools
 
+import numpy as np
 import pytest
 import torch
 
@@ -121,3 +122,22 @@ def test_box_options_travel_from_the_inpaint_fit_to_the_bottleneck(tmp_path, mak
     spec = read_checkpoint(ours["best_ckpt"])["hyper_parameters"]["backgroundizer"]
     assert spec == {"base": 4, "depth": 2, "grid": [6, 8], "expansion": "box", "uncertainty_samples": 16,
                     "box_tolerance": 0.05, "box_levels": 3}
+
+
+def test_a_box_tolerance_in_noise_units_is_recorded_per_joint_in_range_units():
+    # tolerance_unit=noise reaches stage=inpaint as box_tolerance_unit; the checkpoint records the
+    # per-joint normalised box (t * sigma / range), which is what a bottleneck's beta reads.
+    from strasnet.tasks.inpaint import InpaintTask
+
+    robot = default_robot()
+    task = InpaintTask(robot.to_dict(), SIZE, base=4, depth=2, w_perceptual=0, expansion="box",
+                       box_tolerance=0.5, box_tolerance_unit="noise")
+    expected = 0.5 * robot.joints.noise_sigma / robot.joints.span
+    assert task.hparams["box_tolerance_unit"] == "range"
+    np.testing.assert_allclose(task.hparams["box_tolerance"], expected)
+    ks = robot.joints.denormalise(torch.full((2, 6), 0.5))
+    torch.testing.assert_close(task.backgroundizer.hole_mask(ks),
+                               beta(robot, "box", box_tolerance=expected.tolist()).hole_mask(ks))
+    with pytest.raises(UsageError, match="box_tolerance_unit=noise takes a scalar box_tolerance"):
+        InpaintTask(robot.to_dict(), (32, 40), base=4, depth=2, w_perceptual=0, box_tolerance=[0.1] * 6,
+                    box_tolerance_unit="noise")

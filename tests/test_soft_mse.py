@@ -1,4 +1,5 @@
-"""Soft MSE L_a (paper eq. 1): hand values, MSE at t = 0, the flat band, gradients, per-joint t."""
+"""Soft MSE L_a (paper eq. 1): hand values, MSE at t = 0, the flat band, gradients, per-joint t, t in
+multiples of the noise."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from strasnet.losses.soft_mse import SoftMSELoss, soft_mse, tolerance_physical
+from strasnet.losses.soft_mse import SoftMSELoss, soft_mse, tolerance_per_joint, tolerance_physical
 from strasnet.robot.config import default_robot
 
 
@@ -109,3 +110,54 @@ def test_tolerance_physical_is_t_times_span():
     np.testing.assert_allclose(tolerance_physical(t, joints), shift)
     with pytest.raises(ValueError, match="tolerance"):
         tolerance_physical([0.1, 0.2], joints)
+
+
+def test_a_tolerance_in_noise_units_is_t_sigma_over_the_range():
+    joints = default_robot().joints
+    np.testing.assert_allclose(tolerance_per_joint(0.1, "range", joints), np.full(6, 0.1))
+    t = tolerance_per_joint(0.49, "noise", joints)
+    # conf/robot/stras.yaml by hand: right_t sigma 4 mm over its range -1..47 mm; left_t 8 mm over -15..24
+    assert t[joints.names.index("right_t")] == pytest.approx(0.49 * 4.0 / 48.0)
+    assert t[joints.names.index("left_t")] == pytest.approx(0.49 * 8.0 / 39.0)
+    # back in physical units it is t * sigma on every joint
+    np.testing.assert_allclose(tolerance_physical(t, joints), 0.49 * joints.noise_sigma)
+    np.testing.assert_array_equal(tolerance_per_joint(0.0, "noise", joints), np.zeros(6))
+
+
+def test_a_tolerance_in_noise_units_needs_every_sigma_and_a_known_unit():
+    from dataclasses import replace
+
+    joints = default_robot().joints
+    no_noise = replace(joints, noise_sigma=np.where(np.arange(6) == 3, 0.0, joints.noise_sigma))
+    with pytest.raises(ValueError, match="noise_sigma > 0 for every joint; missing or 0: right_t"):
+        tolerance_per_joint(0.5, "noise", no_noise)
+    with pytest.raises(ValueError, match="tolerance_unit: expected one of range, noise, got 'sigma'"):
+        tolerance_per_joint(0.5, "sigma", joints)
+    with pytest.raises(ValueError, match="tolerance: must be >= 0"):
+        tolerance_per_joint(-0.1, "range", joints)
+
+
+def test_a_task_in_noise_units_lets_each_joint_off_by_its_own_band():
+    """L_a of a BaselineTask with tolerance_unit=noise: an offset of 0.45 sigma on every joint is
+    free, 0.55 sigma costs on every joint; with the same t in range units the right joints
+    (whose sigma is a smaller share of their range) would be free at far larger offsets."""
+    from strasnet.tasks.baseline import BaselineTask
+    from strasnet.tasks.checkpoint import describe
+
+    robot = default_robot()
+    task = BaselineTask(robot.to_dict(), (32, 40), tolerance=0.49, tolerance_unit="noise",
+                        regressor={"backbone": "resnet18", "cut": "layer1", "head_channels": 8, "head_hidden": [8, 8]})
+    sigma_norm = torch.tensor(robot.joints.noise_sigma / robot.joints.span, dtype=torch.float32)
+    k_s = torch.full((1, 6), 0.5)
+    for j in range(6):
+        inside, outside = k_s.clone(), k_s.clone()
+        inside[0, j] += 0.45 * sigma_norm[j]
+        outside[0, j] += 0.55 * sigma_norm[j]
+        assert task.loss_a(inside, k_s).item() == 0.0
+        assert task.loss_a(outside, k_s).item() > 0.0
+    info = task.describe()
+    assert info["method"] == "bsup_soft_ks" and info["tolerance_unit"] == "noise"
+    np.testing.assert_allclose(info["tolerance_joints"], 0.49 * sigma_norm.numpy(), rtol=1e-6)
+    assert describe(info) == "a BSupSoftK_s checkpoint (BaselineTask, t=0.49 sigma)"
+    assert BaselineTask(robot.to_dict(), (32, 40), tolerance=0.0, tolerance_unit="noise",
+                        regressor={"backbone": "resnet18", "cut": "layer1", "head_channels": 8, "head_hidden": [8, 8]}).method == "bsup_ks"

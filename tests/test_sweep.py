@@ -128,6 +128,21 @@ def test_tolerance_is_also_reported_in_physical_units(tmp_path):
     assert f"mae_left_t [{robot.joints.units[robot.joints.names.index('left_t')]}]" in head
 
 
+def test_a_tolerance_in_noise_units_is_reported_as_t_sigma(tmp_path):
+    from strasnet.robot.config import default_robot
+
+    robot = default_robot()
+    root = tmp_path / "m"
+    for i, t in enumerate((0.25, 0.5)):
+        job = make_job(root, i, [f"tolerance={t}"], 0, [epoch(0.5 + i, 0.5, 0.5, 40.0)], t)
+        config = yaml.safe_load((job / ".hydra" / "config.yaml").read_text())
+        (job / ".hydra" / "config.yaml").write_text(yaml.safe_dump({**config, "tolerance_unit": "noise"}))
+        (job / "csv" / "hparams.yaml").write_text(yaml.safe_dump({"robot": robot.to_dict(), "tolerance": t}))
+    phys = write_sweep_summary(root)["runs"][1]["tolerance_physical"]
+    for name, sigma in zip(robot.joints.names, robot.joints.noise_sigma):
+        assert phys[name] == pytest.approx(0.5 * sigma)
+
+
 def test_callback_leaves_other_multiruns_alone(tmp_path):
     # a test multirun (results.json) and a cv multirun (fit.json only in sub-folders of the jobs)
     root = tmp_path / "multi"

@@ -135,7 +135,7 @@ def test_report_only_without_seeds_fails_clearly(tmp_path):
     assert not (tmp_path / "rep").exists() or not list((tmp_path / "rep").iterdir())
 
 
-@pytest.mark.parametrize("experiment", ["smoke", "demo", "bench_cpu", "bench_cpu_64x80"])
+@pytest.mark.parametrize("experiment", ["smoke", "demo", "bench_cpu", "bench_cpu_64x80", "bench_cpu_noise_t"])
 def test_protocol_blocks_compose_with_their_stages(experiment):
     settings = protocol_settings(experiment)
     assert settings["frames"] >= 8 and len(settings["image_size"]) == 2
@@ -148,6 +148,27 @@ def test_protocol_blocks_compose_with_their_stages(experiment):
 
 def test_bench_cpu_has_one_fixed_dataset():
     assert protocol_settings("bench_cpu")["data_seed"] == 0
+
+
+def test_bench_cpu_noise_t_is_bench_cpu_but_for_t_and_rho():
+    """Its report is read against bench_cpu's: the same dataset, sizes, regressors and epochs; only
+    the tolerance (0.49 sigma per joint: t = 0.1 of the range on the left joints) and rho's steps."""
+    from strasnet.losses.soft_mse import tolerance_per_joint
+    from strasnet.robot.config import default_robot
+
+    def composed(experiment):
+        GlobalHydra.instance().clear()
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            return compose("config", overrides=[f"experiment={experiment}", "stage=bottleneck"])
+
+    base, noise = composed("bench_cpu"), composed("bench_cpu_noise_t")
+    for key in ("data", "trainer", "regressor", "physical"):
+        assert base[key] == noise[key]
+    a, b = protocol_settings("bench_cpu"), protocol_settings("bench_cpu_noise_t")
+    assert {k: v for k, v in a.items() if k != "physical"} == {k: v for k, v in b.items() if k != "physical"}
+    assert (base.tolerance, base.tolerance_unit, noise.tolerance_unit) == (0.1, "range", "noise")
+    t = tolerance_per_joint(noise.tolerance, noise.tolerance_unit, default_robot().joints)
+    assert t[:3] == pytest.approx([0.1] * 3, abs=0.002) and all(t[3:] < 0.075)
 
 
 def test_the_benchmark_sizes():

@@ -11,12 +11,7 @@
 #   distinct images rather than more epochs over few, since every regressor starts to memorise
 #   k_s's noise after 2-3 epochs (issue 10's 64 x 80 runs).
 # - 3 epochs for all four regressors (450 batches each), checkpoint by the label-free val/select;
-#   ours alone is then ~20 min.
-# - The tolerance in multiples of each joint's noise sigma (tolerance_unit: noise): t = 0.49 sigma
-#   is the nominal t = 0.1 of the range on the three left joints (sigma is 0.21 of their ranges)
-#   and 0.041 / 0.070 / 0.052 on the right ones, whose noise is 0.083 / 0.14 / 0.11 of their
-#   ranges: with t = 0.1 there, L_a ignored most of right t's error (t = 4.8 mm against a 4 mm
-#   sigma). The report of 2026-12-17 ran t = 0.1 of the range (git history); a sweep of t does not fit.
+#   ours alone is then ~20 min. t = 0.1, the nominal tolerance (a sweep of t does not fit).
 # - psi = EfficientNet-Lite0 with its offline ImageNet weights, the stand-in for the paper's
 #   ImageNet ResNet-50 (which this machine has no weights for); the same trunk for all methods.
 # - The committed report's runs (2026-12-17) first trained phi with lr_decoder 1e-4, the default
@@ -38,18 +33,17 @@ data:
   batch_size: 16
 
 physical: analytic
-tolerance: 0.49
-tolerance_unit: noise
+tolerance: 0.1
 
 protocol:
   frames: 3000
   data_seed: 0    # one fixed benchmark dataset; SEED / --seeds vary the training only
   # learned rho, reported beside the analytic renderer the bottleneck uses: one pool of 8192
-  # analytic pairs rendered once (~1 min), then 30 epochs of it in one-cycle steps of 16 pairs
-  # (15360 steps), its stack at 32 x 40 with a sub-pixel output of 4 x 4 pixels a cell
+  # analytic pairs rendered once (~1 min), then 40 epochs of it in one-cycle steps of 32 pairs
+  # (10240 steps), its stack at 32 x 40 with a sub-pixel output of 4 x 4 pixels a cell
   # (docs/networks.md, "The learned rho": as accurate a step as the stack at 64 x 80, 3x cheaper;
-  # steps of 16 learn more per pair than steps of 32, which the report of 2026-12-17 ran for 40 epochs)
-  physical: [data.train_size=8192, data.fresh=false, data.batch_size=16, trainer.max_epochs=30, stage.task.subpixel=4, stage.task.lr_schedule=onecycle, stage.task.lr=3e-3, stage.task.loss=bce+dice]
+  # steps of 32 learn more per pair than steps of 64)
+  physical: [data.train_size=8192, data.fresh=false, data.batch_size=32, trainer.max_epochs=40, stage.task.subpixel=4, stage.task.lr_schedule=onecycle, stage.task.lr=3e-3, stage.task.loss=bce+dice]
   # 2400 background frames, 3 epochs (450 batches; the 64 x 80 benchmark took 600)
   inpaint: [trainer.max_epochs=3]
   # overrides shared by every regressor (BSupK_s, BSupSoftK_s, ours, oracle_k), e.g.

@@ -10,8 +10,9 @@
 # - rho in one-cycle steps of 16 pairs for 30 epochs of its pool (15360 steps), the ten-minute
 #   choice of docs/networks.md ("Steps of 16"), where bench_cpu runs steps of 32 for 40 epochs;
 #   the bottleneck does not use rho (physical=analytic).
-# - On the AMD EPYC this ran on (2 cores, no AVX-512) the bottleneck's 3 epochs take about 33 min
-#   and one seed about 80 min, over the 60 minutes bench_cpu was sized for on the Xeon of its report.
+# - On the AMD EPYC its first seed ran on (2 cores, no AVX-512) the bottleneck's 3 epochs took
+#   29 min and the seed 72 min, over the 60 minutes bench_cpu was sized for on the Xeon of its
+#   report (there: 19 and 56 min).
 defaults:
   - bench_cpu
 

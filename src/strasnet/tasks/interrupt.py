@@ -3,7 +3,8 @@
 Lightning stops a fit at the next step on SIGTERM (``SIGTERMException``); a SIGINT is held
 until the next batch boundary (``errors.signals_to_lightning``), where :class:`Interruption`
 raises the KeyboardInterrupt that Lightning turns into ``sys.exit(1)``. It remembers which it
-was, so that the caller can write ``fit.json`` with ``"status": "interrupted"`` and exit 143 / 130 (docs/reliability.md).
+was, so that the caller can write ``fit.json`` with ``"status": "interrupted"`` and exit 143 / 130
+(docs/reliability.md).
 :func:`user_errors_of_run`: a run that a user error stops before it wrote anything of its own
 leaves no stub run folder behind, and its error reaches the CLI as one line.
 """

@@ -203,6 +203,37 @@ def test_a_named_report_and_its_why(tmp_path):
     assert f"about {ratio:.0f} times" in md
 
 
+def test_a_seed_carried_from_an_earlier_report_joins_the_mean(tmp_path):
+    """Seed 0 in one session's report, seed 1 run in another: --carry makes one report of both,
+    says where seed 0 came from, and refuses a report of another experiment."""
+    def seed_dir(work, seed, ours):
+        (work / f"seed{seed}").mkdir(parents=True)
+        res = fake_results(seed, {"raw_ks": RAW, "bsup_ks": BASE, "bsup_soft_ks": BASE, "ours": ours})
+        (work / f"seed{seed}" / "results.json").write_text(json.dumps(res))
+
+    seed_dir(tmp_path / "first", 0, (2.0, 6.0, 0.5, 0.70, 1.0, 4.0, 0.3, 0.80))
+    assert accuracy.main(["--report-only", "--work", str(tmp_path / "first"), "--out", str(tmp_path / "a"),
+                          "--alongside", "an editor"]) == 0
+    seed_dir(tmp_path / "second", 1, (1.0, 4.0, 0.3, 0.80, 2.0, 2.0, 0.5, 0.90))
+    carry = tmp_path / "a" / "bench-accuracy.json"
+    assert accuracy.main(["--report-only", "--work", str(tmp_path / "second"), "--out", str(tmp_path / "b"),
+                          "--carry", str(carry)]) == 0
+    report = json.loads((tmp_path / "b" / "bench-accuracy.json").read_text())
+    assert report["seeds"] == [0, 1] and report["results"]["seeds"] == [0, 1]
+    assert report["results"]["methods"]["ours"]["left"]["t_mae_mm"] == pytest.approx(1.5)
+    assert report["carried"]["0"]["report"] == str(carry) and report["carried"]["0"]["alongside"] == "an editor"
+    assert f"Seed 0: carried (`--carry`) from `{carry}`" in (tmp_path / "b" / "bench-accuracy.md").read_text()
+    # a seed under --work wins over the carried one; a report of another experiment is refused
+    again = tmp_path / "b" / "bench-accuracy.json"
+    assert accuracy.main(["--report-only", "--work", str(tmp_path / "second"), "--out", str(tmp_path / "c"),
+                          "--carry", str(again)]) == 0
+    assert json.loads((tmp_path / "c" / "bench-accuracy.json").read_text())["carried"]["0"]["report"] == str(carry)
+    with pytest.raises(SystemExit, match=f"--carry {again}: a report of experiment=bench_cpu, not of "
+                                         "experiment=bench_cpu_64x80"):
+        accuracy.main(["--report-only", "--work", str(tmp_path / "second"), "--out", str(tmp_path / "d"),
+                       "--experiment", "bench_cpu_64x80", "--carry", str(again)])
+
+
 def test_bench_cpu_uses_the_pretrained_trunk_for_every_regressor():
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):

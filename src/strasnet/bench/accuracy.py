@@ -17,6 +17,9 @@ Seeds run one after the other with torch's default threads (``--threads`` to set
 ``--parallel`` runs them side by side instead, one process and ``cpu_count // seeds`` threads each;
 on a 2-core machine that saves nothing (the bottleneck's step is memory-bound and took twice as
 long with two seeds side by side). ``--report-only`` rewrites the report from the seed folders.
+``--carry REPORT.json`` adds the seeds of a report written before (its ``per_seed``) that
+``--work`` lacks, with where, when and beside what they ran: seeds of one experiment run in
+different sessions (outputs/ does not outlive one) make one report.
 ``--rerun STAGE ...`` fits only those stages again in finished seed folders and reuses the rest
 (:func:`strasnet.pipeline.protocol.run_protocol`); the report says which, and when.
 
@@ -41,7 +44,8 @@ from pathlib import Path
 import torch
 
 from strasnet.bench.accuracy_report import write_report
-from strasnet.bench.accuracy_results import EXPERIMENT, NAME, build_report, collect
+from strasnet.bench.accuracy_results import EXPERIMENT, NAME, build_report, carried_seeds, collect
+from strasnet.errors import InputError
 from strasnet.pipeline.protocol import FITS, protocol_settings, run_protocol
 
 
@@ -84,6 +88,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--no-report", action="store_true", help="run, write no report")
     p.add_argument("--alongside", default=None, help="what else ran on the machine meanwhile (said in the report)")
     p.add_argument("--report-only", action="store_true", help="rewrite the report from the seed folders")
+    p.add_argument("--carry", type=Path, default=None, metavar="REPORT_JSON",
+                   help="a written report of the same experiment: its seeds missing under --work join this report")
     p.add_argument("--rerun", nargs="+", choices=FITS, default=None, metavar="STAGE",
                    help=f"fit only these stages again in finished seed folders ({', '.join(FITS)})")
     args = p.parse_args(argv)
@@ -102,10 +108,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"bench-accuracy: seeds {args.seeds} in {time.perf_counter() - t0:.0f} s", flush=True)
     if args.no_report:
         return 0
-    per_seed = collect(work, args.experiment)
+    per_seed, carried = collect(work, args.experiment), {}
+    if args.carry:
+        try:
+            extra, carried = carried_seeds(args.carry, args.experiment, list(per_seed))
+        except InputError as e:
+            raise SystemExit(f"bench-accuracy: {e}") from None
+        per_seed = dict(sorted({**per_seed, **extra}.items()))
     if not per_seed:
         raise SystemExit(f"bench-accuracy: no finished seed of experiment={args.experiment} under {work}")
-    report = build_report(per_seed, args.experiment, work, args.name)
+    report = build_report(per_seed, args.experiment, work, args.name, carried)
     if args.alongside:
         report["alongside"] = args.alongside
     json_path, md_path = write_report(report, args.out, work)

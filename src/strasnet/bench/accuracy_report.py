@@ -112,6 +112,9 @@ def stages_lines(report: dict) -> list[str]:
                       "their times, are those of the first run, and its `total` is the sum of the stages."]
     if report.get("alongside"):
         lines += ["", f"What else ran on the machine meanwhile: {report['alongside']}"]
+    for seed, c in (report.get("carried") or {}).items():
+        lines += ["", f"Seed {seed}: carried (`--carry`) from `{c['report']}`, written {c['created']} on "
+                      f"{c['machine']}; what else ran then: {c.get('alongside') or 'not said'}"]
     return lines
 
 

@@ -15,6 +15,7 @@ import torch
 
 from strasnet.bench.machine import cpu_model, versions
 from strasnet.bench.paper import table_ii
+from strasnet.errors import InputError
 from strasnet.evaluation.tables import IOU_KEY, LABELS, ORACLE, gain_shares
 from strasnet.paths import CONF_DIR
 from strasnet.pipeline.protocol import protocol_settings
@@ -41,6 +42,30 @@ def collect(work: Path, experiment: str = EXPERIMENT) -> dict[int, dict]:
         if res.get("experiment") == experiment:
             found[int(res["seed"])] = res
     return dict(sorted(found.items()))
+
+
+def carried_seeds(path: Path, experiment: str, have: Sequence[int]) -> tuple[dict[int, dict], dict[str, dict]]:
+    """The seeds of a written report ``path`` (its ``per_seed``) that ``have`` lacks, so that one
+    report can hold seeds run in different sessions (outputs/ does not outlive one): (their
+    results, what the report says of each: file, when, machine, what else ran, validation curves).
+    A seed that report carried itself keeps its first origin."""
+    try:
+        report = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as e:
+        raise InputError(f"--carry {path}: not a readable benchmark report ({e})") from e
+    if report.get("experiment") != experiment or "per_seed" not in report:
+        raise InputError(f"--carry {path}: a report of experiment={report.get('experiment')}, not of "
+                         f"experiment={experiment}")
+    results, origin = {}, {}
+    for seed, res in report["per_seed"].items():
+        if int(seed) in have:
+            continue
+        results[int(seed)] = res
+        origin[seed] = (report.get("carried") or {}).get(seed) or {
+            "report": str(path), "created": report.get("created"),
+            "machine": (report.get("machine") or {}).get("cpu"), "alongside": report.get("alongside"),
+            "validation_curves": (report.get("validation_curves") or {}).get(seed) or {}}
+    return results, origin
 
 
 def mean_results(per_seed: dict[int, dict]) -> dict:
@@ -152,9 +177,11 @@ def validation_curves(seed_dir: Path, epochs: int, instruments: Sequence[str]) -
 
 
 def build_report(per_seed: dict[int, dict], experiment: str = EXPERIMENT, work: Path | None = None,
-                 name: str = NAME) -> dict:
+                 name: str = NAME, carried: dict[str, dict] | None = None) -> dict:
     """The report dict of the finished seeds (``<name>.json``); ``work``: their folders, for the
-    validation curves."""
+    validation curves; ``carried``: the seeds taken from another report (:func:`carried_seeds`),
+    whose curves come with them."""
+    carried = carried or {}
     results = mean_results(per_seed)
     slowest = max(per_seed.values(), key=lambda r: r["wall_s"]["total"])
     iou = {s: r["physical_module"]["iou"] for s, r in per_seed.items()}
@@ -179,10 +206,12 @@ def build_report(per_seed: dict[int, dict], experiment: str = EXPERIMENT, work: 
         "gain_share": gain_shares(results),
         "tip_px_per_unit": tip_sensitivity(results["image_size"]),
         "validation_curves": {
-            str(s): validation_curves(work / f"seed{s}", max((r.get("epochs") or {}).values(), default=0),
-                                      instruments_of(r))
+            str(s): carried[str(s)]["validation_curves"] if str(s) in carried else
+            validation_curves(work / f"seed{s}", max((r.get("epochs") or {}).values(), default=0),
+                              instruments_of(r))
             for s, r in per_seed.items()
         } if work is not None else {},
+        "carried": carried,
         "machine": {"cpu": cpu_model(), "cpu_count": os.cpu_count(), "torch_threads": {str(s): r.get("torch_threads") for s, r in per_seed.items()},
                     "platform": platform.platform()},
         "versions": versions(),

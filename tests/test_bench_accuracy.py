@@ -232,6 +232,14 @@ def test_a_seed_carried_from_an_earlier_report_joins_the_mean(tmp_path):
                                          "experiment=bench_cpu_64x80"):
         accuracy.main(["--report-only", "--work", str(tmp_path / "second"), "--out", str(tmp_path / "d"),
                        "--experiment", "bench_cpu_64x80", "--carry", str(again)])
+    # seeds that ran on different datasets do not make one mean
+    for work, seed, sha in ((tmp_path / "first", 0, "a" * 64), (tmp_path / "second", 1, "b" * 64)):
+        path = work / f"seed{seed}" / "results.json"
+        path.write_text(json.dumps({**json.loads(path.read_text()), "dataset_frames_sha256": sha}))
+    assert accuracy.main(["--report-only", "--work", str(tmp_path / "first"), "--out", str(tmp_path / "a")]) == 0
+    with pytest.raises(SystemExit, match="seed 0 ran on another dataset .frames.csv SHA-256 aaaaaaaaaaaa..., here bbbbbbbbbbbb"):
+        accuracy.main(["--report-only", "--work", str(tmp_path / "second"), "--out", str(tmp_path / "e"),
+                       "--carry", str(carry)])
 
 
 def test_bench_cpu_uses_the_pretrained_trunk_for_every_regressor():

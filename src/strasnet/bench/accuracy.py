@@ -111,7 +111,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     per_seed, carried = collect(work, args.experiment), {}
     if args.carry:
         try:
-            extra, carried = carried_seeds(args.carry, args.experiment, list(per_seed))
+            extra, carried = carried_seeds(args.carry, args.experiment, per_seed)
         except InputError as e:
             raise SystemExit(f"bench-accuracy: {e}") from None
         per_seed = dict(sorted({**per_seed, **extra}.items()))

@@ -44,11 +44,13 @@ def collect(work: Path, experiment: str = EXPERIMENT) -> dict[int, dict]:
     return dict(sorted(found.items()))
 
 
-def carried_seeds(path: Path, experiment: str, have: Sequence[int]) -> tuple[dict[int, dict], dict[str, dict]]:
-    """The seeds of a written report ``path`` (its ``per_seed``) that ``have`` lacks, so that one
-    report can hold seeds run in different sessions (outputs/ does not outlive one): (their
-    results, what the report says of each: file, when, machine, what else ran, validation curves).
-    A seed that report carried itself keeps its first origin."""
+def carried_seeds(path: Path, experiment: str, have: dict[int, dict]) -> tuple[dict[int, dict], dict[str, dict]]:
+    """The seeds of a written report ``path`` (its ``per_seed``) that ``have`` (the seeds at hand)
+    lacks, so that one report can hold seeds run in different sessions (outputs/ does not outlive
+    one): (their results, what the report says of each: file, when, machine, what else ran,
+    validation curves). A seed that report carried itself keeps its first origin. Refused: a
+    report of another experiment, or a seed whose dataset (``dataset_frames_sha256``, where both
+    record it) is not the dataset of the seeds at hand."""
     try:
         report = json.loads(Path(path).read_text())
     except (OSError, ValueError) as e:
@@ -57,9 +59,14 @@ def carried_seeds(path: Path, experiment: str, have: Sequence[int]) -> tuple[dic
         raise InputError(f"--carry {path}: a report of experiment={report.get('experiment')}, not of "
                          f"experiment={experiment}")
     results, origin = {}, {}
+    ours = {r.get("dataset_frames_sha256") for r in have.values()} - {None}
     for seed, res in report["per_seed"].items():
         if int(seed) in have:
             continue
+        theirs = res.get("dataset_frames_sha256")
+        if theirs and ours and ours != {theirs}:
+            raise InputError(f"--carry {path}: seed {seed} ran on another dataset (frames.csv SHA-256 {theirs[:12]}..., "
+                             f"here {', '.join(sorted(h[:12] + '...' for h in ours))})")
         results[int(seed)] = res
         origin[seed] = (report.get("carried") or {}).get(seed) or {
             "report": str(path), "created": report.get("created"),

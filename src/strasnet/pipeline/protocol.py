@@ -37,6 +37,7 @@ from strasnet.data.preview import write_preview
 from strasnet.data.validate import check_data_report
 from strasnet.errors import UsageError
 from strasnet.evaluation.renderers import renderer_agreement
+from strasnet.inference.model_file import file_sha256
 from strasnet.pipeline.report import write_any_report
 from strasnet.robot.config import robot_from_dict
 from strasnet.train import build_datamodule, compose_config, run_stage
@@ -163,6 +164,7 @@ def run_protocol(
     wall["total"] = time.perf_counter() - t0 if previous is None else sum(wall.values())
     results["seed"] = seed
     results["data_seed"] = data_seed
+    results["dataset_frames_sha256"] = file_sha256(root / "frames.csv")  # which dataset (bench --carry checks it)
     results["torch_threads"] = torch.get_num_threads()
     results["experiment"] = experiment
     results["physical_module"] = {k: phys_test.get(k) for k in ("iou", "instruments", "analytic_vs_reference")}

@@ -55,7 +55,9 @@ def carried_seeds(path: Path, experiment: str, have: dict[int, dict]) -> tuple[d
         report = json.loads(Path(path).read_text())
     except (OSError, ValueError) as e:
         raise InputError(f"--carry {path}: not a readable benchmark report ({e})") from e
-    if report.get("experiment") != experiment or "per_seed" not in report:
+    if not isinstance(report, dict) or "per_seed" not in report:
+        raise InputError(f"--carry {path}: not a benchmark report (it has no per_seed)")
+    if report.get("experiment") != experiment:
         raise InputError(f"--carry {path}: a report of experiment={report.get('experiment')}, not of "
                          f"experiment={experiment}")
     results, origin = {}, {}

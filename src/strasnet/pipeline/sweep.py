@@ -18,7 +18,7 @@ from typing import Any
 
 import yaml
 
-from strasnet.losses.soft_mse import tolerance_per_joint
+from strasnet.losses.soft_mse import tolerance_per_joint, tolerance_physical
 from strasnet.robot.config import JointSpace, robot_from_dict
 
 _BEST_EPOCH = re.compile(r"best-(\d+)")
@@ -120,8 +120,8 @@ def _tolerance_physical(job: Path, config: dict) -> dict[str, float] | None:
     joints = run_joints(job) if t is not None else None
     if joints is None:
         return None
-    t_norm = tolerance_per_joint(t, config.get("tolerance_unit") or "range", joints)
-    return {name: float(v * s) for name, v, s in zip(joints.names, t_norm, joints.span)}
+    physical = tolerance_physical(tolerance_per_joint(t, config.get("tolerance_unit") or "range", joints), joints)
+    return {name: float(v) for name, v in zip(joints.names, physical)}
 
 
 def mean_gt_iou(run: dict) -> float | None:

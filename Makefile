@@ -46,21 +46,25 @@ bench-train-step: install
 # and 1 one after the other, under an hour each on 2 cores; `SEED=n` runs that seed alone. The
 # report (reports/bench-accuracy.{json,md}) holds every finished seed under outputs/bench-accuracy.
 # bench-accuracy-64x80 is the same at the first size (experiment=bench_cpu_64x80), for comparison.
-# `RERUN="physical ours"` fits only those stages again in the finished seed folders.
-# `CARRY=reports/<name>.json` adds that report's seeds that the work folder lacks (seeds run in
-# other sessions), e.g. `make bench-accuracy-noise-t SEED=1 CARRY=reports/bench-accuracy-noise-t.json`.
+# The options, for each of the three targets:
+#   SEED=n                   that seed alone (default: 0 1)
+#   RERUN="physical ours"    fit only those stages again in the finished seed folders
+#   CARRY=reports/<name>.json   add that report's seeds that the work folder lacks (seeds run in
+#                            other sessions), e.g. `make bench-accuracy-noise-t SEED=1 CARRY=reports/bench-accuracy-noise-t.json`
+#   ALONGSIDE="..."          what else ran on the machine meanwhile, said in the report
 # bench-accuracy-noise-t: bench_cpu with the tolerance in multiples of each joint's noise sigma
 # (experiment=bench_cpu_noise_t, reports/bench-accuracy-noise-t.{json,md}).
+BENCH_OPTS = --seeds $(or $(SEED),0 1) --out reports $(if $(RERUN),--rerun $(RERUN)) \
+  $(if $(CARRY),--carry $(CARRY)) $(if $(ALONGSIDE),--alongside "$(ALONGSIDE)")
 .PHONY: bench-accuracy bench-accuracy-64x80 bench-accuracy-noise-t
 bench-accuracy: install
-	$(PY) -m strasnet.bench.accuracy --seeds $(or $(SEED),0 1) --work outputs/bench-accuracy --out reports \
-	  $(if $(RERUN),--rerun $(RERUN)) $(if $(CARRY),--carry $(CARRY))
+	$(PY) -m strasnet.bench.accuracy $(BENCH_OPTS) --work outputs/bench-accuracy
 bench-accuracy-64x80: install
-	$(PY) -m strasnet.bench.accuracy --seeds $(or $(SEED),0 1) --experiment bench_cpu_64x80 \
-	  --name bench-accuracy-64x80 --work outputs/bench-accuracy-64x80 --out reports $(if $(CARRY),--carry $(CARRY))
+	$(PY) -m strasnet.bench.accuracy $(BENCH_OPTS) --experiment bench_cpu_64x80 \
+	  --name bench-accuracy-64x80 --work outputs/bench-accuracy-64x80
 bench-accuracy-noise-t: install
-	$(PY) -m strasnet.bench.accuracy --seeds $(or $(SEED),0 1) --experiment bench_cpu_noise_t \
-	  --name bench-accuracy-noise-t --work outputs/bench-accuracy-noise-t --out reports $(if $(CARRY),--carry $(CARRY))
+	$(PY) -m strasnet.bench.accuracy $(BENCH_OPTS) --experiment bench_cpu_noise_t \
+	  --name bench-accuracy-noise-t --work outputs/bench-accuracy-noise-t
 
 # Uncertainty scores (ensemble std, TTA std, fit score) against the true per-frame error on a
 # dataset with ground-truth k: reports/bench-uncertainty.{json,md}.

@@ -4,6 +4,7 @@ experiment configs, and one whole seed of the protocol on the smoke experiment."
 
 from __future__ import annotations
 
+import csv
 import json
 from pathlib import Path
 
@@ -242,6 +243,42 @@ def test_a_seed_carried_from_an_earlier_report_joins_the_mean(tmp_path):
                        "--carry", str(carry)])
 
 
+def test_the_report_compares_frame_by_frame_and_a_carried_seed_keeps_it(tmp_path):
+    """A seed folder with runs/test/per_frame.csv gets ``paired`` in the report and its table in the
+    Markdown; carried into a later report, the seed keeps it."""
+    table = {"raw_ks": RAW, "bsup_ks": BASE, "bsup_soft_ks": BASE, "ours": BASE}
+    seed0 = tmp_path / "first" / "seed0"
+    (seed0 / "runs" / "test").mkdir(parents=True)
+    (seed0 / "results.json").write_text(json.dumps(fake_results(0, table)))
+    for figure in ("errors.png", "iou.png", "qualitative.png"):  # the test run's figures, copied with the report
+        (seed0 / "runs" / "test" / figure).write_bytes(b"")
+    columns = ["method", "frame", "day"] + [f"abs_err_{i}_{k}" for i in ("left", "right") for k in "trb"] + ["iou_left", "iou_right"]
+    with open(seed0 / "runs" / "test" / "per_frame.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(columns)
+        for frame in range(30):
+            for method, err, iou in (("bsup_ks", 1.0, 0.6), ("bsup_soft_ks", 1.0, 0.6), ("ours", 0.9, 0.65)):
+                w.writerow([method, frame, "1", *[err + frame / 100] * 6, iou, ""])  # right IoU: no frame
+    assert accuracy.main(["--report-only", "--work", str(tmp_path / "first"), "--out", str(tmp_path / "a")]) == 0
+    report = json.loads((tmp_path / "a" / "bench-accuracy.json").read_text())
+    paired = report["per_seed"]["0"]["paired"]
+    assert paired["bsup_ks"]["left"]["t_mae_mm"] == pytest.approx({"mean": -0.1, "lo": -0.1, "hi": -0.1, "frames": 30})
+    assert paired["bsup_soft_ks"]["left"]["iou"]["mean"] == pytest.approx(0.05)
+    assert "iou" not in paired["bsup_ks"]["right"]  # no frame has a right IoU
+    md = (tmp_path / "a" / "bench-accuracy.md").read_text()
+    assert "## Ours against each baseline, frame by frame" in md
+    assert "| 0 | BSupK_s | **-0.100 [-0.100, -0.100]** |" in md and "**+0.050 [+0.050, +0.050]**" in md
+
+    seed1 = tmp_path / "second" / "seed1"
+    seed1.mkdir(parents=True)
+    (seed1 / "results.json").write_text(json.dumps(fake_results(1, table)))
+    assert accuracy.main(["--report-only", "--work", str(tmp_path / "second"), "--out", str(tmp_path / "b"),
+                          "--carry", str(tmp_path / "a" / "bench-accuracy.json")]) == 0
+    later = json.loads((tmp_path / "b" / "bench-accuracy.json").read_text())
+    assert later["per_seed"]["0"]["paired"] == paired and "paired" not in later["per_seed"]["1"]
+    assert "frame-by-frame comparison" in (tmp_path / "b" / "bench-accuracy.md").read_text()
+
+
 def test_bench_cpu_uses_the_pretrained_trunk_for_every_regressor():
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
@@ -297,7 +334,7 @@ def test_protocol_dataset_is_reused_only_when_it_matches(tmp_path):
     assert len((root / "frames.csv").read_text().strip().splitlines()) == 1 + 10
 
 
-@pytest.mark.parametrize("name", ["bench-accuracy", "bench-accuracy-64x80"])
+@pytest.mark.parametrize("name", ["bench-accuracy", "bench-accuracy-64x80", "bench-accuracy-noise-t"])
 def test_the_committed_report_is_its_json_rendered(name):
     """reports/<name>.md is to_markdown of reports/<name>.json (paper's Table II from
     conf/paper_table_ii.yaml), and its bar is check_bar of its mean."""

@@ -12,11 +12,14 @@ from pathlib import Path
 from strasnet.bench.accuracy_results import NAME, REGRESSORS, instruments_of
 from strasnet.bench.paper import table_ii
 from strasnet.data.generate import SPLIT_SHARES
-from strasnet.evaluation.tables import LABELS, ORACLE, gain_share_markdown, mae_key, md_head, md_row, md_table, results_table
+from strasnet.evaluation.paired import LEVEL, RESAMPLES, verdict
+from strasnet.evaluation.tables import (IOU_KEY, LABELS, ORACLE, gain_share_markdown, mae_key, md_head, md_row, md_table,
+                                        metric_columns, results_table)
 from strasnet.paths import write_texts
 from strasnet.pipeline.protocol import write_figures
 
 FIGURES = ("errors.png", "iou.png", "qualitative.png")
+PAIRED_DIGITS = 3  # a b joint's gaps are hundredths of a mm
 
 # The paper's semi-synthetic training: frames, epochs, image size (Sec. IV).
 PAPER_TRAINING = {"frames": 20400, "epochs": 100, "size": (570, 760)}
@@ -61,6 +64,47 @@ def results_lines(report: dict) -> list[str]:
         lines += ["", *gain_share_markdown(res)]
     for s in seeds:
         lines += ["", f"Seed {s}:", "", *results_table(per_seed[str(s)])]
+    return lines
+
+
+def paired_lines(report: dict) -> list[str]:
+    """Ours less each baseline frame by frame, per seed, with its bootstrap interval over the test
+    frames; nothing when no seed has the comparison (reports written before it)."""
+    per_seed, seeds = report["per_seed"], report["seeds"]
+    have = [s for s in seeds if per_seed[str(s)].get("paired")]
+    if not have:
+        return []
+    methods = report["results"]["methods"]
+    instruments, columns = instruments_of(report["results"]), metric_columns(methods)
+    frames = next(c["frames"] for s in have for b in per_seed[str(s)]["paired"].values()
+                  for inst in b.values() for c in inst.values())
+    lines = ["", "## Ours against each baseline, frame by frame", "",
+             f"Ours less the baseline on each test frame: the mean over the frames and, in brackets, its "
+             f"{100 * LEVEL:.0f} % bootstrap interval ({RESAMPLES} resamples of the {frames} frames; "
+             "`strasnet.evaluation.paired`). **Bold**: ours ahead beyond the interval (a lower error, a "
+             "higher IoU); *italic*: behind beyond it. The interval covers the test frames, not the training "
+             "seed: a gap is clear where it holds in every seed.", ""]
+    head = ["seed", "against"] + [f"{inst} {label}" for inst in instruments for _, label, _ in columns]
+    rows = []
+    for s in have:
+        for base, per_inst in per_seed[str(s)]["paired"].items():
+            cells = [s, LABELS.get(base, base)]
+            for inst in instruments:
+                for key, _, _ in columns:
+                    c = per_inst.get(inst, {}).get(key)
+                    if c is None:
+                        cells.append("")
+                        continue
+                    text = f"{c['mean']:+.{PAIRED_DIGITS}f} [{c['lo']:+.{PAIRED_DIGITS}f}, {c['hi']:+.{PAIRED_DIGITS}f}]"
+                    mark = {"better": "**", "worse": "*", "even": ""}[verdict(c, key == IOU_KEY)]
+                    cells.append(f"{mark}{text}{mark}")
+            rows.append(cells)
+    lines += md_table(head, rows)
+    lacking = [str(s) for s in seeds if s not in have]
+    if lacking:
+        lines += ["", f"No frame-by-frame comparison for seed {', '.join(lacking)}: no per-frame file was at hand "
+                      "when this report was written (a seed carried from a report that predates the comparison, "
+                      "or a folder without runs/test/per_frame.csv)."]
     return lines
 
 
@@ -166,6 +210,7 @@ def to_markdown(report: dict, paper: dict | None = None) -> str:
     """bench-accuracy.md of the report dict; ``paper``: Table II (default conf/paper_table_ii.yaml)."""
     lines = [
         *results_lines(report),
+        *paired_lines(report),
         *paper_lines(paper or table_ii()),
         *bar_lines(report),
         *stages_lines(report),

@@ -16,10 +16,12 @@ import torch
 from strasnet.bench.machine import cpu_model, versions
 from strasnet.bench.paper import table_ii
 from strasnet.errors import InputError
+from strasnet.evaluation.paired import PairedBootstrap, paired_table
 from strasnet.evaluation.tables import IOU_KEY, LABELS, ORACLE, gain_shares
 from strasnet.paths import CONF_DIR
 from strasnet.pipeline.protocol import protocol_settings
 from strasnet.pipeline.sweep import metrics_at_epoch
+from strasnet.report.per_frame import read_per_frame
 from strasnet.robot.camera import project
 from strasnet.robot.config import default_robot
 from strasnet.robot.kinematics import tip_positions
@@ -185,12 +187,34 @@ def validation_curves(seed_dir: Path, epochs: int, instruments: Sequence[str]) -
     return curves
 
 
+def paired_of_seed(seed_dir: Path, results: dict, baselines: Sequence[str]) -> dict | None:
+    """Ours less each baseline, frame by frame on the seed's test split, with a bootstrap interval
+    (:mod:`strasnet.evaluation.paired`), from ``runs/test/per_frame.csv``; None without that file."""
+    path = seed_dir / "runs" / "test" / "per_frame.csv"
+    if not path.is_file():
+        return None
+    keys = {inst: list(entry) for inst, entry in results["methods"]["ours"].items()}
+    return paired_table(read_per_frame(path), "ours", baselines, keys, PairedBootstrap())
+
+
+def with_paired(per_seed: dict[int, dict], work: Path | None, carried: dict[str, dict]) -> dict[int, dict]:
+    """Each seed's results with its ``paired`` comparison: computed from the seed's folder under
+    ``work`` where its per-frame file is there, else the one it was carried with (if any)."""
+    baselines = table_ii()["bar"]["baselines"]
+    out = {}
+    for s, r in per_seed.items():
+        paired = None if work is None or str(s) in carried else paired_of_seed(work / f"seed{s}", r, baselines)
+        out[s] = {**r, "paired": paired} if paired is not None else r
+    return out
+
+
 def build_report(per_seed: dict[int, dict], experiment: str = EXPERIMENT, work: Path | None = None,
                  name: str = NAME, carried: dict[str, dict] | None = None) -> dict:
     """The report dict of the finished seeds (``<name>.json``); ``work``: their folders, for the
     validation curves; ``carried``: the seeds taken from another report (:func:`carried_seeds`),
     whose curves come with them."""
     carried = carried or {}
+    per_seed = with_paired(per_seed, work, carried)
     results = mean_results(per_seed)
     slowest = max(per_seed.values(), key=lambda r: r["wall_s"]["total"])
     iou = {s: r["physical_module"]["iou"] for s, r in per_seed.items()}

@@ -136,7 +136,8 @@ def test_report_only_without_seeds_fails_clearly(tmp_path):
     assert not (tmp_path / "rep").exists() or not list((tmp_path / "rep").iterdir())
 
 
-@pytest.mark.parametrize("experiment", ["smoke", "demo", "bench_cpu", "bench_cpu_64x80", "bench_cpu_noise_t"])
+@pytest.mark.parametrize("experiment", ["smoke", "demo", "bench_cpu", "bench_cpu_64x80", "bench_cpu_noise_t",
+                                        "bench_cpu_noise_t_aug"])
 def test_protocol_blocks_compose_with_their_stages(experiment):
     settings = protocol_settings(experiment)
     assert settings["frames"] >= 8 and len(settings["image_size"]) == 2
@@ -170,6 +171,23 @@ def test_bench_cpu_noise_t_is_bench_cpu_but_for_t_and_rho():
     assert (base.tolerance, base.tolerance_unit, noise.tolerance_unit) == (0.1, "range", "noise")
     t = tolerance_per_joint(noise.tolerance, noise.tolerance_unit, default_robot().joints)
     assert t[:3] == pytest.approx([0.1] * 3, abs=0.002) and all(t[3:] < 0.075)
+
+
+def test_bench_cpu_noise_t_aug_augments_the_regressors_only():
+    """bench_cpu_noise_t_aug is bench_cpu_noise_t with photometric augmentation in every regressor's
+    fit (protocol.regressors) and nowhere else: rho and the inpainting fit as before."""
+    a, b = protocol_settings("bench_cpu_noise_t"), protocol_settings("bench_cpu_noise_t_aug")
+    assert {k: v for k, v in a.items() if k != "regressors"} == {k: v for k, v in b.items() if k != "regressors"}
+    assert (a["regressors"], b["regressors"]) == ([], ["data/augment=photometric"])
+    def composed(stage, extra):
+        GlobalHydra.instance().clear()
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            return compose("config", overrides=["experiment=bench_cpu_noise_t_aug", f"stage={stage}", *extra])
+
+    for stage in ("bottleneck", "baseline"):
+        cfg = composed(stage, b["regressors"])
+        assert cfg.data.augment.enabled is True and cfg.tolerance_unit == "noise"
+    assert composed("inpaint", b["inpaint"]).data.augment == "none"  # the backgrounds' own switch, off
 
 
 def test_the_benchmark_sizes():

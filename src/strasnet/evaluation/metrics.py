@@ -11,6 +11,10 @@ from __future__ import annotations
 import torch
 from torchmetrics import Metric
 
+# The columns of a test run's per_frame.csv: ``abs_err_<joint>`` and ``iou_<instrument>``
+# (written by the evaluation task, read by the figures and the paired comparison).
+IOU_PREFIX, ERR_PREFIX = "iou_", "abs_err_"
+
 
 def per_frame_iou(pred: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """IoU of boolean masks (B, I, H, W) -> iou (B, I) and defined (B, I)."""

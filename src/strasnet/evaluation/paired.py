@@ -17,8 +17,8 @@ import torch
 from torchmetrics import MeanMetric
 from torchmetrics.wrappers import BootStrapper
 
+from strasnet.evaluation.metrics import ERR_PREFIX, IOU_PREFIX
 from strasnet.evaluation.tables import IOU_KEY, mae_kind_unit
-from strasnet.report.per_frame import ERR_PREFIX, IOU_PREFIX
 
 RESAMPLES, LEVEL = 2000, 0.95
 

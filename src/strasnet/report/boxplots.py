@@ -13,8 +13,9 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from strasnet.evaluation.metrics import ERR_PREFIX, IOU_PREFIX
 from strasnet.report.canvas import FIGSIZE, color, label, save
-from strasnet.report.per_frame import ERR_PREFIX, IOU_PREFIX, methods_of, values
+from strasnet.report.per_frame import methods_of, values
 from strasnet.robot.config import JOINT_KIND_NAMES, JOINT_UNITS
 
 

@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 
 from strasnet.errors import InputError
+from strasnet.evaluation.metrics import IOU_PREFIX
 
 TEXT_COLUMNS = ("method", "day")
-IOU_PREFIX, ERR_PREFIX = "iou_", "abs_err_"
 
 
 def read_per_frame(path: str | Path) -> list[dict]:

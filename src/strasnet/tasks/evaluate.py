@@ -21,7 +21,7 @@ import lightning as L
 import numpy as np
 import torch
 
-from strasnet.evaluation.metrics import JointMAE, MaskIoU, per_frame_iou
+from strasnet.evaluation.metrics import ERR_PREFIX, IOU_PREFIX, JointMAE, MaskIoU, per_frame_iou
 from strasnet.evaluation.tables import LABELS, gain_shares, results_markdown
 from strasnet.render.soft import SoftRenderer
 from strasnet.robot.config import robot_from_dict
@@ -104,9 +104,9 @@ class EvaluationTask(L.LightningModule):
             for i, frame in enumerate(batch["frame"]):
                 row = {"method": name, "frame": int(frame), "day": batch["day"][i]}
                 for j, jn in enumerate(self.robot.joints.names):
-                    row[f"abs_err_{jn}"] = float(row_err[i, j]) if row_err is not None else ""
+                    row[f"{ERR_PREFIX}{jn}"] = float(row_err[i, j]) if row_err is not None else ""
                 for j, inst in enumerate(self.robot.instrument_names):
-                    row[f"iou_{inst}"] = float(iou[i, j]) if iou is not None and defined[i, j] else ""
+                    row[f"{IOU_PREFIX}{inst}"] = float(iou[i, j]) if iou is not None and defined[i, j] else ""
                 self.rows.append(row)
 
     def on_test_epoch_end(self) -> None:

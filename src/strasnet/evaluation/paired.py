@@ -32,7 +32,7 @@ class PairedBootstrap:
         if resamples < 2 or not 0.0 < level < 1.0:
             raise ValueError(f"PairedBootstrap: resamples >= 2 and 0 < level < 1 needed, got {resamples}, {level}")
         tails = (1.0 - level) / 2.0
-        self.level, self.seed = level, seed
+        self.seed = seed
         self.boot = BootStrapper(MeanMetric(), num_bootstraps=resamples, mean=False, std=False,
                                  quantile=torch.tensor([tails, 1.0 - tails]), sampling_strategy="multinomial")
 

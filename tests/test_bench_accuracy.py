@@ -137,7 +137,7 @@ def test_report_only_without_seeds_fails_clearly(tmp_path):
 
 
 @pytest.mark.parametrize("experiment", ["smoke", "demo", "bench_cpu", "bench_cpu_64x80", "bench_cpu_noise_t",
-                                        "bench_cpu_noise_t_aug"])
+                                        "bench_cpu_noise_t_aug", "bench_cpu_noise_t_sampled"])
 def test_protocol_blocks_compose_with_their_stages(experiment):
     settings = protocol_settings(experiment)
     assert settings["frames"] >= 8 and len(settings["image_size"]) == 2
@@ -188,6 +188,19 @@ def test_bench_cpu_noise_t_aug_augments_the_regressors_only():
         cfg = composed(stage, b["regressors"])
         assert cfg.data.augment.enabled is True and cfg.tolerance_unit == "noise"
     assert composed("inpaint", b["inpaint"]).data.augment == "none"  # the backgrounds' own switch, off
+
+
+def test_bench_cpu_noise_t_sampled_changes_ours_hole_only():
+    """bench_cpu_noise_t_sampled: ours' fit (protocol.ours) cuts beta's hole by the sampled expansion;
+    every other setting, the inpainter's training holes included, is bench_cpu_noise_t's."""
+    a, b = protocol_settings("bench_cpu_noise_t"), protocol_settings("bench_cpu_noise_t_sampled")
+    assert {k: v for k, v in a.items() if k != "ours"} == {k: v for k, v in b.items() if k != "ours"}
+    assert (a["ours"], b["ours"]) == ([], ["stage.task.expansion=sampled"])
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        ours = compose("config", overrides=["experiment=bench_cpu_noise_t_sampled", "stage=bottleneck", *b["ours"]])
+        inpaint = compose("config", overrides=["experiment=bench_cpu_noise_t_sampled", "stage=inpaint", *b["inpaint"]])
+    assert (ours.stage.task.expansion, inpaint.stage.task.expansion) == ("sampled", "grid")
 
 
 def test_the_benchmark_sizes():

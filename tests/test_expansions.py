@@ -122,6 +122,20 @@ def test_box_options_travel_from_the_inpaint_fit_to_the_bottleneck(tmp_path, mak
     spec = read_checkpoint(ours["best_ckpt"])["hyper_parameters"]["backgroundizer"]
     assert spec == {"base": 4, "depth": 2, "grid": [6, 8], "expansion": "box", "uncertainty_samples": 16,
                     "box_tolerance": 0.05, "box_levels": 3}
+    # stage.task.expansion replaces the checkpoint's hole for this fit (the other options stay)
+    other = run_stage("fit", [*tiny, "stage=bottleneck", "data=semisynthetic", f"data.root={data}",
+                              f"stage.task.inpaint_ckpt={inpaint['best_ckpt']}", "stage.task.expansion=uncertainty",
+                              "regressor.cut=layer1", "regressor.head_channels=8", "regressor.head_hidden=[8,8]",
+                              "stage.task.decoder_base=4", "stage.task.decoder_depth=2",
+                              "stage.task.perceptual_backbone=none"], tmp_path / "other")
+    assert read_checkpoint(other["best_ckpt"])["hyper_parameters"]["backgroundizer"] == {**spec, "expansion": "sampled"}
+
+
+def test_a_bottleneck_expansion_with_an_unknown_name_fails_before_fitting():
+    from strasnet.tasks.bottleneck import BottleneckTask
+
+    with pytest.raises(UsageError, match="stage.task.expansion.*'dilate'"):
+        BottleneckTask(default_robot().to_dict(), SIZE, expansion="dilate", perceptual_backbone="none")
 
 
 def test_a_box_tolerance_in_noise_units_is_recorded_per_joint_in_range_units():

@@ -32,3 +32,5 @@ protocol:
   # overrides shared by every regressor (BSupK_s, BSupSoftK_s, ours, oracle_k), e.g.
   # [data/augment=photometric, regressor.head_dropout=0.2]; the final evaluation takes none of them
   regressors: []
+  # overrides of ours' fit alone: what only the bottleneck has, e.g. [stage.task.expansion=sampled]
+  ours: []

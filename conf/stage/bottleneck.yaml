@@ -12,6 +12,9 @@ stage:
     physical: ${physical}          # analytic | learned
     physical_ckpt: null            # PhysicalModuleTask checkpoint when physical=learned, read when fitting starts
     inpaint_ckpt: ???              # InpaintTask checkpoint (the backgroundizer), read when fitting starts
+    # beta's hole: null keeps the expansion the inpainting checkpoint records; grid | sampled | both
+    # | box | box+grid | none cut that one instead (its options, e.g. the draws, stay the checkpoint's)
+    expansion: null
     rho_sharpness: null            # soft renderer sharpness (null: the renderer's default)
     decoder_base: 16
     decoder_depth: 3

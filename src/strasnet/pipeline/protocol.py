@@ -150,11 +150,13 @@ def run_protocol(
     data = ["data=semisynthetic", f"data.root={root}"]
     # The regressors' fits share one set of overrides (protocol.regressors, e.g.
     # data/augment=photometric), so that the comparison stays fair; the evaluation needs none.
+    # protocol.ours: what only the bottleneck has (beta's hole, phi), e.g. stage.task.expansion=sampled.
     fit = [*data, *settings.get("regressors", [])]
     methods = {
         "bsup_ks": stage("bsup_ks", "fit", ["stage=baseline", *fit, "tolerance=0"]),
         "bsup_soft_ks": stage("bsup_soft_ks", "fit", ["stage=baseline", *fit]),
-        "ours": stage("ours", "fit", ["stage=bottleneck", *fit, f"stage.task.inpaint_ckpt={inpaint['best_ckpt']}"]),
+        "ours": stage("ours", "fit", ["stage=bottleneck", *fit, *settings.get("ours", []),
+                                      f"stage.task.inpaint_ckpt={inpaint['best_ckpt']}"]),
         "oracle_k": stage("oracle_k", "fit", ["stage=baseline", *fit, "tolerance=0", "stage.task.target=k"]),
     }
     results = stage(

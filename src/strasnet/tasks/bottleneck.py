@@ -15,7 +15,8 @@ beta being frozen, x_b is computed once per dataset frame and fit (``xb_cache``,
 :mod:`strasnet.tasks.background_cache`).
 
 The frozen parts come from other stages' checkpoints (``inpaint_ckpt``, ``physical_ckpt``), read
-when fitting starts; their architecture is recorded in this task's hyper-parameters
+when fitting starts (``expansion``, when set, replaces the hole expansion the inpainting checkpoint
+records: the partial-convolution inpainter fills any hole); their architecture is recorded in this task's hyper-parameters
 (``backgroundizer``, ``physical_module``) and their weights in its checkpoint, which therefore
 loads on its own.
 """
@@ -29,7 +30,7 @@ import torch
 from strasnet.errors import UsageError
 from strasnet.evaluation.criteria import foreground, union
 from strasnet.losses.perceptual import PerceptualLoss
-from strasnet.models.backgroundizer import Backgroundizer, expansion_options
+from strasnet.models.backgroundizer import Backgroundizer, canonical_expansion, expansion_options
 from strasnet.models.bottleneck import KinematicBottleneck
 from strasnet.models.decoder import UUNet
 from strasnet.models.inpaint import PartialConvUNet
@@ -50,6 +51,7 @@ class BottleneckTask(RegressionTask):
         robot: dict,
         image_size: Sequence[int],
         inpaint_ckpt: str | None = None,
+        expansion: str | None = None,
         tolerance: float = 0.1,
         physical: str = "analytic",
         physical_ckpt: str | None = None,
@@ -71,6 +73,8 @@ class BottleneckTask(RegressionTask):
     ):
         super().__init__(robot, image_size, tolerance=tolerance, lr=lr, **kwargs)
         self.save_hyperparameters()
+        if expansion:
+            canonical_expansion(expansion)  # an unknown name fails before any fitting
         psi = self.build_psi()
         rho = self.build_rho(physical_module) if physical == "analytic" or physical_module else None
         beta = self.build_beta(backgroundizer) if backgroundizer else None
@@ -112,6 +116,8 @@ class BottleneckTask(RegressionTask):
                 raise UsageError("stage=bottleneck needs stage.task.inpaint_ckpt=PATH (an InpaintTask checkpoint)")
             inp, state = stage_state(hp.inpaint_ckpt, "InpaintTask", "stage.task.inpaint_ckpt", self.image_size)
             hp.backgroundizer = {"base": inp["base"], "depth": inp["depth"], **expansion_options(inp)}
+            if hp.expansion:  # beta cuts another hole than its inpainter was trained on
+                hp.backgroundizer["expansion"] = canonical_expansion(hp.expansion)
             self.model.beta = self.build_beta(hp.backgroundizer).to(self.device)
             self.model.beta.inpainter.load_state_dict(sub_state(state, "backgroundizer.inpainter."))
         if self.model.rho is None:  # physical=learned, first fit

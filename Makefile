@@ -87,10 +87,11 @@ bench-criteria: install
 # How much of the true instruments each of beta's hole-mask expansions leaves outside the hole, and
 # how much of the image it masks, on a dataset's split: reports/mask-leak.{json,md}.
 #   make bench-mask-leak DATA=outputs/demo/data [SPLIT=test] [EXPANSIONS="grid sampled both box:t=1sigma"]
+#   [NAME=mask-leak-bench]: reports/<NAME>.{json,md}, another dataset's report beside the demo's
 .PHONY: bench-mask-leak
 bench-mask-leak: install
-	@test -n "$(DATA)" || { echo 'usage: make bench-mask-leak DATA=DATASET [SPLIT=test] [EXPANSIONS="grid sampled ..."]' >&2; exit 2; }
-	$(PY) -m strasnet.bench.mask_leak --data $(DATA) --split $(or $(SPLIT),test) $(if $(EXPANSIONS),--expansions $(EXPANSIONS)) --out reports
+	@test -n "$(DATA)" || { echo 'usage: make bench-mask-leak DATA=DATASET [SPLIT=test] [EXPANSIONS="grid sampled ..."] [NAME=mask-leak]' >&2; exit 2; }
+	$(PY) -m strasnet.bench.mask_leak --data $(DATA) --split $(or $(SPLIT),test) $(if $(EXPANSIONS),--expansions $(EXPANSIONS)) --out reports $(if $(NAME),--name $(NAME))
 
 clean:
 	rm -rf outputs logs

@@ -76,6 +76,9 @@ def test_report_with_the_datasets_masks(tmp_path, make_dataset):
     md = (tmp_path / "rep" / "mask-leak.md").read_text()
     assert "| `grid` | grid 6 x 8 |" in md and "| `m(k)` |" in md
     assert json.loads((tmp_path / "rep" / "mask-leak.json").read_text())["summary"]["grid"]["frames"] == 4
+    assert main(["--data", str(root), "--expansions", "grid", "--out", str(tmp_path / "rep"), "--name", "leak-b"]) == 0
+    assert json.loads((tmp_path / "rep" / "leak-b.json").read_text())["summary"]["grid"]["frames"] == 4
+    assert (tmp_path / "rep" / "mask-leak.md").read_text() == md  # the first report is left alone
 
 
 def test_truth_rendered_at_k_without_masks(tmp_path, make_dataset):

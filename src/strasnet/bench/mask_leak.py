@@ -1,7 +1,7 @@
 """How much of the instruments each hole-mask expansion misses (`make bench-mask-leak`).
 
 ``python -m strasnet.bench.mask_leak --data DATASET [--split test] [--expansions grid sampled ...]``
-writes ``reports/mask-leak.{json,md}``.
+writes ``reports/mask-leak.{json,md}`` (``--name``: another file name).
 
 beta inpaints the hole grown from m_s, the mask rendered at the measured joints k_s
 (:mod:`strasnet.models.backgroundizer`). Where k_s is wrong the real instrument can lie partly
@@ -156,7 +156,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0, help="of the sampled expansions' draws")
     p.add_argument("--batch-size", type=int, default=32)
     p.add_argument("--max-frames", type=int, default=None)
-    p.add_argument("--out", type=Path, default=Path("reports"), help="where mask-leak.{json,md} go")
+    p.add_argument("--out", type=Path, default=Path("reports"), help="where <name>.{json,md} go")
+    p.add_argument("--name", default="mask-leak", help="the report's file name (a second dataset's report beside the first)")
     args = p.parse_args(argv)
     from strasnet.errors import UserError
 
@@ -164,7 +165,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         report = measure(args.data, args.split, args.expansions, args.size, args.seed, args.batch_size, args.max_frames)
     except UserError as e:
         raise SystemExit(f"bench-mask-leak: {e}") from None
-    for path in write_report(report, args.out):
+    for path in write_report(report, args.out, args.name):
         print(f"wrote {path}")
     return 0
 

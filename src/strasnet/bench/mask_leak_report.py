@@ -131,7 +131,7 @@ def markdown(report: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_report(report: dict[str, Any], out: str | Path) -> list[Path]:
+def write_report(report: dict[str, Any], out: str | Path, name: str = "mask-leak") -> list[Path]:
     out = Path(out)
     text, md = json.dumps(report, indent=1), markdown(report)
-    return write_texts({out / "mask-leak.json": text, out / "mask-leak.md": md})
+    return write_texts({out / f"{name}.json": text, out / f"{name}.md": md})

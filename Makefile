@@ -46,7 +46,7 @@ bench-train-step: install
 # and 1 one after the other, under an hour each on 2 cores; `SEED=n` runs that seed alone. The
 # report (reports/bench-accuracy.{json,md}) holds every finished seed under outputs/bench-accuracy.
 # bench-accuracy-64x80 is the same at the first size (experiment=bench_cpu_64x80), for comparison.
-# The options, for each of the three targets:
+# The options, for each of the four targets:
 #   SEED=n                   that seed alone (default: 0 1)
 #   RERUN="physical ours"    fit only those stages again in the finished seed folders
 #   CARRY=reports/<name>.json   add that report's seeds that the work folder lacks (seeds run in
@@ -54,9 +54,12 @@ bench-train-step: install
 #   ALONGSIDE="..."          what else ran on the machine meanwhile, said in the report
 # bench-accuracy-noise-t: bench_cpu with the tolerance in multiples of each joint's noise sigma
 # (experiment=bench_cpu_noise_t, reports/bench-accuracy-noise-t.{json,md}).
+# bench-accuracy-noise-t-sampled: bench_cpu_noise_t with beta's sampled hole in ours' fit
+# (experiment=bench_cpu_noise_t_sampled; its report re-ran ours alone in copies of
+# bench-accuracy-noise-t's seed folders: docs/networks.md, "The hole beta cuts").
 BENCH_OPTS = --seeds $(or $(SEED),0 1) --out reports $(if $(RERUN),--rerun $(RERUN)) \
   $(if $(CARRY),--carry $(CARRY)) $(if $(ALONGSIDE),--alongside "$(ALONGSIDE)")
-.PHONY: bench-accuracy bench-accuracy-64x80 bench-accuracy-noise-t
+.PHONY: bench-accuracy bench-accuracy-64x80 bench-accuracy-noise-t bench-accuracy-noise-t-sampled
 bench-accuracy: install
 	$(PY) -m strasnet.bench.accuracy $(BENCH_OPTS) --work outputs/bench-accuracy
 bench-accuracy-64x80: install
@@ -65,6 +68,9 @@ bench-accuracy-64x80: install
 bench-accuracy-noise-t: install
 	$(PY) -m strasnet.bench.accuracy $(BENCH_OPTS) --experiment bench_cpu_noise_t \
 	  --name bench-accuracy-noise-t --work outputs/bench-accuracy-noise-t
+bench-accuracy-noise-t-sampled: install
+	$(PY) -m strasnet.bench.accuracy $(BENCH_OPTS) --experiment bench_cpu_noise_t_sampled \
+	  --name bench-accuracy-noise-t-sampled --work outputs/bench-accuracy-noise-t-sampled
 
 # Uncertainty scores (ensemble std, TTA std, fit score) against the true per-frame error on a
 # dataset with ground-truth k: reports/bench-uncertainty.{json,md}.

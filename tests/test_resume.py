@@ -141,6 +141,8 @@ def test_a_sigint_that_lands_in_a_destructor_still_stops_the_fit():
             os.kill(os.getpid(), signal.SIGINT)
 
     callback = Interruption()
+    # what was there before comes back (a shell's background job starts with SIGINT ignored)
+    before = signal.getsignal(signal.SIGINT)
     with signals_to_lightning():
         callback.on_train_batch_start(None, None, None, 0)  # nothing pending: returns
         SignalsWhenCollected()  # collected at once: the signal arrives inside __del__
@@ -149,4 +151,4 @@ def test_a_sigint_that_lands_in_a_destructor_still_stops_the_fit():
             callback.on_train_batch_start(None, None, None, 1)
         with pytest.raises(KeyboardInterrupt):
             os.kill(os.getpid(), signal.SIGINT)
-    assert not sigint_pending[0] and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert not sigint_pending[0] and signal.getsignal(signal.SIGINT) is before

@@ -73,8 +73,8 @@ class BottleneckTask(RegressionTask):
     ):
         super().__init__(robot, image_size, tolerance=tolerance, lr=lr, **kwargs)
         self.save_hyperparameters()
-        if expansion:
-            canonical_expansion(expansion)  # an unknown name fails before any fitting
+        if expansion:  # today's name; an unknown one fails before any fitting
+            self.hparams.expansion = canonical_expansion(expansion)
         psi = self.build_psi()
         rho = self.build_rho(physical_module) if physical == "analytic" or physical_module else None
         beta = self.build_beta(backgroundizer) if backgroundizer else None
@@ -117,7 +117,7 @@ class BottleneckTask(RegressionTask):
             inp, state = stage_state(hp.inpaint_ckpt, "InpaintTask", "stage.task.inpaint_ckpt", self.image_size)
             hp.backgroundizer = {"base": inp["base"], "depth": inp["depth"], **expansion_options(inp)}
             if hp.expansion:  # beta cuts another hole than its inpainter was trained on
-                hp.backgroundizer["expansion"] = canonical_expansion(hp.expansion)
+                hp.backgroundizer["expansion"] = hp.expansion
             self.model.beta = self.build_beta(hp.backgroundizer).to(self.device)
             self.model.beta.inpainter.load_state_dict(sub_state(state, "backgroundizer.inpainter."))
         if self.model.rho is None:  # physical=learned, first fit

@@ -39,7 +39,7 @@ from typing import Any
 import torch
 from torch.utils.data import DataLoader
 
-from strasnet.bench.mask_leak_report import summarise, write_report
+from strasnet.bench.mask_leak_report import NAME, summarise, write_report
 from strasnet.data.format.reader import read_dataset
 from strasnet.data.frames import FrameDataset, collate_frames
 from strasnet.errors import InputError, UsageError
@@ -157,7 +157,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--batch-size", type=int, default=32)
     p.add_argument("--max-frames", type=int, default=None)
     p.add_argument("--out", type=Path, default=Path("reports"), help="where <name>.{json,md} go")
-    p.add_argument("--name", default="mask-leak", help="the report's file name (a second dataset's report beside the first)")
+    p.add_argument("--name", default=NAME, help="the report's file name (a second dataset's report beside the first)")
     args = p.parse_args(argv)
     from strasnet.errors import UserError
 

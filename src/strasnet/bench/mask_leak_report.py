@@ -24,6 +24,8 @@ ABOUT = {
     "box+grid": "box, then the grid",
 }
 
+NAME = "mask-leak"  # the report's file stem (--name / NAME= gives another)
+
 
 def leak_stats(leak: torch.Tensor) -> dict[str, float | None]:
     """Mean, median, 95th percentile and maximum of per-frame leaks (N,), and the share of frames
@@ -131,7 +133,7 @@ def markdown(report: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_report(report: dict[str, Any], out: str | Path, name: str = "mask-leak") -> list[Path]:
+def write_report(report: dict[str, Any], out: str | Path, name: str = NAME) -> list[Path]:
     out = Path(out)
     text, md = json.dumps(report, indent=1), markdown(report)
     return write_texts({out / f"{name}.json": text, out / f"{name}.md": md})

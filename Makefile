@@ -46,7 +46,7 @@ bench-train-step: install
 # and 1 one after the other, under an hour each on 2 cores; `SEED=n` runs that seed alone. The
 # report (reports/bench-accuracy.{json,md}) holds every finished seed under outputs/bench-accuracy.
 # bench-accuracy-64x80 is the same at the first size (experiment=bench_cpu_64x80), for comparison.
-# The options, for each of the four targets:
+# The options, for each of these targets:
 #   SEED=n                   that seed alone (default: 0 1)
 #   RERUN="physical ours"    fit only those stages again in the finished seed folders
 #   CARRY=reports/<name>.json   add that report's seeds that the work folder lacks (seeds run in
@@ -57,9 +57,13 @@ bench-train-step: install
 # bench-accuracy-noise-t-sampled: bench_cpu_noise_t with beta's sampled hole in ours' fit
 # (experiment=bench_cpu_noise_t_sampled; its report re-ran ours alone in copies of
 # bench-accuracy-noise-t's seed folders: docs/networks.md, "The hole beta cuts").
+# bench-accuracy-noise-t1: bench_cpu_noise_t with a tolerance of one noise sigma (experiment=
+# bench_cpu_noise_t1; its report re-ran BSupSoftK_s and ours in copies of those folders:
+# docs/networks.md, "Soft MSE L_a").
 BENCH_OPTS = --seeds $(or $(SEED),0 1) --out reports $(if $(RERUN),--rerun $(RERUN)) \
   $(if $(CARRY),--carry $(CARRY)) $(if $(ALONGSIDE),--alongside "$(ALONGSIDE)")
-.PHONY: bench-accuracy bench-accuracy-64x80 bench-accuracy-noise-t bench-accuracy-noise-t-sampled
+.PHONY: bench-accuracy bench-accuracy-64x80 bench-accuracy-noise-t bench-accuracy-noise-t-sampled \
+  bench-accuracy-noise-t1
 bench-accuracy: install
 	$(PY) -m strasnet.bench.accuracy $(BENCH_OPTS) --work outputs/bench-accuracy
 bench-accuracy-64x80: install
@@ -71,6 +75,9 @@ bench-accuracy-noise-t: install
 bench-accuracy-noise-t-sampled: install
 	$(PY) -m strasnet.bench.accuracy $(BENCH_OPTS) --experiment bench_cpu_noise_t_sampled \
 	  --name bench-accuracy-noise-t-sampled --work outputs/bench-accuracy-noise-t-sampled
+bench-accuracy-noise-t1: install
+	$(PY) -m strasnet.bench.accuracy $(BENCH_OPTS) --experiment bench_cpu_noise_t1 \
+	  --name bench-accuracy-noise-t1 --work outputs/bench-accuracy-noise-t1
 
 # Uncertainty scores (ensemble std, TTA std, fit score) against the true per-frame error on a
 # dataset with ground-truth k: reports/bench-uncertainty.{json,md}.

@@ -138,7 +138,8 @@ def test_report_only_without_seeds_fails_clearly(tmp_path):
 
 
 @pytest.mark.parametrize("experiment", ["smoke", "demo", "bench_cpu", "bench_cpu_64x80", "bench_cpu_noise_t",
-                                        "bench_cpu_noise_t_aug", "bench_cpu_noise_t_sampled", "bench_cpu_noise_t1"])
+                                        "bench_cpu_noise_t_aug", "bench_cpu_noise_t_sampled", "bench_cpu_noise_t1",
+                                        "bench_cpu_noise_t025"])
 def test_protocol_blocks_compose_with_their_stages(experiment):
     settings = protocol_settings(experiment)
     assert settings["frames"] >= 8 and len(settings["image_size"]) == 2
@@ -355,22 +356,23 @@ def test_tip_sensitivity_scales_with_the_image():
         assert large[name] == pytest.approx(2 * px, rel=0.05), name
 
 
-def test_bench_cpu_noise_t1_changes_the_tolerance_only():
-    """bench_cpu_noise_t1: one noise sigma per joint where bench_cpu_noise_t has 0.49; every other
-    setting (protocol, data, trainer, regressor) is bench_cpu_noise_t's, so its folders reuse that
-    benchmark's stages that have no t (rho, beta, BSupK_s, the oracle)."""
+@pytest.mark.parametrize("experiment, t", [("bench_cpu_noise_t1", 1.0), ("bench_cpu_noise_t025", 0.25)])
+def test_bench_cpu_noise_t_sweep_changes_the_tolerance_only(experiment, t):
+    """bench_cpu_noise_t1 / _t025: one / a quarter noise sigma per joint where bench_cpu_noise_t has
+    0.49; every other setting (protocol, data, trainer, regressor) is bench_cpu_noise_t's, so their
+    folders reuse that benchmark's stages that have no t (rho, beta, BSupK_s, the oracle)."""
     def composed(experiment):
         GlobalHydra.instance().clear()
         with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
             return compose("config", overrides=[f"experiment={experiment}", "stage=bottleneck"])
 
-    a, b = composed("bench_cpu_noise_t"), composed("bench_cpu_noise_t1")
-    assert (a.tolerance, b.tolerance, b.tolerance_unit) == (0.49, 1.0, "noise")
+    a, b = composed("bench_cpu_noise_t"), composed(experiment)
+    assert (a.tolerance, b.tolerance, b.tolerance_unit) == (0.49, t, "noise")
     for key in ("data", "trainer", "regressor", "robot", "physical", "tolerance_unit", "seed"):
         assert a[key] == b[key], key
     task_a, task_b = (OmegaConf.to_container(c.stage.task, resolve=True) for c in (a, b))
-    assert (task_a.pop("tolerance"), task_b.pop("tolerance")) == (0.49, 1.0) and task_a == task_b
-    assert protocol_settings("bench_cpu_noise_t") == protocol_settings("bench_cpu_noise_t1")
+    assert (task_a.pop("tolerance"), task_b.pop("tolerance")) == (0.49, t) and task_a == task_b
+    assert protocol_settings("bench_cpu_noise_t") == protocol_settings(experiment)
 
 
 def test_protocol_dataset_is_reused_only_when_it_matches(tmp_path):
@@ -385,7 +387,7 @@ def test_protocol_dataset_is_reused_only_when_it_matches(tmp_path):
 
 
 @pytest.mark.parametrize("name", ["bench-accuracy", "bench-accuracy-64x80", "bench-accuracy-noise-t",
-                                  "bench-accuracy-noise-t-sampled"])
+                                  "bench-accuracy-noise-t-sampled", "bench-accuracy-noise-t1"])
 def test_the_committed_report_is_its_json_rendered(name):
     """reports/<name>.md is to_markdown of reports/<name>.json (paper's Table II from
     conf/paper_table_ii.yaml), and its bar is check_bar of its mean."""

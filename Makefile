@@ -57,13 +57,13 @@ bench-train-step: install
 # bench-accuracy-noise-t-sampled: bench_cpu_noise_t with beta's sampled hole in ours' fit
 # (experiment=bench_cpu_noise_t_sampled; its report re-ran ours alone in copies of
 # bench-accuracy-noise-t's seed folders: docs/networks.md, "The hole beta cuts").
-# bench-accuracy-noise-t1: bench_cpu_noise_t with a tolerance of one noise sigma (experiment=
-# bench_cpu_noise_t1; its report re-ran BSupSoftK_s and ours in copies of those folders:
-# docs/networks.md, "Soft MSE L_a").
+# bench-accuracy-noise-t1 / -t025: bench_cpu_noise_t with a tolerance of one / a quarter noise
+# sigma (experiment=bench_cpu_noise_t1 / _t025; their reports re-ran BSupSoftK_s and ours in
+# copies of those folders: docs/networks.md, "Soft MSE L_a").
 BENCH_OPTS = --seeds $(or $(SEED),0 1) --out reports $(if $(RERUN),--rerun $(RERUN)) \
   $(if $(CARRY),--carry $(CARRY)) $(if $(ALONGSIDE),--alongside "$(ALONGSIDE)")
 .PHONY: bench-accuracy bench-accuracy-64x80 bench-accuracy-noise-t bench-accuracy-noise-t-sampled \
-  bench-accuracy-noise-t1
+  bench-accuracy-noise-t1 bench-accuracy-noise-t025
 bench-accuracy: install
 	$(PY) -m strasnet.bench.accuracy $(BENCH_OPTS) --work outputs/bench-accuracy
 bench-accuracy-64x80: install
@@ -78,6 +78,9 @@ bench-accuracy-noise-t-sampled: install
 bench-accuracy-noise-t1: install
 	$(PY) -m strasnet.bench.accuracy $(BENCH_OPTS) --experiment bench_cpu_noise_t1 \
 	  --name bench-accuracy-noise-t1 --work outputs/bench-accuracy-noise-t1
+bench-accuracy-noise-t025: install
+	$(PY) -m strasnet.bench.accuracy $(BENCH_OPTS) --experiment bench_cpu_noise_t025 \
+	  --name bench-accuracy-noise-t025 --work outputs/bench-accuracy-noise-t025
 
 # Uncertainty scores (ensemble std, TTA std, fit score) against the true per-frame error on a
 # dataset with ground-truth k: reports/bench-uncertainty.{json,md}.

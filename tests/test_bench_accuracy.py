@@ -150,6 +150,13 @@ def test_protocol_blocks_compose_with_their_stages(experiment):
         assert cfg.stage.name == stage
 
 
+def bottleneck_config(experiment: str):
+    """The composed config of ``strasnet fit experiment=<experiment> stage=bottleneck``."""
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return compose("config", overrides=[f"experiment={experiment}", "stage=bottleneck"])
+
+
 def test_bench_cpu_has_one_fixed_dataset():
     assert protocol_settings("bench_cpu")["data_seed"] == 0
 
@@ -160,12 +167,7 @@ def test_bench_cpu_noise_t_is_bench_cpu_but_for_t_and_rho():
     from strasnet.losses.soft_mse import tolerance_per_joint
     from strasnet.robot.config import default_robot
 
-    def composed(experiment):
-        GlobalHydra.instance().clear()
-        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-            return compose("config", overrides=[f"experiment={experiment}", "stage=bottleneck"])
-
-    base, noise = composed("bench_cpu"), composed("bench_cpu_noise_t")
+    base, noise = bottleneck_config("bench_cpu"), bottleneck_config("bench_cpu_noise_t")
     for key in ("data", "trainer", "regressor", "physical"):
         assert base[key] == noise[key]
     a, b = protocol_settings("bench_cpu"), protocol_settings("bench_cpu_noise_t")
@@ -361,12 +363,7 @@ def test_bench_cpu_noise_t_sweep_changes_the_tolerance_only(experiment, t):
     """bench_cpu_noise_t1 / _t025: one / a quarter noise sigma per joint where bench_cpu_noise_t has
     0.49; every other setting (protocol, data, trainer, regressor) is bench_cpu_noise_t's, so their
     folders reuse that benchmark's stages that have no t (rho, beta, BSupK_s, the oracle)."""
-    def composed(experiment):
-        GlobalHydra.instance().clear()
-        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-            return compose("config", overrides=[f"experiment={experiment}", "stage=bottleneck"])
-
-    a, b = composed("bench_cpu_noise_t"), composed(experiment)
+    a, b = bottleneck_config("bench_cpu_noise_t"), bottleneck_config(experiment)
     assert (a.tolerance, b.tolerance, b.tolerance_unit) == (0.49, t, "noise")
     for key in ("data", "trainer", "regressor", "robot", "physical", "tolerance_unit", "seed"):
         assert a[key] == b[key], key
@@ -387,7 +384,8 @@ def test_protocol_dataset_is_reused_only_when_it_matches(tmp_path):
 
 
 @pytest.mark.parametrize("name", ["bench-accuracy", "bench-accuracy-64x80", "bench-accuracy-noise-t",
-                                  "bench-accuracy-noise-t-sampled", "bench-accuracy-noise-t1"])
+                                  "bench-accuracy-noise-t-sampled", "bench-accuracy-noise-t1",
+                                  "bench-accuracy-noise-t025"])
 def test_the_committed_report_is_its_json_rendered(name):
     """reports/<name>.md is to_markdown of reports/<name>.json (paper's Table II from
     conf/paper_table_ii.yaml), and its bar is check_bar of its mean."""

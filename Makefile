@@ -62,25 +62,15 @@ bench-train-step: install
 # copies of those folders: docs/networks.md, "Soft MSE L_a").
 BENCH_OPTS = --seeds $(or $(SEED),0 1) --out reports $(if $(RERUN),--rerun $(RERUN)) \
   $(if $(CARRY),--carry $(CARRY)) $(if $(ALONGSIDE),--alongside "$(ALONGSIDE)")
-.PHONY: bench-accuracy bench-accuracy-64x80 bench-accuracy-noise-t bench-accuracy-noise-t-sampled \
+# every variant runs experiment=bench_cpu_<its suffix, - read as _> into outputs/<target>
+BENCH_VARIANTS = bench-accuracy-64x80 bench-accuracy-noise-t bench-accuracy-noise-t-sampled \
   bench-accuracy-noise-t1 bench-accuracy-noise-t025
+.PHONY: bench-accuracy $(BENCH_VARIANTS)
 bench-accuracy: install
 	$(PY) -m strasnet.bench.accuracy $(BENCH_OPTS) --work outputs/bench-accuracy
-bench-accuracy-64x80: install
-	$(PY) -m strasnet.bench.accuracy $(BENCH_OPTS) --experiment bench_cpu_64x80 \
-	  --name bench-accuracy-64x80 --work outputs/bench-accuracy-64x80
-bench-accuracy-noise-t: install
-	$(PY) -m strasnet.bench.accuracy $(BENCH_OPTS) --experiment bench_cpu_noise_t \
-	  --name bench-accuracy-noise-t --work outputs/bench-accuracy-noise-t
-bench-accuracy-noise-t-sampled: install
-	$(PY) -m strasnet.bench.accuracy $(BENCH_OPTS) --experiment bench_cpu_noise_t_sampled \
-	  --name bench-accuracy-noise-t-sampled --work outputs/bench-accuracy-noise-t-sampled
-bench-accuracy-noise-t1: install
-	$(PY) -m strasnet.bench.accuracy $(BENCH_OPTS) --experiment bench_cpu_noise_t1 \
-	  --name bench-accuracy-noise-t1 --work outputs/bench-accuracy-noise-t1
-bench-accuracy-noise-t025: install
-	$(PY) -m strasnet.bench.accuracy $(BENCH_OPTS) --experiment bench_cpu_noise_t025 \
-	  --name bench-accuracy-noise-t025 --work outputs/bench-accuracy-noise-t025
+$(BENCH_VARIANTS): bench-accuracy-%: install
+	$(PY) -m strasnet.bench.accuracy $(BENCH_OPTS) --experiment bench_cpu_$(subst -,_,$*) \
+	  --name $@ --work outputs/$@
 
 # Uncertainty scores (ensemble std, TTA std, fit score) against the true per-frame error on a
 # dataset with ground-truth k: reports/bench-uncertainty.{json,md}.

@@ -75,12 +75,49 @@ def test_learned_rho_is_rebuilt_from_the_recorded_architecture():
     assert torch.equal(rho(k), net(k))
     old = build_rho("learned", robot, (24, 32), architecture={"base_channels": 4, "max_channels": 8})
     assert old.net.subpixel == 1  # files from before subpixel: the full-resolution stack
+    assert not old.net.per_instrument  # and from before per_instrument: one stack for the whole k
 
 
-@pytest.mark.parametrize("s", [1, 2])
-def test_every_parameter_gets_a_gradient(s):
+def test_per_instrument_rho_is_rebuilt_from_the_recorded_architecture():
+    robot = default_robot()
+    hparams = {"base_channels": 4, "max_channels": 8, "subpixel": 2, "per_instrument": True}
+    assert architecture_of(hparams) == hparams
+    net = PhysicalModule(n_joints=robot.n_joints, n_instruments=len(robot.instruments), height=24, width=32, **hparams)
+    rho = build_rho("learned", robot, (24, 32), architecture=architecture_of(hparams))
+    rho.net.load_state_dict(net.state_dict())
+    net.eval()
+    k = torch.rand(3, robot.n_joints)
+    assert rho.net.per_instrument and torch.equal(rho(k), net(k))
+
+
+def test_per_instrument_masks_are_the_shared_stack_on_each_instruments_own_joints():
+    """Instrument i's mask is the one-channel stack applied to (its 3 joints, one-hot of i): the
+    other instrument's joints do not move it, and the two masks come from the same weights."""
+    torch.manual_seed(3)
+    net = PhysicalModule(height=20, width=24, base_channels=4, max_channels=16, subpixel=2, per_instrument=True).eval()
+    assert net.fc[0].in_features == 3 + 2 and net.body[-2].out_channels == 1 * 2 * 2
+    k = torch.rand(4, 6)
+    out = net.logits(k)
+    assert out.shape == (4, 2, 20, 24)
+    moved = k.clone()
+    moved[:, 3:] = torch.rand(4, 3)  # the right instrument's joints only
+    again = net.logits(moved)
+    assert torch.equal(again[:, 0], out[:, 0]) and not torch.allclose(again[:, 1], out[:, 1])
+    for i in range(2):  # by hand: the rows of instrument i through the stack
+        rows = torch.cat([k[:, 3 * i:3 * i + 3], torch.nn.functional.one_hot(torch.full((4,), i), 2).float()], 1)
+        seed = net.fc(rows).view(4, net.seed_channels, *net.seed_hw)
+        assert torch.allclose(net.body(seed)[:, 0, :20, :24], out[:, i], atol=1e-6)
+
+
+def test_per_instrument_needs_as_many_joints_per_instrument():
+    with pytest.raises(ValueError, match="per_instrument"):
+        PhysicalModule(n_joints=5, n_instruments=2, height=16, width=16, per_instrument=True)
+
+
+@pytest.mark.parametrize("s,per_instrument", [(1, False), (2, False), (2, True)])
+def test_every_parameter_gets_a_gradient(s, per_instrument):
     torch.manual_seed(1)
-    net = PhysicalModule(height=37, width=51, base_channels=8, subpixel=s)
+    net = PhysicalModule(height=37, width=51, base_channels=8, subpixel=s, per_instrument=per_instrument)
     k = torch.rand(4, 6)
     torch.nn.functional.binary_cross_entropy_with_logits(net.logits(k), bar_masks(k, 37, 51)).backward()
     for name, p in net.named_parameters():
@@ -96,13 +133,14 @@ def one_thread():
     torch.set_num_threads(n)
 
 
-def test_overfits_four_pairs(one_thread):
+@pytest.mark.parametrize("per_instrument", [False, True])
+def test_overfits_four_pairs(one_thread, per_instrument):
     torch.manual_seed(2)
     h, w = 32, 40
     k = torch.tensor([[0.1, 0.5, 0.5, 0.2, 0.5, 0.5], [0.4, 0.1, 0.9, 0.8, 0.3, 0.1],
                       [0.7, 0.9, 0.2, 0.5, 0.7, 0.6], [0.9, 0.3, 0.6, 0.1, 0.9, 0.9]])  # fmt: skip
     target = bar_masks(k, h, w)
-    net = PhysicalModule(height=h, width=w, base_channels=8, max_channels=64)
+    net = PhysicalModule(height=h, width=w, base_channels=8, max_channels=64, per_instrument=per_instrument)
     opt = torch.optim.Adam(net.parameters(), lr=3e-3)
     losses = []
     for _ in range(120):

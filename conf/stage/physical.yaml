@@ -12,6 +12,7 @@ stage:
     base_channels: 16   # CPU size; the paper-size experiments widen it
     max_channels: 128
     subpixel: 1        # 1: the paper's full-resolution stack; s: the stack at 1/s, a sub-pixel output
+    per_instrument: false  # true: one stack for every instrument, each mask from its own joints
     lr: 5.0e-4         # the peak with lr_schedule=onecycle
     lr_schedule: constant   # constant | onecycle (warm-up to lr, then cosine down; per step)
     loss: bce  # bce | dice | bce+dice

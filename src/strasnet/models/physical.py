@@ -20,7 +20,14 @@ are what this code base's data and IoU metrics carry; their union is the paper's
 resolution are most of the cost): its last 3 x 3 convolution gives ``s * s`` channels per
 instrument, which ``nn.PixelShuffle(s)`` rearranges into the s x s pixels that each cell stands
 for (a sub-pixel convolution). Edges stay at full-resolution precision, since every output pixel
-has its own filter. ``ARCHITECTURE`` names the arguments a trained module must be rebuilt with.
+has its own filter.
+
+``per_instrument = True`` runs one stack for every instrument: instrument i's row is its own
+``n_joints / n_instruments`` joints (the joint vector holds them instrument by instrument, as the
+robot config does) and a one-hot of i, and the stack gives that instrument's mask alone. Each
+instrument's silhouette depends on its own joints only, so the stack learns a function of 3
+joints rather than of 6, and both instruments train its weights (docs/networks.md, "The learned
+rho"). ``ARCHITECTURE`` names the arguments a trained module must be rebuilt with.
 """
 
 from __future__ import annotations
@@ -31,13 +38,14 @@ from typing import Any, Mapping
 import torch
 from torch import nn
 
-ARCHITECTURE = ("base_channels", "max_channels", "subpixel")
+ARCHITECTURE = ("base_channels", "max_channels", "subpixel", "per_instrument")
 
 
-def architecture_of(hparams: Mapping[str, Any]) -> dict[str, int]:
+def architecture_of(hparams: Mapping[str, Any]) -> dict[str, int | bool]:
     """The :data:`ARCHITECTURE` entries of a PhysicalModuleTask's hyper-parameters (files written
-    before ``subpixel`` existed lack it: those modules are the default, 1)."""
-    return {k: int(hparams[k]) for k in ARCHITECTURE if k in hparams}
+    before ``subpixel`` or ``per_instrument`` existed lack them: those modules are the defaults,
+    1 and False)."""
+    return {k: bool(hparams[k]) if k == "per_instrument" else int(hparams[k]) for k in ARCHITECTURE if k in hparams}
 
 
 def default_depth(height: int, width: int, max_seed: int = 8) -> int:
@@ -62,6 +70,8 @@ class PhysicalModule(nn.Module):
             that is identical in train and eval mode.
         subpixel: the stack works at 1 / subpixel of (height, width) and a sub-pixel
             convolution gives the full size (1: the paper's full-resolution stack).
+        per_instrument: one stack shared by the instruments, each row one instrument's joints and
+            its one-hot (False: the paper's one stack from the whole k to every mask).
     """
 
     def __init__(
@@ -75,6 +85,7 @@ class PhysicalModule(nn.Module):
         max_channels: int = 512,
         norm: bool = True,
         subpixel: int = 1,
+        per_instrument: bool = False,
     ) -> None:
         super().__init__()
         if min(n_joints, n_instruments, height, width, base_channels, subpixel) < 1:
@@ -82,18 +93,23 @@ class PhysicalModule(nn.Module):
                 f"PhysicalModule: n_joints={n_joints}, n_instruments={n_instruments}, height={height}, "
                 f"width={width}, base_channels={base_channels}, subpixel={subpixel}; all must be >= 1"
             )
+        if per_instrument and n_joints % n_instruments:
+            raise ValueError(f"PhysicalModule: per_instrument needs the same number of joints per instrument; "
+                             f"got n_joints={n_joints} for n_instruments={n_instruments}")
         inner_h, inner_w = math.ceil(height / subpixel), math.ceil(width / subpixel)  # the stack's output
         d = default_depth(inner_h, inner_w) if depth is None else int(depth)
         if d < 1:
             raise ValueError(f"PhysicalModule: depth={depth}; must be >= 1")
         self.n_joints, self.n_instruments, self.height, self.width, self.depth = n_joints, n_instruments, height, width, d
-        self.subpixel = subpixel
+        self.subpixel, self.per_instrument = subpixel, bool(per_instrument)
+        # per_instrument: a row is one instrument's joints and its one-hot; the stack draws one mask
+        n_in, n_out = (n_joints // n_instruments + n_instruments, 1) if per_instrument else (n_joints, n_instruments)
         self.seed_hw = (math.ceil(inner_h / 2**d), math.ceil(inner_w / 2**d))
         widths = [min(base_channels * 2 ** (d - j), max_channels) for j in range(d + 1)]  # seed -> full res
         self.seed_channels = widths[0]
 
         self.fc = nn.Sequential(
-            nn.Linear(n_joints, widths[0] * self.seed_hw[0] * self.seed_hw[1]),
+            nn.Linear(n_in, widths[0] * self.seed_hw[0] * self.seed_hw[1]),
             nn.ReLU(inplace=True),
         )
 
@@ -106,7 +122,7 @@ class PhysicalModule(nn.Module):
             layers += [nn.Conv2d(c_in, c_in, 3, padding=1, bias=not norm), *norm_act(c_in)]
             # kernel 4, stride 2, padding 1: exactly doubles the size, no checkerboard offset
             layers += [nn.ConvTranspose2d(c_in, c_out, 4, stride=2, padding=1, bias=not norm), *norm_act(c_out)]
-        layers.append(nn.Conv2d(widths[-1], n_instruments * subpixel**2, 3, padding=1))
+        layers.append(nn.Conv2d(widths[-1], n_out * subpixel**2, 3, padding=1))
         if subpixel > 1:
             layers.append(nn.PixelShuffle(subpixel))  # (I s^2, h, w) -> (I, h s, w s)
         self.body = nn.Sequential(*layers)
@@ -115,8 +131,14 @@ class PhysicalModule(nn.Module):
         """Pre-sigmoid masks: (B, n_joints) -> (B, n_instruments, height, width)."""
         if k.dim() != 2 or k.shape[1] != self.n_joints:
             raise ValueError(f"PhysicalModule: k must be (B, {self.n_joints}) normalised joints, got {tuple(k.shape)}")
-        seed = self.fc(k).view(k.shape[0], self.seed_channels, *self.seed_hw)  # (B, C0, h0, w0)
-        out = self.body(seed)  # (B, I, h0 * 2^d * subpixel, w0 * 2^d * subpixel)
+        b, n_inst = k.shape[0], self.n_instruments
+        rows = k
+        if self.per_instrument:  # (B, n) -> (B I, n / I + I): each instrument's joints and one-hot
+            one_hot = torch.eye(n_inst, dtype=k.dtype, device=k.device).repeat(b, 1)
+            rows = torch.cat([k.reshape(b * n_inst, -1), one_hot], 1)
+        seed = self.fc(rows).view(rows.shape[0], self.seed_channels, *self.seed_hw)  # (rows, C0, h0, w0)
+        out = self.body(seed)  # (rows, I or 1, h0 * 2^d * subpixel, w0 * 2^d * subpixel)
+        out = out.reshape(b, n_inst, *out.shape[-2:])
         return out[..., : self.height, : self.width]
 
     def forward(self, k: torch.Tensor) -> torch.Tensor:

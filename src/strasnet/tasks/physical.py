@@ -9,7 +9,8 @@ the first 15 % of the fit, then cosine down to ``lr / 1e4``). Measured at 64 x 8
 fresh pairs, bce+dice, one thread): one-cycle to 3e-3 reached test IoU 0.92, where the constant
 5e-4 of 384 steps reached 0.86; CoordConv inputs added nothing (0.918 against 0.920).
 ``subpixel``: the network's stack at 1 / s of the size and a sub-pixel output (docs/networks.md,
-"The learned rho"; about 5x cheaper a step at 128 x 160).
+"The learned rho"; about 5x cheaper a step at 128 x 160). ``per_instrument``: one stack for
+every instrument, each from its own joints (``PhysicalModule``).
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ class PhysicalModuleTask(BaseTask):
         dice_weight: float = 1.0,
         lr_schedule: str = "constant",
         subpixel: int = 1,
+        per_instrument: bool = False,
     ):
         super().__init__(robot, image_size)
         if loss not in ("bce", "dice", "bce+dice"):
@@ -61,6 +63,7 @@ class PhysicalModuleTask(BaseTask):
             base_channels=base_channels,
             max_channels=max_channels,
             subpixel=subpixel,
+            per_instrument=per_instrument,
         )
         n_inst = len(self.robot.instruments)
         self.val_iou = MaskIoU(n_inst)

@@ -39,11 +39,12 @@ protocol:
   frames: 3000
   data_seed: 0    # one fixed benchmark dataset; SEED / --seeds vary the training only
   # learned rho, reported beside the analytic renderer the bottleneck uses: one pool of 8192
-  # analytic pairs rendered once (~1 min), then 40 epochs of it in one-cycle steps of 32 pairs
-  # (10240 steps), its stack at 32 x 40 with a sub-pixel output of 4 x 4 pixels a cell
-  # (docs/networks.md, "The learned rho": as accurate a step as the stack at 64 x 80, 3x cheaper;
-  # steps of 32 learn more per pair than steps of 64)
-  physical: [data.train_size=8192, data.fresh=false, data.batch_size=32, trainer.max_epochs=40, stage.task.subpixel=4, stage.task.lr_schedule=onecycle, stage.task.lr=3e-3, stage.task.loss=bce+dice]
+  # analytic pairs rendered once (~1 min), then 20 epochs of it in one-cycle steps of 8 pairs
+  # (20480 steps), its stack at 32 x 40 with a sub-pixel output of 4 x 4 pixels a cell, one stack
+  # for both instruments, each mask from its own joints (docs/networks.md, "The learned rho":
+  # test IoU 0.971 in both seeds, 10-11 min). The committed report's runs (2026-12-17) trained one
+  # stack for the whole k, 40 epochs in steps of 32 (test IoU 0.966).
+  physical: [data.train_size=8192, data.fresh=false, data.batch_size=8, trainer.max_epochs=20, stage.task.subpixel=4, stage.task.per_instrument=true, stage.task.lr_schedule=onecycle, stage.task.lr=3e-3, stage.task.loss=bce+dice]
   # 2400 background frames, 3 epochs (450 batches; the 64 x 80 benchmark took 600)
   inpaint: [trainer.max_epochs=3]
   # overrides shared by every regressor (BSupK_s, BSupSoftK_s, ours, oracle_k), e.g.

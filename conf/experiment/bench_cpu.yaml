@@ -14,15 +14,11 @@
 #   ours alone is then ~20 min. t = 0.1, the nominal tolerance (a sweep of t does not fit).
 # - psi = EfficientNet-Lite0 with its offline ImageNet weights, the stand-in for the paper's
 #   ImageNet ResNet-50 (which this machine has no weights for); the same trunk for all methods.
-# - The record, reports/bench-accuracy.md (2026-12-17, a Xeon), first trained phi with lr_decoder
-#   1e-4, the default until the demo-scale colour study made it 1e-3 (conf/stage/bottleneck.yaml);
-#   ours and rho (now sub-pixel) were then re-run in both seed folders with `--rerun physical
-#   ours`, the other stages reused, and rho once more with its pool of pairs and again with its
-#   stack at 32 x 40 (each `--rerun physical`; the report says when); its rho was one stack for
-#   the whole k (40 epochs in steps of 32). reports/bench-accuracy-next.md is seed 0 of the
-#   record's re-run with this file as it stands (2026-12-18, an AMD EPYC, its rho per instrument):
-#   `make bench-accuracy SEED=1 CARRY=reports/bench-accuracy-next.json` adds seed 1 and writes
-#   the record.
+# - The report, reports/bench-accuracy.md, ran this file as it stands (2026-12-18, an AMD EPYC,
+#   each seed alone). The record before it (2026-12-17, a Xeon) is that file at commit 78504b7:
+#   it first trained phi with lr_decoder 1e-4 (the default until the demo-scale colour study made
+#   it 1e-3), re-ran ours and rho with `--rerun physical ours` and rho twice more with `--rerun
+#   physical`, and its rho was one stack for the whole k (40 epochs in steps of 32, IoU 0.966).
 defaults:
   - override /regressor: efficientnet_lite0
   - override /trainer: cpu
@@ -46,7 +42,7 @@ protocol:
   # analytic pairs rendered once (~1 min), then 20 epochs of it in one-cycle steps of 8 pairs
   # (20480 steps), its stack at 32 x 40 with a sub-pixel output of 4 x 4 pixels a cell, one stack
   # for both instruments, each mask from its own joints (docs/networks.md, "The learned rho":
-  # test IoU 0.971 in both seeds, 10-11 min). The record's runs (2026-12-17) trained one stack for
+  # test IoU 0.971 in both seeds, 10-11 min). The record of 2026-12-17 trained one stack for
   # the whole k, 40 epochs in steps of 32 (test IoU 0.966).
   physical: [data.train_size=8192, data.fresh=false, data.batch_size=8, trainer.max_epochs=20, stage.task.subpixel=4, stage.task.per_instrument=true, stage.task.lr_schedule=onecycle, stage.task.lr=3e-3, stage.task.loss=bce+dice]
   # 2400 background frames, 3 epochs (450 batches; the 64 x 80 benchmark took 600)

@@ -27,7 +27,7 @@ has its own filter.
 robot config does) and a one-hot of i, and the stack gives that instrument's mask alone. Each
 instrument's silhouette depends on its own joints only, so the stack learns a function of 3
 joints rather than of 6, and both instruments train its weights (docs/networks.md, "The learned
-rho"). ``ARCHITECTURE`` names the arguments a trained module must be rebuilt with.
+rho"). ``ARCHITECTURE`` names the arguments a trained module must be rebuilt with, and their types.
 """
 
 from __future__ import annotations
@@ -38,14 +38,14 @@ from typing import Any, Mapping
 import torch
 from torch import nn
 
-ARCHITECTURE = ("base_channels", "max_channels", "subpixel", "per_instrument")
+ARCHITECTURE = {"base_channels": int, "max_channels": int, "subpixel": int, "per_instrument": bool}
 
 
 def architecture_of(hparams: Mapping[str, Any]) -> dict[str, int | bool]:
     """The :data:`ARCHITECTURE` entries of a PhysicalModuleTask's hyper-parameters (files written
     before ``subpixel`` or ``per_instrument`` existed lack them: those modules are the defaults,
     1 and False)."""
-    return {k: bool(hparams[k]) if k == "per_instrument" else int(hparams[k]) for k in ARCHITECTURE if k in hparams}
+    return {k: kind(hparams[k]) for k, kind in ARCHITECTURE.items() if k in hparams}
 
 
 def default_depth(height: int, width: int, max_seed: int = 8) -> int:

@@ -64,7 +64,7 @@ BENCH_OPTS = --seeds $(or $(SEED),0 1) --out reports $(if $(RERUN),--rerun $(RER
   $(if $(CARRY),--carry $(CARRY)) $(if $(ALONGSIDE),--alongside "$(ALONGSIDE)")
 # every variant runs experiment=bench_cpu_<its suffix, - read as _> into outputs/<target>
 BENCH_VARIANTS = bench-accuracy-64x80 bench-accuracy-noise-t bench-accuracy-noise-t-sampled \
-  bench-accuracy-noise-t1 bench-accuracy-noise-t025
+  bench-accuracy-noise-t1 bench-accuracy-noise-t025 bench-accuracy-warm
 .PHONY: bench-accuracy $(BENCH_VARIANTS)
 bench-accuracy: install
 	$(PY) -m strasnet.bench.accuracy $(BENCH_OPTS) --work outputs/bench-accuracy

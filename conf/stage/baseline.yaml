@@ -11,6 +11,9 @@ stage:
     tolerance: ${tolerance}
     tolerance_unit: ${tolerance_unit}   # range | noise (conf/config.yaml)
     target: ks                     # ks (the method) | k: the true joints, the oracle_k ceiling (needs k; tolerance=0)
+    # a regressor checkpoint (BaselineTask / BottleneckTask) whose psi this fit starts from instead
+    # of the trunk's pretrained weights alone, e.g. ours from BSupSoftK_s (protocol.ours_init)
+    psi_init: null
     lr: 5.0e-4
     weight_decay: ${weight_decay}  # one value for the three regressors (conf/config.yaml)
     decoupled_weight_decay: ${decoupled_weight_decay}

@@ -18,6 +18,9 @@ stage:
     rho_sharpness: null            # soft renderer sharpness (null: the renderer's default)
     decoder_base: 16
     decoder_depth: 3
+    # a regressor checkpoint (BaselineTask / BottleneckTask) whose psi this fit starts from instead
+    # of the trunk's pretrained weights alone, e.g. ours from BSupSoftK_s (protocol.ours_init)
+    psi_init: null
     lr: 5.0e-4                     # psi
     # phi. The paper: 1e-5 over ~56k steps. CPU runs are ~100x shorter; on the demo data the
     # label-free val/loss_r after 6 epochs was 32.7 with 1e-4 against 60.7 with 1e-5, and after

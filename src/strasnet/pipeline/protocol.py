@@ -57,6 +57,17 @@ def protocol_settings(experiment: str) -> dict:
     return settings
 
 
+OURS_INIT = ("bsup_ks", "bsup_soft_ks")  # the fits protocol.ours_init may name
+
+
+def ours_start(settings: dict) -> str | None:
+    """``protocol.ours_init``: null, or the baseline of :data:`OURS_INIT` whose psi ours starts from."""
+    init = settings.get("ours_init")
+    if init is not None and init not in OURS_INIT:
+        raise UsageError(f"protocol.ours_init: expected null or one of {', '.join(OURS_INIT)}, got '{init}'")
+    return init
+
+
 def make_dataset(out: Path, frames: int, size: tuple[int, int], seed: int) -> Path:
     """Generate (or reuse, when it validates) the semi-synthetic dataset under ``out/data``."""
     root = out / "data"
@@ -108,7 +119,9 @@ def run_protocol(
     out.mkdir(parents=True, exist_ok=True)
     runs = out / "runs"
     previous = _previous_run(out, experiment, seed, rerun)
-    refit = set(FITS) if previous is None else set(rerun) | ({"ours"} if "inpaint" in rerun else set())
+    ours_init = ours_start(settings)
+    # ours trains on beta, and starts from ours_init's psi when the protocol says so
+    refit = set(FITS) if previous is None else set(rerun) | ({"ours"} if {"inpaint", ours_init} & set(rerun) else set())
     # read (and check) every reused fit before anything is deleted: a folder that cannot be
     # reused is refused while it is still whole
     reused = {key: _reused_fit(runs / key) for key in FITS if key not in refit}
@@ -152,13 +165,15 @@ def run_protocol(
     # data/augment=photometric), so that the comparison stays fair; the evaluation needs none.
     # protocol.ours: what only the bottleneck has (beta's hole, phi), e.g. stage.task.expansion=sampled.
     fit = [*data, *settings.get("regressors", [])]
+    # protocol.ours_init: the baseline whose chosen psi ours starts from (null: the trunk's weights)
     methods = {
         "bsup_ks": stage("bsup_ks", "fit", ["stage=baseline", *fit, "tolerance=0"]),
         "bsup_soft_ks": stage("bsup_soft_ks", "fit", ["stage=baseline", *fit]),
-        "ours": stage("ours", "fit", ["stage=bottleneck", *fit, *settings.get("ours", []),
-                                      f"stage.task.inpaint_ckpt={inpaint['best_ckpt']}"]),
-        "oracle_k": stage("oracle_k", "fit", ["stage=baseline", *fit, "tolerance=0", "stage.task.target=k"]),
     }
+    start = [f"stage.task.psi_init={methods[ours_init]['best_ckpt']}"] if ours_init else []
+    methods["ours"] = stage("ours", "fit", ["stage=bottleneck", *fit, *settings.get("ours", []), *start,
+                                            f"stage.task.inpaint_ckpt={inpaint['best_ckpt']}"])
+    methods["oracle_k"] = stage("oracle_k", "fit", ["stage=baseline", *fit, "tolerance=0", "stage.task.target=k"])
     results = stage(
         "test", "test",
         ["stage=evaluate", *data, *(f"stage.task.methods.{m}={s['best_ckpt']}" for m, s in methods.items())],
@@ -169,6 +184,7 @@ def run_protocol(
     results["dataset_frames_sha256"] = file_sha256(root / "frames.csv")  # which dataset (bench --carry checks it)
     results["torch_threads"] = torch.get_num_threads()
     results["experiment"] = experiment
+    results["ours_init"] = ours_init
     results["physical_module"] = {k: phys_test.get(k) for k in ("iou", "instruments", "analytic_vs_reference")}
     fits = {"physical": physical, "inpaint": inpaint, **methods}
     results["epochs"] = {k: s.get("epochs") for k, s in fits.items()}

@@ -198,6 +198,16 @@ def sub_state(state: dict, prefix: str) -> dict:
     return {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}
 
 
+def psi_state(path: str | Path, asked: str) -> dict:
+    """psi's weights (the averaged ones when the fit kept an EMA) of a BaselineTask /
+    BottleneckTask checkpoint, to start another regressor's fit from (``asked``: the option)."""
+    ckpt = read_checkpoint(path)
+    meta = info(ckpt)
+    if "psi_prefix" not in meta:
+        raise CheckpointError(f"{asked}={path} is {describe(meta)}; a regressor (BaselineTask or BottleneckTask) is needed")
+    return sub_state(ckpt["state_dict"], meta["psi_prefix"])
+
+
 def load_regressor(path: str | Path) -> tuple[Regressor, dict]:
     """psi of a BottleneckTask / BaselineTask checkpoint (its averaged weights when it kept an
     EMA), in eval mode and frozen, with the checkpoint's description."""

@@ -21,6 +21,7 @@ from strasnet.losses.soft_mse import SoftMSELoss, tolerance_per_joint
 from strasnet.models.regressor import Regressor, build_regressor
 from strasnet.render.soft import SoftRenderer
 from strasnet.tasks.base import BaseTask
+from strasnet.tasks.checkpoint import CheckpointError, psi_state
 from strasnet.tasks.criteria import KS_MEANS, ValidationCriteria, check_select, criteria_settings
 
 CRITERIA_KEY = "strasnet_criteria"  # the criteria's state across epochs, in a fit's checkpoint
@@ -43,6 +44,7 @@ class RegressionTask(BaseTask):
         decoupled_weight_decay: bool = False,
         select: str = "select",
         criteria: dict | None = None,
+        psi_init: str | None = None,
     ):
         super().__init__(robot, image_size)
         if lr_schedule not in ("cosine", "constant"):
@@ -64,6 +66,7 @@ class RegressionTask(BaseTask):
         means, agreements = self.criteria_layout()
         self.criteria = ValidationCriteria(means, agreements, self.criteria_spec["rise_min_delta"])
         self.select = check_select(select, self.criteria.names)
+        self.psi_init = psi_init
 
     # -- parts -----------------------------------------------------------------------------
     def build_psi(self) -> Regressor:
@@ -86,6 +89,19 @@ class RegressionTask(BaseTask):
     def setup_fit(self) -> None:
         super().setup_fit()
         self.psi.load_pretrained(self.regressor_spec.get("weights"))
+        if self.psi_init:  # start from another regressor's psi (e.g. ours from BSupSoftK_s)
+            self.load_psi_init(self.psi_init)
+
+    def load_psi_init(self, path: str) -> None:
+        """psi's weights from the regressor checkpoint ``stage.task.psi_init``: the same
+        architecture and joints, else a clear error naming the file."""
+        state = psi_state(path, "stage.task.psi_init")
+        try:
+            self.psi.load_state_dict(state)
+        except RuntimeError as e:
+            detail = str(e).strip().splitlines()[0]
+            raise CheckpointError(f"stage.task.psi_init={path}: its psi is not this fit's regressor "
+                                  f"({self.regressor_spec.get('backbone', '?')}, {self.robot.n_joints} joints): {detail}") from e
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
         """Images (B, 3, H, W) in [0, 1] -> joints (B, n) in physical units."""

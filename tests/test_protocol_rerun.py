@@ -4,6 +4,7 @@ folder (moved since, as benchmark folders are); the rest are reused, file for fi
 import shutil
 
 import pytest
+import torch
 
 from strasnet.errors import UsageError
 from strasnet.pipeline.protocol import FITS, run_protocol
@@ -65,3 +66,17 @@ def test_rerun_refuses_unknown_stages_and_unfinished_folders(tmp_path, finished)
         run_protocol(tmp_path / "seed0", "smoke", seed=0, rerun=["physical"])
     with pytest.raises(UsageError, match="seed=0, not experiment=smoke seed=1"):
         run_protocol(seed_dir, "smoke", seed=1, rerun=["physical"])
+
+
+def test_ours_started_from_a_baseline_is_refitted_with_it(finished, monkeypatch):
+    """protocol.ours_init: ours' fit starts from that baseline's chosen psi, so a re-run of the
+    baseline refits ours too, from the new checkpoint."""
+    import strasnet.pipeline.protocol as protocol
+
+    settings = protocol.protocol_settings
+    monkeypatch.setattr(protocol, "protocol_settings", lambda e: {**settings(e), "ours_init": "bsup_soft_ks"})
+    seed_dir, _ = finished
+    again = run_protocol(seed_dir, "smoke", seed=0, rerun=["bsup_soft_ks"])
+    assert again["rerun"][-1]["stages"] == ["bsup_soft_ks", "ours"] and again["ours_init"] == "bsup_soft_ks"
+    hp = torch.load(_ckpt(seed_dir, "ours"), map_location="cpu", weights_only=True)["hyper_parameters"]
+    assert hp["psi_init"] == str(_ckpt(seed_dir, "bsup_soft_ks"))

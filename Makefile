@@ -60,6 +60,8 @@ bench-train-step: install
 # bench-accuracy-noise-t1 / -t025: bench_cpu_noise_t with a tolerance of one / a quarter noise
 # sigma (experiment=bench_cpu_noise_t1 / _t025; their reports re-ran BSupSoftK_s and ours in
 # copies of those folders: docs/networks.md, "Soft MSE L_a").
+# bench-accuracy-warm: bench_cpu with ours' psi starting from BSupSoftK_s's chosen psi
+# (experiment=bench_cpu_warm; docs/networks.md, "Ours from BSupSoftK_s").
 BENCH_OPTS = --seeds $(or $(SEED),0 1) --out reports $(if $(RERUN),--rerun $(RERUN)) \
   $(if $(CARRY),--carry $(CARRY)) $(if $(ALONGSIDE),--alongside "$(ALONGSIDE)")
 # every variant runs experiment=bench_cpu_<its suffix, - read as _> into outputs/<target>

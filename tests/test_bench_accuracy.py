@@ -207,6 +207,24 @@ def test_bench_cpu_noise_t_sampled_changes_ours_hole_only():
     assert (ours.stage.task.expansion, inpaint.stage.task.expansion) == ("sampled", "grid")
 
 
+def test_bench_cpu_warm_starts_ours_from_bsup_soft_ks_only():
+    """bench_cpu_warm is bench_cpu but for protocol.ours_init; every stage's overrides the same."""
+    a, b = protocol_settings("bench_cpu"), protocol_settings("bench_cpu_warm")
+    assert {k: v for k, v in a.items() if k != "ours_init"} == {k: v for k, v in b.items() if k != "ours_init"}
+    assert (a["ours_init"], b["ours_init"]) == (None, "bsup_soft_ks")
+
+
+def test_the_report_says_where_ours_started(tmp_path):
+    table = {"raw_ks": RAW, "bsup_ks": BASE, "bsup_soft_ks": BASE, "ours": BASE}
+    for seed in (0, 1):
+        r = {**fake_results(seed, table), "ours_init": "bsup_soft_ks" if seed else None}
+        (tmp_path / f"seed{seed}").mkdir()
+        (tmp_path / f"seed{seed}" / "results.json").write_text(json.dumps(r))
+    assert accuracy.main(["--report-only", "--work", str(tmp_path), "--out", str(tmp_path / "rep")]) == 0
+    md = (tmp_path / "rep" / "bench-accuracy.md").read_text()
+    assert "(seed 0: the trunk, seed 1: BSupSoftK_s)" in md and "`protocol.ours_init`" in md
+
+
 def test_the_benchmark_sizes():
     """bench_cpu at 128 x 160; the first size kept as its own experiment, on the same dataset size."""
     big, small = protocol_settings("bench_cpu"), protocol_settings("bench_cpu_64x80")
@@ -385,7 +403,7 @@ def test_protocol_dataset_is_reused_only_when_it_matches(tmp_path):
 
 @pytest.mark.parametrize("name", ["bench-accuracy", "bench-accuracy-64x80", "bench-accuracy-noise-t",
                                   "bench-accuracy-noise-t-sampled", "bench-accuracy-noise-t1",
-                                  "bench-accuracy-noise-t025"])
+                                  "bench-accuracy-noise-t025", "bench-accuracy-warm"])
 def test_the_committed_report_is_its_json_rendered(name):
     """reports/<name>.md is to_markdown of reports/<name>.json (paper's Table II from
     conf/paper_table_ii.yaml), and its bar is check_bar of its mean."""

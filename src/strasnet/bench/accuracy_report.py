@@ -138,6 +138,7 @@ def stages_lines(report: dict) -> list[str]:
         f"rho is trained with `{' '.join(proto['physical'])}` and reaches IoU {phys['mean']:.3f} on its "
         f"test pairs (per seed: {', '.join(f'{v:.3f}' for v in phys['per_seed'].values())})"
         + _agreement_clause(phys.get("analytic_vs_reference") or {}) + ".",
+        *_start_lines(per_seed, seeds),
         *(f"- Epochs run / label-free best epoch (0-based), seed {s}: "
           + ", ".join(f"{k} {r['epochs'][k]}/{r['best_epochs'][k]}" for k in r["epochs"])
           for s, r in ((s, per_seed[str(s)]) for s in seeds)),
@@ -160,6 +161,17 @@ def stages_lines(report: dict) -> list[str]:
         lines += ["", f"Seed {seed}: carried (`--carry`) from `{c['report']}`, written {c['created']} on "
                       f"{c['machine']}; what else ran then: {c.get('alongside') or 'not said'}"]
     return lines
+
+
+def _start_lines(per_seed: dict, seeds) -> list[str]:
+    """Where ours' psi started, when not from the trunk's weights (``protocol.ours_init``)."""
+    starts = {s: per_seed[str(s)].get("ours_init") for s in seeds}
+    if not any(starts.values()):
+        return []
+    said = ", ".join(f"seed {s}: {LABELS.get(v, v) if v else 'the trunk'}" for s, v in starts.items())
+    return [f"- Ours' psi starts from a baseline's psi, the checkpoint its label-free criterion chose "
+            f"(`protocol.ours_init`), not from the trunk's ImageNet weights and random heads ({said}); "
+            "its own epochs are the ones above."]
 
 
 def _agreement_clause(floor: dict) -> str:

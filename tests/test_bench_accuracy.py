@@ -360,6 +360,8 @@ def test_one_seed_of_the_protocol_end_to_end(tmp_path):
     assert [r["epoch"] for r in curves["ours"]] == [0, 1, 2]  # smoke: 3 epochs
     best = seed["best_epochs"]["ours"]
     assert min(curves["ours"], key=lambda r: r["select"])["epoch"] == best  # the checkpoint is the min
+    # ours' val L_r beside it (t-independent, the label-free comparison across settings); none for psi alone
+    assert all(r["loss_r"] > 0 for r in curves["ours"]) and "loss_r" not in curves["bsup_ks"][0]
     assert "Validation per epoch" in (out / "bench-accuracy.md").read_text()
     for figure in ("errors.png", "iou.png", "qualitative.png"):
         assert (tmp_path / "seed3" / figure).stat().st_size > 1000

@@ -173,8 +173,9 @@ def tip_sensitivity(size: Sequence[int], samples: int = 20000, seed: int = 0) ->
 
 
 def validation_curves(seed_dir: Path, epochs: int, instruments: Sequence[str]) -> dict[str, list[dict]]:
-    """Per regressor run of one seed, per epoch: the label-free ``val/select`` and, beside it, the
-    validation split's ground-truth mean IoU of each instrument; read from the runs' metrics.csv."""
+    """Per regressor run of one seed, per epoch: the label-free ``val/select`` (and ours' val L_r,
+    ``loss_r``, which does not depend on t) and, beside them, the validation split's ground-truth
+    mean IoU of each instrument; read from the runs' metrics.csv."""
     curves = {}
     for method in REGRESSORS:
         rows = []
@@ -182,7 +183,8 @@ def validation_curves(seed_dir: Path, epochs: int, instruments: Sequence[str]) -
             m = metrics_at_epoch(seed_dir / "runs" / method / "csv" / "metrics.csv", epoch, "val/") or {}
             if "val/select" in m:
                 rows.append({"epoch": epoch, "select": m["val/select"],
-                             "gt_iou": [m.get(f"val/gt/iou_{inst}") for inst in instruments]})
+                             "gt_iou": [m.get(f"val/gt/iou_{inst}") for inst in instruments],
+                             **({"loss_r": m["val/loss_r"]} if "val/loss_r" in m else {})})
         curves[method] = rows
     return curves
 

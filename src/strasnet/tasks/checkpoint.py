@@ -198,23 +198,27 @@ def sub_state(state: dict, prefix: str) -> dict:
     return {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}
 
 
-def psi_state(path: str | Path, asked: str) -> dict:
-    """psi's weights (the averaged ones when the fit kept an EMA) of a BaselineTask /
-    BottleneckTask checkpoint, to start another regressor's fit from (``asked``: the option)."""
+def regressor_checkpoint(path: str | Path, named: str) -> tuple[dict, dict]:
+    """(checkpoint, its description) of a BaselineTask / BottleneckTask file, else an error that
+    calls the file ``named``."""
     ckpt = read_checkpoint(path)
     meta = info(ckpt)
     if "psi_prefix" not in meta:
-        raise CheckpointError(f"{asked}={path} is {describe(meta)}; a regressor (BaselineTask or BottleneckTask) is needed")
+        raise CheckpointError(f"{named} is {describe(meta)}; a regressor (BaselineTask or BottleneckTask) is needed")
+    return ckpt, meta
+
+
+def psi_state(path: str | Path, asked: str) -> dict:
+    """psi's weights (the averaged ones when the fit kept an EMA) of a BaselineTask /
+    BottleneckTask checkpoint, to start another regressor's fit from (``asked``: the option)."""
+    ckpt, meta = regressor_checkpoint(path, f"{asked}={path}")
     return sub_state(ckpt["state_dict"], meta["psi_prefix"])
 
 
 def load_regressor(path: str | Path) -> tuple[Regressor, dict]:
     """psi of a BottleneckTask / BaselineTask checkpoint (its averaged weights when it kept an
     EMA), in eval mode and frozen, with the checkpoint's description."""
-    ckpt = read_checkpoint(path)
-    meta = info(ckpt)
-    if "psi_prefix" not in meta:
-        raise CheckpointError(f"{Path(path).name} is {describe(meta)}; a regressor (BaselineTask or BottleneckTask) is needed")
+    ckpt, meta = regressor_checkpoint(path, Path(path).name)
     robot = robot_from_dict(ckpt["hyper_parameters"]["robot"])
     net = build_regressor(meta.get("regressor") or {}, robot, load_weights=False)
     net.load_state_dict(sub_state(ckpt["state_dict"], meta["psi_prefix"]))

@@ -401,6 +401,13 @@ def test_protocol_dataset_is_reused_only_when_it_matches(tmp_path):
     assert (root / "frames.csv").stat().st_mtime_ns == stamp  # reused, not written again
     make_dataset(tmp_path, frames=10, size=(32, 40), seed=0)  # another size of dataset: regenerated
     assert len((root / "frames.csv").read_text().strip().splitlines()) == 1 + 10
+    # protocol.splits in frame counts: another split of the same frames is another dataset
+    make_dataset(tmp_path, frames=10, size=(32, 40), seed=0, splits=[6, 1, 3])
+    with open(root / "frames.csv", newline="") as f:
+        assert sorted(r["split"] for r in csv.DictReader(f)) == ["test"] * 3 + ["train"] * 6 + ["val"]
+    stamp = (root / "frames.csv").stat().st_mtime_ns
+    make_dataset(tmp_path, frames=10, size=(32, 40), seed=0, splits=[0.6, 0.1, 0.3])  # the same shares
+    assert (root / "frames.csv").stat().st_mtime_ns == stamp
 
 
 @pytest.mark.parametrize("name", ["bench-accuracy", "bench-accuracy-64x80", "bench-accuracy-noise-t",

@@ -9,7 +9,8 @@ import math
 import pytest
 import torch
 
-from strasnet.evaluation.paired import PairedBootstrap, column_of, differences, paired_table, verdict
+from strasnet.evaluation.paired import (PairedBootstrap, column_of, differences, paired_cells, paired_of_test,
+                                        paired_table, verdict, verdict_counts)
 
 BOOT = PairedBootstrap(resamples=400, seed=0)
 
@@ -89,3 +90,30 @@ def test_columns_of_results_keys():
     assert column_of("left", "b_mae_mm") == "abs_err_left_b"
     with pytest.raises(KeyError, match="neither"):
         column_of("left", "frames")
+
+
+# ours ahead on left t, behind on left IoU, not told apart on right t
+CELLS = {"bsup_ks": {"left": {"t_mae_mm": {"mean": -0.5, "lo": -0.75, "hi": -0.25},
+                              "iou": {"mean": -0.02, "lo": -0.03, "hi": -0.01}},
+                     "right": {"t_mae_mm": {"mean": 0.1, "lo": -0.2, "hi": 0.4}}}}
+
+
+def test_paired_cells_mark_each_verdict_and_counts_sum_them():
+    cells = paired_cells(CELLS["bsup_ks"], ["left", "right"], ["t_mae_mm", "iou"])
+    assert cells == ["**-0.500 [-0.750, -0.250]**", "*-0.020 [-0.030, -0.010]*", "+0.100 [-0.200, +0.400]", ""]
+    tagged = paired_cells(CELLS["bsup_ks"], ["left"], ["t_mae_mm"], lambda text, v: f"<{v}>{text}")
+    assert tagged == ["<better>-0.500 [-0.750, -0.250]"]
+    assert verdict_counts(CELLS) == {"better": 1, "worse": 1, "even": 1}
+
+
+def test_paired_of_test_reads_a_per_frame_file(tmp_path):
+    path = tmp_path / "per_frame.csv"
+    path.write_text("method,frame,day,abs_err_left_t,iou_left\n"
+                    "ours,1,1,1.0,0.8\nours,2,1,2.0,\nbsup_ks,1,1,1.5,0.7\nbsup_ks,2,1,3.0,0.6\n")
+    results = {"methods": {"ours": {"left": {"t_mae_mm": 1.5, "iou": 0.8}}}}
+    table = paired_of_test(path, results, ["bsup_ks", "bsup_soft_ks"])
+    t, iou = table["bsup_ks"]["left"]["t_mae_mm"], table["bsup_ks"]["left"]["iou"]
+    assert (t["mean"], t["frames"]) == (pytest.approx(-0.75), 2)  # (1 - 1.5 + 2 - 3) / 2
+    assert (iou["mean"], iou["frames"]) == (pytest.approx(0.1), 1)  # frame 2 has no IoU of ours
+    assert paired_of_test(tmp_path / "missing.csv", results, ["bsup_ks"]) is None
+    assert paired_of_test(path, {"methods": {}}, ["bsup_ks"]) is None

@@ -31,6 +31,23 @@ def test_a_whole_run_records_the_renderers_agreement(finished):
     assert "rerun" not in results
 
 
+def test_a_run_compares_ours_with_each_baseline_frame_by_frame(finished):
+    """results.json's ``paired``: ours less each baseline on the test frames, the mean as the
+    per-frame file gives it by hand; results.md shows it."""
+    import csv
+
+    seed_dir, results = finished
+    rows = list(csv.DictReader(open(seed_dir / "per_frame.csv")))
+    err = {(r["method"], r["frame"]): float(r["abs_err_left_t"]) for r in rows}
+    frames = sorted(f for m, f in err if m == "ours")
+    for base in ("bsup_ks", "bsup_soft_ks"):
+        cell = results["paired"][base]["left"]["t_mae_mm"]
+        by_hand = sum(err[("ours", f)] - err[(base, f)] for f in frames) / len(frames)
+        assert cell["mean"] == pytest.approx(by_hand, abs=1e-5) and cell["lo"] <= cell["mean"] <= cell["hi"]
+        assert cell["frames"] == len(frames) and set(results["paired"][base]) == {"left", "right"}
+    assert "bootstrap interval" in (seed_dir / "results.md").read_text()
+
+
 def test_rerun_fits_only_the_named_stage(finished):
     seed_dir, first = finished
     kept = {k: _ckpt(seed_dir, k).stat().st_mtime_ns for k in FITS if k != "physical"}
@@ -80,3 +97,17 @@ def test_ours_started_from_a_baseline_is_refitted_with_it(finished, monkeypatch)
     assert again["rerun"][-1]["stages"] == ["bsup_soft_ks", "ours"] and again["ours_init"] == "bsup_soft_ks"
     hp = torch.load(_ckpt(seed_dir, "ours"), map_location="cpu", weights_only=True)["hyper_parameters"]
     assert hp["psi_init"] == str(_ckpt(seed_dir, "bsup_soft_ks"))
+
+
+def test_the_oracle_has_a_schedule_of_its_own(finished, monkeypatch):
+    """protocol.oracle: overrides of the ceiling's fit alone (e.g. more epochs); every method's fit
+    keeps the experiment's schedule."""
+    import strasnet.pipeline.protocol as protocol
+
+    settings = protocol.protocol_settings
+    monkeypatch.setattr(protocol, "protocol_settings", lambda e: {**settings(e), "oracle": ["trainer.max_epochs=4"]})
+    seed_dir, first = finished
+    again = run_protocol(seed_dir, "smoke", seed=0, rerun=["oracle_k"])
+    assert again["rerun"][-1]["stages"] == ["oracle_k"]
+    assert again["epochs"]["oracle_k"] == 4 and first["epochs"]["oracle_k"] == 3
+    assert [again["epochs"][k] for k in ("bsup_ks", "bsup_soft_ks", "ours")] == [3, 3, 3]

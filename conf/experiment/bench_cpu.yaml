@@ -38,6 +38,7 @@ tolerance: 0.1
 protocol:
   frames: 3000
   data_seed: 0    # one fixed benchmark dataset; SEED / --seeds vary the training only
+  splits: null    # (train, val, test) shares or frame counts; null: the generator's 80 / 10 / 10
   # learned rho, reported beside the analytic renderer the bottleneck uses: one pool of 8192
   # analytic pairs rendered once (~1 min), then 20 epochs of it in one-cycle steps of 8 pairs
   # (20480 steps), its stack at 32 x 40 with a sub-pixel output of 4 x 4 pixels a cell, one stack
@@ -54,3 +55,6 @@ protocol:
   ours: []
   # the baseline whose chosen psi ours starts from (bsup_ks | bsup_soft_ks); null: the trunk's weights
   ours_init: null
+  # overrides of oracle_k's fit alone, e.g. [trainer.max_epochs=10]: the ceiling trained longer than
+  # the methods (its checkpoint chosen on val loss against k); []: the regressors' schedule
+  oracle: []

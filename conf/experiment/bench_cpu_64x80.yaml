@@ -31,6 +31,7 @@ tolerance: 0.1
 protocol:
   frames: 3000
   data_seed: 0    # one fixed benchmark dataset; SEED / --seeds vary the training only
+  splits: null    # (train, val, test) shares or frame counts; null: the generator's 80 / 10 / 10
   # learned rho, reported beside the analytic renderer the bottleneck uses
   physical: [data.train_size=4096, trainer.max_epochs=8, stage.task.lr_schedule=onecycle, stage.task.lr=3e-3, stage.task.loss=bce+dice]
   # 2400 background frames; 4 epochs reach the demo's hole loss
@@ -42,3 +43,6 @@ protocol:
   ours: []
   # the baseline whose chosen psi ours starts from (bsup_ks | bsup_soft_ks); null: the trunk's weights
   ours_init: null
+  # overrides of oracle_k's fit alone, e.g. [trainer.max_epochs=10]: the ceiling trained longer than
+  # the methods (its checkpoint chosen on val loss against k); []: the regressors' schedule
+  oracle: []

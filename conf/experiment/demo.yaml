@@ -19,7 +19,11 @@ tolerance: 0.1
 # Read by the protocol runner (strasnet.pipeline.protocol), not by `strasnet fit`: the dataset
 # size, and the overrides of the two frozen stages' runs.
 protocol:
-  frames: 600
+  frames: 900
+  # (train, val, test) in frames: the training of the first demos (600 frames at 80 / 10 / 10), and
+  # 300 test frames instead of 60, which told apart 3 of ours' 16 gaps to the baselines (paired
+  # bootstrap, `results.md`); evaluating them costs seconds
+  splits: [540, 60, 300]
   # one-cycle to 3e-3 with bce+dice: test IoU 0.92 in 800 steps where the constant 5e-4 gave 0.86 in 384
   physical: [data.train_size=4096, trainer.max_epochs=6, stage.task.lr_schedule=onecycle, stage.task.lr=3e-3, stage.task.loss=bce+dice]
   inpaint: []
@@ -30,3 +34,6 @@ protocol:
   ours: []
   # the baseline whose chosen psi ours starts from (bsup_ks | bsup_soft_ks); null: the trunk's weights
   ours_init: null
+  # overrides of oracle_k's fit alone, e.g. [trainer.max_epochs=10]: the ceiling trained longer than
+  # the methods (its checkpoint chosen on val loss against k); []: the regressors' schedule
+  oracle: []

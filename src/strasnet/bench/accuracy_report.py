@@ -12,14 +12,13 @@ from pathlib import Path
 from strasnet.bench.accuracy_results import NAME, REGRESSORS, instruments_of
 from strasnet.bench.paper import table_ii
 from strasnet.data.generate import SPLIT_SHARES
-from strasnet.evaluation.paired import LEVEL, RESAMPLES, verdict
-from strasnet.evaluation.tables import (IOU_KEY, LABELS, ORACLE, gain_share_markdown, mae_key, md_head, md_row, md_table,
+from strasnet.evaluation.paired import LEVEL, RESAMPLES, paired_cells
+from strasnet.evaluation.tables import (LABELS, ORACLE, gain_share_markdown, mae_key, md_head, md_row, md_table,
                                         metric_columns, results_table)
 from strasnet.paths import write_texts
 from strasnet.pipeline.protocol import write_figures
 
 FIGURES = ("errors.png", "iou.png", "qualitative.png")
-PAIRED_DIGITS = 3  # a b joint's gaps are hundredths of a mm
 
 # The paper's semi-synthetic training: frames, epochs, image size (Sec. IV).
 PAPER_TRAINING = {"frames": 20400, "epochs": 100, "size": (570, 760)}
@@ -31,13 +30,20 @@ def why_lines(report: dict) -> list[str]:
     res, proto = report["results"], report["protocol"]
     run = report["per_seed"][str(report["seeds"][0])].get("epochs") or {}
     epochs = max((run[m] for m in REGRESSORS if run.get(m)), default=0)  # the regressors', not rho's
-    train = proto["frames"] * SPLIT_SHARES[0]  # the protocol generates its dataset with the default shares
+    splits = proto.get("splits") or SPLIT_SHARES  # protocol.splits (null: the generator's shares)
+    train = proto["frames"] * splits[0] / sum(splits)
     ours = res["image_size"][0] * res["image_size"][1] * train * max(epochs, 1)
     paper = PAPER_TRAINING["size"][0] * PAPER_TRAINING["size"][1] * PAPER_TRAINING["frames"] * PAPER_TRAINING["epochs"]
     return ["", "## Why this budget", "", report.get("why", "").rstrip(), "",
             f"The paper trains on {PAPER_TRAINING['frames']} frames at {PAPER_TRAINING['size'][0]} x "
             f"{PAPER_TRAINING['size'][1]} for {PAPER_TRAINING['epochs']} epochs on a GPU: about "
             f"{paper / ours:.0f} times the pixels times training samples of this benchmark."]
+
+
+def split_text(proto: dict) -> str:
+    """The protocol's (train, val, test) shares in per cent, e.g. ``80/10/10``."""
+    splits = proto.get("splits") or SPLIT_SHARES
+    return "/".join(f"{100 * f / sum(splits):.0f}" for f in splits)
 
 
 def results_lines(report: dict) -> list[str]:
@@ -49,7 +55,7 @@ def results_lines(report: dict) -> list[str]:
         "",
         f"`{report['command']}` (experiment `{report['experiment']}`), {report['created']}; training "
         f"seeds {seeds}. One dataset (data seed {first.get('data_seed', proto.get('data_seed'))}) of "
-        f"{proto['frames']} frames at {res['image_size'][0]} x {res['image_size'][1]} (80/10/10 "
+        f"{proto['frames']} frames at {res['image_size'][0]} x {res['image_size'][1]} ({split_text(proto)} "
         f"train/val/test); each seed trains every stage and evaluates once on the "
         f"{res.get('n_frames', '?')} test frames.",
         "",
@@ -88,17 +94,7 @@ def paired_lines(report: dict) -> list[str]:
     rows = []
     for s in have:
         for base, per_inst in per_seed[str(s)]["paired"].items():
-            cells = [s, LABELS.get(base, base)]
-            for inst in instruments:
-                for key, _, _ in columns:
-                    c = per_inst.get(inst, {}).get(key)
-                    if c is None:
-                        cells.append("")
-                        continue
-                    text = f"{c['mean']:+.{PAIRED_DIGITS}f} [{c['lo']:+.{PAIRED_DIGITS}f}, {c['hi']:+.{PAIRED_DIGITS}f}]"
-                    mark = {"better": "**", "worse": "*", "even": ""}[verdict(c, key == IOU_KEY)]
-                    cells.append(f"{mark}{text}{mark}")
-            rows.append(cells)
+            rows.append([s, LABELS.get(base, base), *paired_cells(per_inst, instruments, [k for k, _, _ in columns])])
     lines += md_table(head, rows)
     lacking = [str(s) for s in seeds if s not in have]
     if lacking:

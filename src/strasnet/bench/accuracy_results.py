@@ -16,12 +16,11 @@ import torch
 from strasnet.bench.machine import cpu_model, versions
 from strasnet.bench.paper import table_ii
 from strasnet.errors import InputError
-from strasnet.evaluation.paired import PairedBootstrap, paired_table
+from strasnet.evaluation.paired import paired_of_test
 from strasnet.evaluation.tables import IOU_KEY, LABELS, ORACLE, gain_shares
 from strasnet.paths import CONF_DIR
 from strasnet.pipeline.protocol import protocol_settings
 from strasnet.pipeline.sweep import metrics_at_epoch
-from strasnet.report.per_frame import read_per_frame
 from strasnet.robot.camera import project
 from strasnet.robot.config import default_robot
 from strasnet.robot.kinematics import tip_positions
@@ -192,11 +191,7 @@ def validation_curves(seed_dir: Path, epochs: int, instruments: Sequence[str]) -
 def paired_of_seed(seed_dir: Path, results: dict, baselines: Sequence[str]) -> dict | None:
     """Ours less each baseline, frame by frame on the seed's test split, with a bootstrap interval
     (:mod:`strasnet.evaluation.paired`), from ``runs/test/per_frame.csv``; None without that file."""
-    path = seed_dir / "runs" / "test" / "per_frame.csv"
-    if not path.is_file():
-        return None
-    keys = {inst: list(entry) for inst, entry in results["methods"]["ours"].items()}
-    return paired_table(read_per_frame(path), "ours", baselines, keys, PairedBootstrap())
+    return paired_of_test(seed_dir / "runs" / "test" / "per_frame.csv", results, baselines)
 
 
 def with_paired(per_seed: dict[int, dict], work: Path | None, carried: dict[str, dict]) -> dict[int, dict]:

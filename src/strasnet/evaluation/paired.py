@@ -11,7 +11,8 @@ clear when it has one sign, beyond its interval, in every seed.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from pathlib import Path
 
 import torch
 from torchmetrics import MeanMetric
@@ -19,6 +20,7 @@ from torchmetrics.wrappers import BootStrapper
 
 from strasnet.evaluation.metrics import ERR_PREFIX, IOU_PREFIX
 from strasnet.evaluation.tables import IOU_KEY, mae_kind_unit
+from strasnet.report.per_frame import read_per_frame
 
 RESAMPLES, LEVEL = 2000, 0.95
 
@@ -98,3 +100,50 @@ def verdict(cell: Mapping[str, float], higher_is_better: bool) -> str:
         ahead = cell["lo"] > 0.0 if higher_is_better else cell["hi"] < 0.0
         return "better" if ahead else "worse"
     return "even"
+
+
+def paired_of_test(per_frame: str | Path, results: Mapping, baselines: Sequence[str],
+                   method: str = "ours") -> dict | None:
+    """:func:`paired_table` of ``method`` against ``baselines`` from a test run's ``per_frame``
+    csv, for every instrument and metric of ``results``' row of ``method``; None without that
+    file or that row."""
+    path = Path(per_frame)
+    if not path.is_file() or method not in results.get("methods", {}):
+        return None
+    keys = {inst: list(entry) for inst, entry in results["methods"][method].items()}
+    return paired_table(read_per_frame(path), method, baselines, keys, PairedBootstrap())
+
+
+DIGITS = 3  # a b joint's gaps are hundredths of a mm
+
+
+def markdown_mark(text: str, verdict_: str) -> str:
+    """Markdown: bold where ours is ahead beyond the interval, italic where behind."""
+    mark = {"better": "**", "worse": "*", "even": ""}[verdict_]
+    return f"{mark}{text}{mark}"
+
+
+def paired_cells(per_instrument: Mapping, instruments: Sequence[str], keys: Sequence[str],
+                 mark: Callable[[str, str], str] = markdown_mark) -> list[str]:
+    """One baseline's row of a paired table: per instrument and key, ``mean [lo, hi]`` passed with
+    its :func:`verdict` through ``mark`` (``""`` where the comparison has no such cell)."""
+    cells = []
+    for inst in instruments:
+        for key in keys:
+            c = per_instrument.get(inst, {}).get(key)
+            if c is None:
+                cells.append("")
+                continue
+            text = f"{c['mean']:+.{DIGITS}f} [{c['lo']:+.{DIGITS}f}, {c['hi']:+.{DIGITS}f}]"
+            cells.append(mark(text, verdict(c, key == IOU_KEY)))
+    return cells
+
+
+def verdict_counts(paired: Mapping) -> dict[str, int]:
+    """How many cells of a paired table are ``better`` / ``worse`` / ``even`` (all baselines)."""
+    counts = {"better": 0, "worse": 0, "even": 0}
+    for per_instrument in paired.values():
+        for cells in per_instrument.values():
+            for key, c in cells.items():
+                counts[verdict(c, key == IOU_KEY)] += 1
+    return counts

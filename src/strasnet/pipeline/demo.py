@@ -13,6 +13,7 @@ from pathlib import Path
 from rich.table import Table
 
 from strasnet.data.sequence import generate_sequence
+from strasnet.evaluation.paired import LEVEL, paired_cells, verdict_counts
 from strasnet.evaluation.tables import LABELS, ORACLE, gain_shares, metric_columns, unreachable, unreachable_sentence
 from strasnet.inference.predict import run_predict
 from strasnet.pipeline.protocol import console, run_protocol
@@ -36,6 +37,12 @@ def print_table(results: dict, title: str) -> None:
         cells = [f"{per[i][k]:.{d}f}" if k in per[i] else "-" for i in instruments for k, _, d in columns]
         table.add_row(LABELS.get(m, m), *cells)
     console.print(table)
+    print_shares(results, instruments, columns)
+    print_paired(results, instruments, columns)
+
+
+def print_shares(results: dict, instruments: list[str], columns: list) -> None:
+    """Each method's share of the achievable gain raw k_s -> oracle_k (nothing without the oracle)."""
     shares = gain_shares(results)
     if not shares:
         return
@@ -49,6 +56,33 @@ def print_table(results: dict, title: str) -> None:
         table.add_row(LABELS.get(m, m), *cells)
     console.print(table)
     console.print(unreachable_sentence(unreachable(results)))
+
+
+RICH_MARK = {"better": "green", "worse": "red", "even": "default"}
+
+
+def print_paired(results: dict, instruments: list[str], columns: list) -> None:
+    """Ours less each baseline frame by frame with its bootstrap interval: which gaps the test
+    frames tell apart (green: ours ahead, red: behind, plain: not told apart)."""
+    paired = results.get("paired")
+    if not paired:
+        return
+    frames = next(c["frames"] for per in paired.values() for cells in per.values() for c in cells.values())
+    table = Table(title="ours less each baseline, frame by frame")
+    table.add_column("joint / IoU")
+    keys = [k for k, _, _ in columns]
+    cells = {}
+    for base, per in paired.items():  # one column a baseline, one row an instrument's metric
+        table.add_column(f"against {LABELS.get(base, base)}", justify="right")
+        cells[base] = paired_cells(per, instruments, keys, lambda text, v: f"[{RICH_MARK[v]}]{text}[/]")
+    labels = [f"{inst} {label}" for inst in instruments for _, label, _ in columns]
+    for i, label in enumerate(labels):
+        table.add_row(label, *(c[i] for c in cells.values()))
+    console.print(table)
+    n = verdict_counts(paired)
+    console.print(f"Each cell: the mean over the {frames} test frames and, in brackets, its "
+                  f"{100 * LEVEL:.0f} % bootstrap interval; ours ahead beyond the interval in {n['better']} of "
+                  f"{sum(n.values())} comparisons, behind in {n['worse']}, not told apart by these frames in {n['even']}.")
 
 
 def run_demo(out: Path, frames: int | None = None, size: tuple[int, int] | None = None, seed: int = 0) -> dict:

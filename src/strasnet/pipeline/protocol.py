@@ -32,10 +32,12 @@ import yaml
 from omegaconf import OmegaConf
 from rich.console import Console
 
-from strasnet.data.generate import generate_dataset
+from strasnet.data.generate import SPLIT_SHARES, generate_dataset
 from strasnet.data.preview import write_preview
 from strasnet.data.validate import check_data_report
 from strasnet.errors import UsageError
+from strasnet.evaluation.paired import LEVEL, RESAMPLES, paired_cells, paired_of_test
+from strasnet.evaluation.tables import LABELS, md_table, metric_columns
 from strasnet.evaluation.renderers import renderer_agreement
 from strasnet.inference.model_file import file_sha256
 from strasnet.pipeline.report import write_any_report
@@ -57,7 +59,8 @@ def protocol_settings(experiment: str) -> dict:
     return settings
 
 
-OURS_INIT = ("bsup_ks", "bsup_soft_ks")  # the fits protocol.ours_init may name
+BASELINES = ("bsup_ks", "bsup_soft_ks")
+OURS_INIT = BASELINES  # the fits protocol.ours_init may name
 
 
 def ours_start(settings: dict) -> str | None:
@@ -68,21 +71,27 @@ def ours_start(settings: dict) -> str | None:
     return init
 
 
-def make_dataset(out: Path, frames: int, size: tuple[int, int], seed: int) -> Path:
-    """Generate (or reuse, when it validates) the semi-synthetic dataset under ``out/data``."""
+def make_dataset(out: Path, frames: int, size: tuple[int, int], seed: int,
+                 splits: Sequence[float] = SPLIT_SHARES) -> Path:
+    """Generate (or reuse, when it validates) the semi-synthetic dataset under ``out/data``;
+    ``splits``: the (train, val, test) shares, in any scale (e.g. frame counts)."""
     root = out / "data"
     # Checked once: a matching dataset on disk is reused when it validates, else (re)generated.
-    if _matches(root, frames, size, seed) and not check_data_report(root, kind="semisynthetic")[0]:
+    if _matches(root, frames, size, seed, splits) and not check_data_report(root, kind="semisynthetic")[0]:
         console.print(f"[green]reusing the valid dataset in {root}")
     else:
-        generate_dataset(root, frames=frames, seed=seed, size=size, days=1, overwrite=True)
+        generate_dataset(root, frames=frames, seed=seed, size=size, days=1, splits=splits, overwrite=True)
         if check_data_report(root, kind="semisynthetic")[0]:
             raise SystemExit(f"the generated dataset {root} does not validate")
     write_preview(root, root / "preview.png")
     return root
 
 
-def _matches(root: Path, frames: int, size: tuple[int, int], seed: int) -> bool:
+def _shares(splits: Sequence[float]) -> list[float]:
+    return [round(f / sum(splits), 9) for f in splits]
+
+
+def _matches(root: Path, frames: int, size: tuple[int, int], seed: int, splits: Sequence[float]) -> bool:
     meta = root / "meta.yaml"
     if not meta.is_file():
         return False
@@ -90,7 +99,8 @@ def _matches(root: Path, frames: int, size: tuple[int, int], seed: int) -> bool:
         source = (yaml.safe_load(meta.read_text()) or {}).get("source", {})
     except (yaml.YAMLError, AttributeError):
         return False  # unreadable: not the dataset asked for
-    return source.get("frames") == frames and list(source.get("size", [])) == list(size) and source.get("seed") == seed
+    return (source.get("frames") == frames and list(source.get("size", [])) == list(size) and source.get("seed") == seed
+            and _shares(source.get("splits", SPLIT_SHARES)) == _shares(splits))
 
 
 def run_protocol(
@@ -133,7 +143,9 @@ def run_protocol(
     (out / "results.json").unlink(missing_ok=True)  # a run that fails leaves no stale result
     wall: dict[str, float] = {}
     t0 = time.perf_counter()
-    root = make_dataset(Path(data_dir or out).resolve(), frames, size, data_seed)
+    # protocol.splits: (train, val, test) shares or counts (null: the generator's 80 / 10 / 10)
+    splits = settings.get("splits") or SPLIT_SHARES
+    root = make_dataset(Path(data_dir or out).resolve(), frames, size, data_seed, splits)
     wall["dataset"] = time.perf_counter() - t0 if previous is None else previous["wall_s"]["dataset"]
 
     common = [f"experiment={experiment}", f"data.image_size=[{size[0]},{size[1]}]", f"seed={seed}"]
@@ -173,7 +185,9 @@ def run_protocol(
     start = [f"stage.task.psi_init={methods[ours_init]['best_ckpt']}"] if ours_init else []
     methods["ours"] = stage("ours", "fit", ["stage=bottleneck", *fit, *settings.get("ours", []), *start,
                                             f"stage.task.inpaint_ckpt={inpaint['best_ckpt']}"])
-    methods["oracle_k"] = stage("oracle_k", "fit", ["stage=baseline", *fit, "tolerance=0", "stage.task.target=k"])
+    # protocol.oracle: the ceiling's own schedule (e.g. more epochs: a ceiling may train to convergence)
+    methods["oracle_k"] = stage("oracle_k", "fit", ["stage=baseline", *fit, *settings.get("oracle", []),
+                                                    "tolerance=0", "stage.task.target=k"])
     results = stage(
         "test", "test",
         ["stage=evaluate", *data, *(f"stage.task.methods.{m}={s['best_ckpt']}" for m, s in methods.items())],
@@ -186,6 +200,8 @@ def run_protocol(
     results["experiment"] = experiment
     results["ours_init"] = ours_init
     results["physical_module"] = {k: phys_test.get(k) for k in ("iou", "instruments", "analytic_vs_reference")}
+    # ours less each baseline frame by frame, with its bootstrap interval over the test frames
+    results["paired"] = paired_of_test(runs / "test" / "per_frame.csv", results, BASELINES)
     fits = {"physical": physical, "inpaint": inpaint, **methods}
     results["epochs"] = {k: s.get("epochs") for k, s in fits.items()}
     results["model_files"] = {k: s.get("model_file") for k, s in methods.items()}
@@ -197,12 +213,30 @@ def run_protocol(
     (out / "results.json").write_text(json.dumps(results, indent=2))
     md = (runs / "test" / "results.md").read_text()
     md += f"\nPhysical module (learned rho) IoU on its test pairs: {phys_test.get('iou', float('nan')):.3f}\n"
+    md += paired_markdown(results)
     md += "\nWall time [s]: " + ", ".join(f"{k} {v:.0f}" for k, v in results["wall_s"].items()) + "\n"
     (out / "results.md").write_text(md)
     shutil.copy(runs / "test" / "per_frame.csv", out / "per_frame.csv")
     for figure in write_figures(runs / "test"):
         shutil.copy(figure, out / figure.name)
     return results
+
+
+def paired_markdown(results: dict) -> str:
+    """The ``paired`` comparison of ``results`` as a section of results.md ("" without one)."""
+    paired = results.get("paired")
+    if not paired:
+        return ""
+    methods = results["methods"]
+    instruments, keys = list(methods["ours"]), [k for k, _, _ in metric_columns(methods)]
+    frames = next(c["frames"] for per in paired.values() for cells in per.values() for c in cells.values())
+    head = ["against"] + [f"{inst} {label}" for inst in instruments for _, label, _ in metric_columns(methods)]
+    rows = [[LABELS.get(b, b), *paired_cells(per, instruments, keys)] for b, per in paired.items()]
+    lines = ["", "Ours less each baseline on each test frame: the mean and, in brackets, its "
+             f"{100 * LEVEL:.0f} % bootstrap interval ({RESAMPLES} resamples of the {frames} frames). **Bold**: ours "
+             "ahead beyond the interval; *italic*: behind beyond it; plain: not told apart by these frames.", "",
+             *md_table(head, rows)]
+    return "\n".join(lines) + "\n"
 
 
 def reference_agreement(overrides: list[str]) -> dict:

@@ -74,6 +74,15 @@ $(BENCH_VARIANTS): bench-accuracy-%: install
 	$(PY) -m strasnet.bench.accuracy $(BENCH_OPTS) --experiment bench_cpu_$(subst -,_,$*) \
 	  --name $@ --work outputs/$@
 
+# The ceiling trained longer: oracle_k of reports/bench-accuracy.json fitted CEILING_EPOCHS (10) epochs on
+# that report's dataset and training seeds, tested on its test frames, every method of the report
+# measured against it: reports/bench-ceiling.{json,md} (about 15 min a seed on 2 cores at 128 x 160).
+CEILING_EPOCHS ?= 10
+.PHONY: bench-ceiling
+bench-ceiling: install
+	$(PY) -m strasnet.bench.ceiling --report reports/bench-accuracy.json --epochs $(CEILING_EPOCHS) \
+	  --work outputs/bench-ceiling --out reports $(if $(ALONGSIDE),--alongside "$(ALONGSIDE)")
+
 # Uncertainty scores (ensemble std, TTA std, fit score) against the true per-frame error on a
 # dataset with ground-truth k: reports/bench-uncertainty.{json,md}.
 #   make bench-uncertainty MODELS="seed0/model.pt seed1/model.pt" DATA=outputs/bench-accuracy/data

@@ -1,0 +1,201 @@
+"""The ceiling trained longer: ``oracle_k`` of an accuracy report (psi on the true k) fitted again
+for more epochs, on the report's own dataset and training seeds, tested on the same test frames,
+and every method of the report measured against it (``make bench-ceiling``:
+``reports/bench-ceiling.{json,md}``).
+
+An accuracy report's oracle has the methods' schedule (``bench_cpu``: 3 epochs), so its shares of
+the achievable gain read "of what psi reaches on true labels in the same budget". This one asks
+what an image of that size gives when psi trains on true labels until its validation loss against
+k stops falling: a share against it is the share of what is there to read. Its checkpoint is
+chosen, as the report's oracle's, on the validation loss against k (a ceiling may look at labels);
+the test split is read once per seed. A finished seed folder under ``--work`` whose fit was made
+with the same overrides is reused.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import time
+from collections.abc import Sequence
+from datetime import datetime, timezone
+from pathlib import Path
+
+import yaml
+
+from strasnet.bench.accuracy_results import instruments_of
+from strasnet.bench.machine import cpu_model, versions
+from strasnet.data.generate import SPLIT_SHARES
+from strasnet.evaluation.tables import (LABELS, ORACLE, RAW, gain_share_markdown, gain_shares, md_table, results_table,
+                                        unreachable)
+from strasnet.inference.model_file import file_sha256
+from strasnet.paths import write_texts
+from strasnet.pipeline.protocol import make_dataset
+from strasnet.pipeline.sweep import metrics_at_epoch
+from strasnet.train import run_stage
+
+NAME = "bench-ceiling"
+SHORT = f"{ORACLE}_short"  # the report's own oracle row, kept beside the longer one
+
+
+def fit_overrides(report: dict, seed: int, root: Path, epochs: int) -> list[str]:
+    """The overrides of the longer oracle's fit: the report's experiment, size, seed and the
+    regressors' shared overrides, psi on the true k with tolerance 0, ``epochs`` epochs."""
+    proto = report["protocol"]
+    h, w = proto["image_size"]
+    return [f"experiment={report['experiment']}", f"data.image_size=[{h},{w}]", f"seed={seed}", "stage=baseline",
+            "data=semisynthetic", f"data.root={root}", *proto.get("regressors", []), "tolerance=0",
+            "stage.task.target=k", f"trainer.max_epochs={epochs}"]
+
+
+def _finished(run_dir: Path, overrides: list[str]) -> dict | None:
+    """The fit.json of a finished fit in ``run_dir`` made with exactly ``overrides``, else None."""
+    summary, recorded = run_dir / "fit.json", run_dir / ".hydra" / "overrides.yaml"
+    if not (summary.is_file() and recorded.is_file()):
+        return None
+    fit = json.loads(summary.read_text())
+    same = yaml.safe_load(recorded.read_text()) == overrides
+    return fit if same and fit.get("status") == "finished" else None
+
+
+def run_seed(work: Path, report: dict, seed: int, root: Path, epochs: int) -> dict:
+    """Fit (or reuse) and test the longer oracle of one seed; its test row, curve and wall time."""
+    seed_dir = work / f"seed{seed}"
+    overrides = fit_overrides(report, seed, root, epochs)
+    t0 = time.perf_counter()
+    fit = _finished(seed_dir / "fit", overrides)
+    reused = fit is not None
+    if not reused:
+        fit = run_stage("fit", overrides, seed_dir / "fit")
+    fit_s = time.perf_counter() - t0
+    shutil.rmtree(seed_dir / "test", ignore_errors=True)  # tested again every time: no stale result
+    test = run_stage("test", [*overrides[:3], "stage=evaluate", "data=semisynthetic", f"data.root={root}",
+                              f"stage.task.methods.{ORACLE}={fit['best_ckpt']}"], seed_dir / "test")
+    csv = seed_dir / "fit" / "csv" / "metrics.csv"
+    curve = []
+    for epoch in range(fit["epochs"]):
+        m = metrics_at_epoch(csv, epoch, "val/") or {}
+        if "val/select" in m:
+            curve.append({"epoch": epoch, "select": m["val/select"],
+                          "gt_iou": [m.get(f"val/gt/iou_{i}") for i in instruments_of(report["results"])]})
+    return {"oracle": test["methods"][ORACLE], "raw_ks": test["methods"][RAW], "epochs": fit["epochs"],
+            "best_ckpt": fit["best_ckpt"], "curve": curve, "reused_fit": reused,
+            "wall_s": {"fit": None if reused else round(fit_s, 1), "total": round(time.perf_counter() - t0, 1)}}
+
+
+def _mean(rows: Sequence[dict]) -> dict:
+    return {i: {k: sum(r[i][k] for r in rows) / len(rows) for k in rows[0][i]} for i in rows[0]}
+
+
+def against(methods: dict, ceiling: dict) -> dict:
+    """The report's rows with its oracle as :data:`SHORT` and ``ceiling`` as the oracle."""
+    rows = {m: v for m, v in methods.items() if m != ORACLE}
+    return {**rows, SHORT: methods[ORACLE], ORACLE: ceiling}
+
+
+def build(report: dict, seeds: dict[int, dict], epochs: int, source: str) -> dict:
+    """The ceiling report: per seed and on the mean, the report's methods against the longer oracle."""
+    per_seed = {}
+    for s, run in seeds.items():
+        rec = report["per_seed"][str(s)]["methods"]
+        per_seed[str(s)] = {**run, "methods": against(rec, run["oracle"])}
+    mean = {"methods": against(report["results"]["methods"], _mean([r["oracle"] for r in seeds.values()]))}
+    without_short = {"methods": {m: v for m, v in mean["methods"].items() if m != SHORT}}
+    return {
+        "schema": 1, "name": NAME, "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "source": source, "experiment": report["experiment"], "epochs": epochs,
+        "short_epochs": report["per_seed"][str(next(iter(seeds)))]["epochs"][ORACLE],
+        "seeds": sorted(seeds), "results": mean, "per_seed": per_seed,
+        "gain_share": gain_shares(without_short), "gain_share_short": report.get("gain_share"),
+        "unreachable": unreachable(without_short),
+        "short_curves": {str(s): report.get("validation_curves", {}).get(str(s), {}).get(ORACLE) for s in seeds},
+        "machine": {"cpu": cpu_model()}, "versions": versions(),
+    }
+
+
+def to_markdown(rep: dict) -> str:
+    n, short = rep["epochs"], rep["short_epochs"]
+    label = {SHORT: f"{LABELS[ORACLE]}, {short} epochs (the report's)", ORACLE: f"{LABELS[ORACLE]}, {n} epochs"}
+
+    def table(methods):  # the two oracle rows by their schedules; the rest by results_table's labels
+        return results_table({"methods": {label.get(m, m): v for m, v in methods.items()}})
+
+    mean = rep["results"]["methods"]
+    lines = [f"# The ceiling trained longer: {LABELS[ORACLE]} for {n} epochs", "",
+             f"`{rep['command']}`, {rep['created']}. The report `{rep['source']}` (experiment "
+             f"`{rep['experiment']}`, seeds {rep['seeds']}) with its {LABELS[ORACLE]} trained {short} epochs; here "
+             f"the same psi on the true k, the same dataset (frames.csv hash checked) and training seeds, trained "
+             f"{n} epochs, its checkpoint chosen on the validation loss against k, tested once on the same test frames. "
+             "Every other row is the report's.", "", f"## Mean over {len(rep['seeds'])} seed(s)", "", *table(mean), "",
+             f"Shares of the achievable gain against the {n}-epoch ceiling:", "",
+             *gain_share_markdown({"methods": {m: v for m, v in mean.items() if m != SHORT}})]
+    for s in rep["seeds"]:
+        run = rep["per_seed"][str(s)]
+        lines += ["", f"Seed {s} (best epoch {Path(run['best_ckpt']).stem}):", "", *table(run["methods"])]
+    lines += ["", "Validation per epoch of the longer fit (val/select: the loss against k; the validation ground "
+                  "truth's IoU left / right), beside the report's short fit:", ""]
+    rows = []
+    for s in rep["seeds"]:
+        short_curve = {c["epoch"]: c for c in rep["short_curves"].get(str(s)) or []}
+        for c in rep["per_seed"][str(s)]["curve"]:
+            o = short_curve.get(c["epoch"])
+            rows.append([s, c["epoch"], f"{c['select']:.4f}", " / ".join(f"{v:.3f}" for v in c["gt_iou"]),
+                         "" if o is None else f"{o['select']:.4f}",
+                         "" if o is None else " / ".join(f"{v:.3f}" for v in o["gt_iou"])])
+    lines += md_table(["seed", "epoch", f"{n} epochs: select", "IoU L / R", f"{short} epochs: select", "IoU L / R"],
+                      rows)
+    walls = ", ".join(f"seed {s} {rep['per_seed'][str(s)]['wall_s']['total']:.0f} s"
+                      + (" (fit reused)" if rep["per_seed"][str(s)]["reused_fit"] else "") for s in rep["seeds"])
+    lines += ["", f"Wall time (fit and test): {walls}. Machine: {rep['machine']['cpu']}."]
+    if rep.get("alongside"):
+        lines += ["", f"What else ran on the machine meanwhile: {rep['alongside']}"]
+    return "\n".join(lines) + "\n"
+
+
+def dataset_of(work: Path, report: dict, seed: int, source: Path) -> Path:
+    """The dataset seed ``seed`` of the report trained on, generated again as the protocol did (one
+    in ``work``/data for a fixed data seed, else in the seed's folder) and checked by its hash."""
+    proto, run = report["protocol"], report["per_seed"][str(seed)]
+    fixed = proto.get("data_seed") is not None
+    root = make_dataset(work if fixed else work / f"seed{seed}", proto["frames"], tuple(proto["image_size"]),
+                        run.get("data_seed", seed), proto.get("splits") or SPLIT_SHARES)
+    if run.get("dataset_frames_sha256") not in (None, file_sha256(root / "frames.csv")):
+        raise SystemExit(f"bench-ceiling: {root / 'frames.csv'} is not the dataset seed {seed} of {source} ran on")
+    return root
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m strasnet.bench.ceiling", description=__doc__.split("\n")[0])
+    p.add_argument("--report", type=Path, default=Path("reports/bench-accuracy.json"), help="the accuracy report")
+    p.add_argument("--epochs", type=int, default=10, help="epochs of the longer oracle")
+    p.add_argument("--seeds", type=int, nargs="+", default=None, help="default: the report's seeds")
+    p.add_argument("--work", type=Path, default=Path(f"outputs/{NAME}"), help="dataset and seed folders")
+    p.add_argument("--out", type=Path, default=Path("reports"))
+    p.add_argument("--name", default=NAME)
+    p.add_argument("--alongside", default=None, help="what else ran on the machine meanwhile (said in the report)")
+    args = p.parse_args(argv)
+    if not args.report.is_file():
+        raise SystemExit(f"bench-ceiling: --report {args.report}: no such file (run `make bench-accuracy` first)")
+    report = json.loads(args.report.read_text())
+    seeds = args.seeds or report["seeds"]
+    missing = [s for s in seeds if str(s) not in report["per_seed"]]
+    if missing or args.epochs < 1:
+        raise SystemExit(f"bench-ceiling: seeds {missing} are not in {args.report}" if missing
+                         else f"bench-ceiling: --epochs {args.epochs}: need at least 1")
+    work = args.work.resolve()
+    runs = {s: run_seed(work, report, s, dataset_of(work, report, s, args.report), args.epochs) for s in seeds}
+    rep = build(report, runs, args.epochs, str(args.report))
+    rep["command"] = " ".join(["python -m strasnet.bench.ceiling", *(argv if argv is not None else sys.argv[1:])])
+    if args.alongside:
+        rep["alongside"] = args.alongside
+    out = args.out / args.name
+    for path in write_texts({out.with_suffix(".json"): json.dumps(rep, indent=2),
+                             out.with_suffix(".md"): to_markdown(rep)}):
+        print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

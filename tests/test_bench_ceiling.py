@@ -46,6 +46,10 @@ def test_the_longer_oracle_replaces_the_reports_and_the_rest_is_kept(report, lon
         assert share is None
     md = (out / "bench-ceiling.md").read_text()
     assert "oracle_k, 5 epochs" in md and "oracle_k, 3 epochs (the report's)" in md and "fit reused" not in md
+    # the report's bar read against the longer ceiling: its `reachable` is the longer oracle's
+    need = next(r for r in rep["bar"] if r["target"] == "left b_mae_mm: raw k_s / 1.8")
+    assert need["reachable"] == (methods["oracle_k"]["left"]["b_mae_mm"] <= methods["raw_ks"]["left"]["b_mae_mm"] / 1.8)
+    assert "## The bar" in md
 
 
 def test_a_finished_fit_is_reused(longer):

@@ -175,17 +175,21 @@ def validation_curves(seed_dir: Path, epochs: int, instruments: Sequence[str]) -
     """Per regressor run of one seed, per epoch: the label-free ``val/select`` (and ours' val L_r,
     ``loss_r``, which does not depend on t) and, beside them, the validation split's ground-truth
     mean IoU of each instrument; read from the runs' metrics.csv."""
-    curves = {}
-    for method in REGRESSORS:
-        rows = []
-        for epoch in range(epochs):
-            m = metrics_at_epoch(seed_dir / "runs" / method / "csv" / "metrics.csv", epoch, "val/") or {}
-            if "val/select" in m:
-                rows.append({"epoch": epoch, "select": m["val/select"],
-                             "gt_iou": [m.get(f"val/gt/iou_{inst}") for inst in instruments],
-                             **({"loss_r": m["val/loss_r"]} if "val/loss_r" in m else {})})
-        curves[method] = rows
-    return curves
+    return {method: curve_of(seed_dir / "runs" / method / "csv" / "metrics.csv", epochs, instruments)
+            for method in REGRESSORS}
+
+
+def curve_of(metrics_csv: Path, epochs: int, instruments: Sequence[str]) -> list[dict]:
+    """One run's validation curve from its metrics.csv: per epoch ``select``, ``gt_iou`` per
+    instrument and, for ours, ``loss_r``; epochs without a validation are left out."""
+    rows = []
+    for epoch in range(epochs):
+        m = metrics_at_epoch(metrics_csv, epoch, "val/") or {}
+        if "val/select" in m:
+            rows.append({"epoch": epoch, "select": m["val/select"],
+                         "gt_iou": [m.get(f"val/gt/iou_{inst}") for inst in instruments],
+                         **({"loss_r": m["val/loss_r"]} if "val/loss_r" in m else {})})
+    return rows
 
 
 def paired_of_seed(seed_dir: Path, results: dict, baselines: Sequence[str]) -> dict | None:

@@ -25,7 +25,8 @@ from pathlib import Path
 
 import yaml
 
-from strasnet.bench.accuracy_results import instruments_of
+from strasnet.bench.accuracy_report import bar_lines
+from strasnet.bench.accuracy_results import check_bar, curve_of, instruments_of
 from strasnet.bench.machine import cpu_model, versions
 from strasnet.data.generate import SPLIT_SHARES
 from strasnet.evaluation.tables import (LABELS, ORACLE, RAW, gain_share_markdown, gain_shares, md_table, results_table,
@@ -33,7 +34,6 @@ from strasnet.evaluation.tables import (LABELS, ORACLE, RAW, gain_share_markdown
 from strasnet.inference.model_file import file_sha256
 from strasnet.paths import write_texts
 from strasnet.pipeline.protocol import make_dataset
-from strasnet.pipeline.sweep import metrics_at_epoch
 from strasnet.train import run_stage
 
 NAME = "bench-ceiling"
@@ -73,13 +73,7 @@ def run_seed(work: Path, report: dict, seed: int, root: Path, epochs: int) -> di
     shutil.rmtree(seed_dir / "test", ignore_errors=True)  # tested again every time: no stale result
     test = run_stage("test", [*overrides[:3], "stage=evaluate", "data=semisynthetic", f"data.root={root}",
                               f"stage.task.methods.{ORACLE}={fit['best_ckpt']}"], seed_dir / "test")
-    csv = seed_dir / "fit" / "csv" / "metrics.csv"
-    curve = []
-    for epoch in range(fit["epochs"]):
-        m = metrics_at_epoch(csv, epoch, "val/") or {}
-        if "val/select" in m:
-            curve.append({"epoch": epoch, "select": m["val/select"],
-                          "gt_iou": [m.get(f"val/gt/iou_{i}") for i in instruments_of(report["results"])]})
+    curve = curve_of(seed_dir / "fit" / "csv" / "metrics.csv", fit["epochs"], instruments_of(report["results"]))
     return {"oracle": test["methods"][ORACLE], "raw_ks": test["methods"][RAW], "epochs": fit["epochs"],
             "best_ckpt": fit["best_ckpt"], "curve": curve, "reused_fit": reused,
             "wall_s": {"fit": None if reused else round(fit_s, 1), "total": round(time.perf_counter() - t0, 1)}}
@@ -110,9 +104,16 @@ def build(report: dict, seeds: dict[int, dict], epochs: int, source: str) -> dic
         "seeds": sorted(seeds), "results": mean, "per_seed": per_seed,
         "gain_share": gain_shares(without_short), "gain_share_short": report.get("gain_share"),
         "unreachable": unreachable(without_short),
+        "bar": check_bar(without_short),  # the report's bar, reachable and shares read against this ceiling
         "short_curves": {str(s): report.get("validation_curves", {}).get(str(s), {}).get(ORACLE) for s in seeds},
         "machine": {"cpu": cpu_model()}, "versions": versions(),
     }
+
+
+def _epoch(ckpt: str) -> int | None:
+    """The epoch of a ``best-<epoch>.ckpt``."""
+    stem = Path(ckpt).stem
+    return int(stem.split("-")[1]) if stem.startswith("best-") else None
 
 
 def to_markdown(rep: dict) -> str:
@@ -129,11 +130,13 @@ def to_markdown(rep: dict) -> str:
              f"the same psi on the true k, the same dataset (frames.csv hash checked) and training seeds, trained "
              f"{n} epochs, its checkpoint chosen on the validation loss against k, tested once on the same test frames. "
              "Every other row is the report's.", "", f"## Mean over {len(rep['seeds'])} seed(s)", "", *table(mean), "",
-             f"Shares of the achievable gain against the {n}-epoch ceiling:", "",
-             *gain_share_markdown({"methods": {m: v for m, v in mean.items() if m != SHORT}})]
+             f"Against the {n}-epoch ceiling. ", *gain_share_markdown({"methods": {m: v for m, v in mean.items() if m != SHORT}})]
     for s in rep["seeds"]:
         run = rep["per_seed"][str(s)]
-        lines += ["", f"Seed {s} (best epoch {Path(run['best_ckpt']).stem}):", "", *table(run["methods"])]
+        last = " (the last)" if _epoch(run["best_ckpt"]) == run["epochs"] - 1 else ""
+        lines += ["", f"Seed {s}, the longer oracle's checkpoint of epoch {_epoch(run['best_ckpt'])}{last}:", "",
+                  *table(run["methods"])]
+    lines += ["", f"The report's bar read against the {n}-epoch ceiling (its `reachable` and its shares):", *bar_lines(rep)]
     lines += ["", "Validation per epoch of the longer fit (val/select: the loss against k; the validation ground "
                   "truth's IoU left / right), beside the report's short fit:", ""]
     rows = []
@@ -187,7 +190,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     work = args.work.resolve()
     runs = {s: run_seed(work, report, s, dataset_of(work, report, s, args.report), args.epochs) for s in seeds}
     rep = build(report, runs, args.epochs, str(args.report))
-    rep["command"] = " ".join(["python -m strasnet.bench.ceiling", *(argv if argv is not None else sys.argv[1:])])
+    said = [a for a in (argv if argv is not None else sys.argv[1:]) if a not in ("--alongside", args.alongside)]
+    rep["command"] = " ".join(["python -m strasnet.bench.ceiling", *said])  # --alongside is said apart
     if args.alongside:
         rep["alongside"] = args.alongside
     out = args.out / args.name

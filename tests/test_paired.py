@@ -11,6 +11,7 @@ import torch
 
 from strasnet.evaluation.paired import (PairedBootstrap, column_of, differences, paired_cells, paired_of_test,
                                         paired_table, verdict, verdict_counts)
+from strasnet.report.per_frame import read_per_frame
 
 BOOT = PairedBootstrap(resamples=400, seed=0)
 
@@ -106,14 +107,13 @@ def test_paired_cells_mark_each_verdict_and_counts_sum_them():
     assert verdict_counts(CELLS) == {"better": 1, "worse": 1, "even": 1}
 
 
-def test_paired_of_test_reads_a_per_frame_file(tmp_path):
+def test_paired_of_test_on_a_per_frame_file(tmp_path):
     path = tmp_path / "per_frame.csv"
     path.write_text("method,frame,day,abs_err_left_t,iou_left\n"
                     "ours,1,1,1.0,0.8\nours,2,1,2.0,\nbsup_ks,1,1,1.5,0.7\nbsup_ks,2,1,3.0,0.6\n")
     results = {"methods": {"ours": {"left": {"t_mae_mm": 1.5, "iou": 0.8}}}}
-    table = paired_of_test(path, results, ["bsup_ks", "bsup_soft_ks"])
+    table = paired_of_test(read_per_frame(path), results, ["bsup_ks", "bsup_soft_ks"])
     t, iou = table["bsup_ks"]["left"]["t_mae_mm"], table["bsup_ks"]["left"]["iou"]
     assert (t["mean"], t["frames"]) == (pytest.approx(-0.75), 2)  # (1 - 1.5 + 2 - 3) / 2
     assert (iou["mean"], iou["frames"]) == (pytest.approx(0.1), 1)  # frame 2 has no IoU of ours
-    assert paired_of_test(tmp_path / "missing.csv", results, ["bsup_ks"]) is None
-    assert paired_of_test(path, {"methods": {}}, ["bsup_ks"]) is None
+    assert paired_of_test(read_per_frame(path), {"methods": {}}, ["bsup_ks"]) is None

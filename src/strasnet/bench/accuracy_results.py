@@ -21,6 +21,7 @@ from strasnet.evaluation.tables import IOU_KEY, LABELS, ORACLE, gain_shares
 from strasnet.paths import CONF_DIR
 from strasnet.pipeline.protocol import protocol_settings
 from strasnet.pipeline.sweep import metrics_at_epoch
+from strasnet.report.per_frame import read_per_frame
 from strasnet.robot.camera import project
 from strasnet.robot.config import default_robot
 from strasnet.robot.kinematics import tip_positions
@@ -195,7 +196,8 @@ def curve_of(metrics_csv: Path, epochs: int, instruments: Sequence[str]) -> list
 def paired_of_seed(seed_dir: Path, results: dict, baselines: Sequence[str]) -> dict | None:
     """Ours less each baseline, frame by frame on the seed's test split, with a bootstrap interval
     (:mod:`strasnet.evaluation.paired`), from ``runs/test/per_frame.csv``; None without that file."""
-    return paired_of_test(seed_dir / "runs" / "test" / "per_frame.csv", results, baselines)
+    path = seed_dir / "runs" / "test" / "per_frame.csv"
+    return paired_of_test(read_per_frame(path), results, baselines) if path.is_file() else None
 
 
 def with_paired(per_seed: dict[int, dict], work: Path | None, carried: dict[str, dict]) -> dict[int, dict]:

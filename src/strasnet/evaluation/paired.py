@@ -12,7 +12,6 @@ clear when it has one sign, beyond its interval, in every seed.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from pathlib import Path
 
 import torch
 from torchmetrics import MeanMetric
@@ -20,7 +19,6 @@ from torchmetrics.wrappers import BootStrapper
 
 from strasnet.evaluation.metrics import ERR_PREFIX, IOU_PREFIX
 from strasnet.evaluation.tables import IOU_KEY, mae_kind_unit
-from strasnet.report.per_frame import read_per_frame
 
 RESAMPLES, LEVEL = 2000, 0.95
 
@@ -102,16 +100,15 @@ def verdict(cell: Mapping[str, float], higher_is_better: bool) -> str:
     return "even"
 
 
-def paired_of_test(per_frame: str | Path, results: Mapping, baselines: Sequence[str],
+def paired_of_test(rows: Sequence[Mapping], results: Mapping, baselines: Sequence[str],
                    method: str = "ours") -> dict | None:
-    """:func:`paired_table` of ``method`` against ``baselines`` from a test run's ``per_frame``
-    csv, for every instrument and metric of ``results``' row of ``method``; None without that
-    file or that row."""
-    path = Path(per_frame)
-    if not path.is_file() or method not in results.get("methods", {}):
+    """:func:`paired_table` of ``method`` against ``baselines`` on a test run's per-frame
+    ``rows`` (its per_frame.csv, read by ``strasnet.report.per_frame.read_per_frame``), for every
+    instrument and metric of ``results``' row of ``method``; None without that row."""
+    if method not in results.get("methods", {}):
         return None
     keys = {inst: list(entry) for inst, entry in results["methods"][method].items()}
-    return paired_table(read_per_frame(path), method, baselines, keys, PairedBootstrap())
+    return paired_table(rows, method, baselines, keys, PairedBootstrap())
 
 
 DIGITS = 3  # a b joint's gaps are hundredths of a mm

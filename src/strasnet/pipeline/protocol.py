@@ -41,6 +41,7 @@ from strasnet.evaluation.tables import LABELS, md_table, metric_columns
 from strasnet.evaluation.renderers import renderer_agreement
 from strasnet.inference.model_file import file_sha256
 from strasnet.pipeline.report import write_any_report
+from strasnet.report.per_frame import read_per_frame
 from strasnet.robot.config import robot_from_dict
 from strasnet.train import build_datamodule, compose_config, run_stage
 
@@ -201,7 +202,7 @@ def run_protocol(
     results["ours_init"] = ours_init
     results["physical_module"] = {k: phys_test.get(k) for k in ("iou", "instruments", "analytic_vs_reference")}
     # ours less each baseline frame by frame, with its bootstrap interval over the test frames
-    results["paired"] = paired_of_test(runs / "test" / "per_frame.csv", results, BASELINES)
+    results["paired"] = paired_of_test(read_per_frame(runs / "test" / "per_frame.csv"), results, BASELINES)
     fits = {"physical": physical, "inpaint": inpaint, **methods}
     results["epochs"] = {k: s.get("epochs") for k, s in fits.items()}
     results["model_files"] = {k: s.get("model_file") for k, s in methods.items()}

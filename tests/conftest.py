@@ -117,3 +117,15 @@ def tiny_runs(tmp_path_factory) -> dict:
     out["ours"] = _fit(base / "ours", "stage=bottleneck", *d, f"stage.task.inpaint_ckpt={inpaint['best_ckpt']}",
                        "stage.task.decoder_base=4", "stage.task.decoder_depth=2", "stage.task.perceptual_backbone=none")
     return out
+
+
+@pytest.fixture(scope="session")
+def smoke_bench(tmp_path_factory) -> Path:
+    """One seed (3) of the protocol on the smoke experiment through the accuracy benchmark, its
+    report written beside the seed folder: ``<work>/seed3/`` and ``<work>/rep/bench-accuracy.*``.
+    Read-only for its users (the end-to-end benchmark test, the ceiling's tests)."""
+    from strasnet.bench import accuracy
+
+    work = tmp_path_factory.mktemp("smoke_bench")
+    assert accuracy.main(["--experiment", "smoke", "--seeds", "3", "--work", str(work), "--out", str(work / "rep")]) == 0
+    return work

@@ -340,10 +340,10 @@ def test_bench_cpu_uses_the_pretrained_trunk_for_every_regressor():
     assert cfg.physical == "analytic" and cfg.tolerance == 0.1
 
 
-def test_one_seed_of_the_protocol_end_to_end(tmp_path):
-    """The smoke experiment through every stage, then the report of that one seed."""
-    out = tmp_path / "rep"
-    assert accuracy.main(["--experiment", "smoke", "--seeds", "3", "--work", str(tmp_path), "--out", str(out)]) == 0
+def test_one_seed_of_the_protocol_end_to_end(smoke_bench):
+    """The smoke experiment through every stage, then the report of that one seed (conftest's
+    smoke_bench ran it)."""
+    tmp_path, out = smoke_bench, smoke_bench / "rep"
     seed = json.loads((tmp_path / "seed3" / "results.json").read_text())
     assert set(seed["methods"]) == {"raw_ks", "bsup_ks", "bsup_soft_ks", "ours", "oracle_k"}
     assert set(seed["gain_share"]) == {"bsup_ks", "bsup_soft_ks", "ours"}

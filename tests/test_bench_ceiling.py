@@ -8,15 +8,14 @@ import json
 
 import pytest
 
-from strasnet.bench import accuracy, ceiling
+from strasnet.bench import ceiling
 from strasnet.evaluation.tables import MIN_GAIN
 
 
 @pytest.fixture(scope="module")
-def report(tmp_path_factory):
-    work = tmp_path_factory.mktemp("bench")
-    assert accuracy.main(["--experiment", "smoke", "--seeds", "2", "--work", str(work), "--out", str(work)]) == 0
-    return work / "bench-accuracy.json"
+def report(smoke_bench):
+    """The accuracy report of conftest's smoke seed (3)."""
+    return smoke_bench / "rep" / "bench-accuracy.json"
 
 
 @pytest.fixture(scope="module")
@@ -30,14 +29,14 @@ def longer(report, tmp_path_factory):
 def test_the_longer_oracle_replaces_the_reports_and_the_rest_is_kept(report, longer):
     rep, work, out, _ = longer
     source = json.loads(report.read_text())
-    run = rep["per_seed"]["2"]
+    run = rep["per_seed"]["3"]
     assert (run["epochs"], rep["short_epochs"], len(run["curve"])) == (5, 3, 5)
     assert min(run["curve"], key=lambda c: c["select"])["epoch"] == int(run["best_ckpt"].split("-")[-1][:3])
     methods = rep["results"]["methods"]
     assert methods[ceiling.SHORT] == source["results"]["methods"]["oracle_k"]
     for m in ("raw_ks", "bsup_ks", "bsup_soft_ks", "ours"):
         assert methods[m] == source["results"]["methods"][m]
-    assert run["raw_ks"] == source["per_seed"]["2"]["methods"]["raw_ks"]  # the same test frames
+    assert run["raw_ks"] == source["per_seed"]["3"]["methods"]["raw_ks"]  # the same test frames
     raw, oracle, ours = (methods[m]["left"]["t_mae_mm"] for m in ("raw_ks", "oracle_k", "ours"))
     share = rep["gain_share"]["ours"]["left"]["t_mae_mm"]
     if raw - oracle > MIN_GAIN * raw:
@@ -54,19 +53,19 @@ def test_the_longer_oracle_replaces_the_reports_and_the_rest_is_kept(report, lon
 
 def test_a_finished_fit_is_reused(longer):
     rep, work, out, args = longer
-    best = work / "seed2" / "fit" / "checkpoints" / rep["per_seed"]["2"]["best_ckpt"].split("/")[-1]
+    best = work / "seed3" / "fit" / "checkpoints" / rep["per_seed"]["3"]["best_ckpt"].split("/")[-1]
     stamp = best.stat().st_mtime_ns
     assert ceiling.main(args) == 0
     again = json.loads((out / "bench-ceiling.json").read_text())
-    assert again["per_seed"]["2"]["reused_fit"] and best.stat().st_mtime_ns == stamp
+    assert again["per_seed"]["3"]["reused_fit"] and best.stat().st_mtime_ns == stamp
     assert again["results"]["methods"]["oracle_k"] == rep["results"]["methods"]["oracle_k"]
 
 
 def test_another_dataset_or_no_report_is_refused(report, tmp_path):
     changed = json.loads(report.read_text())
-    changed["per_seed"]["2"]["dataset_frames_sha256"] = "0" * 64
+    changed["per_seed"]["3"]["dataset_frames_sha256"] = "0" * 64
     (tmp_path / "r.json").write_text(json.dumps(changed))
-    with pytest.raises(SystemExit, match=r"frames.csv is not the dataset seed 2 of .*r.json ran on"):
+    with pytest.raises(SystemExit, match=r"frames.csv is not the dataset seed 3 of .*r.json ran on"):
         ceiling.main(["--report", str(tmp_path / "r.json"), "--work", str(tmp_path / "w"), "--epochs", "1"])
     with pytest.raises(SystemExit, match="--report .*nope.json: no such file"):
         ceiling.main(["--report", str(tmp_path / "nope.json")])

@@ -201,12 +201,14 @@ def paired_of_seed(seed_dir: Path, results: dict, baselines: Sequence[str]) -> d
 
 
 def with_paired(per_seed: dict[int, dict], work: Path | None, carried: dict[str, dict]) -> dict[int, dict]:
-    """Each seed's results with its ``paired`` comparison: computed from the seed's folder under
-    ``work`` where its per-frame file is there, else the one it was carried with (if any)."""
+    """Each seed's results with its ``paired`` comparison: the one its results.json holds (the
+    protocol writes it), else computed from the seed's folder under ``work`` where its per-frame
+    file is there (seeds run before the protocol wrote it), else the one it was carried with."""
     baselines = table_ii()["bar"]["baselines"]
     out = {}
     for s, r in per_seed.items():
-        paired = None if work is None or str(s) in carried else paired_of_seed(work / f"seed{s}", r, baselines)
+        fresh = r.get("paired") is None and work is not None and str(s) not in carried
+        paired = paired_of_seed(work / f"seed{s}", r, baselines) if fresh else r.get("paired")
         out[s] = {**r, "paired": paired} if paired is not None else r
     return out
 

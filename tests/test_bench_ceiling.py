@@ -71,3 +71,13 @@ def test_another_dataset_or_no_report_is_refused(report, tmp_path):
         ceiling.main(["--report", str(tmp_path / "nope.json")])
     with pytest.raises(SystemExit, match=r"seeds \[7\] are not in"):
         ceiling.main(["--report", str(report), "--seeds", "7"])
+
+
+def test_the_committed_report_is_its_json_rendered():
+    """reports/bench-ceiling.md is to_markdown of reports/bench-ceiling.json."""
+    from pathlib import Path
+
+    reports = Path(__file__).resolve().parents[1] / "reports"
+    rep = json.loads((reports / "bench-ceiling.json").read_text())
+    assert ceiling.to_markdown(rep) == (reports / "bench-ceiling.md").read_text()
+    assert rep["epochs"] == 10 and rep["short_epochs"] == 3 and rep["seeds"] == [0, 1]

@@ -20,9 +20,9 @@ tolerance: 0.1
 # size, and the overrides of the two frozen stages' runs.
 protocol:
   frames: 900
-  # (train, val, test) in frames: the training of the first demos (600 frames at 80 / 10 / 10), and
-  # 300 test frames instead of 60, which told apart 3 of ours' 16 gaps to the baselines (paired
-  # bootstrap, `results.md`); evaluating them costs seconds
+  # (train, val, test) in frames: as many training and validation frames as the 600-frame demo at
+  # 80 / 10 / 10 had, and 300 test frames instead of its 60, which told apart only 3 of ours' 16
+  # gaps to the baselines (the paired bootstrap of `results.md`); testing them costs seconds
   splits: [540, 60, 300]
   # one-cycle to 3e-3 with bce+dice: test IoU 0.92 in 800 steps where the constant 5e-4 gave 0.86 in 384
   physical: [data.train_size=4096, trainer.max_epochs=6, stage.task.lr_schedule=onecycle, stage.task.lr=3e-3, stage.task.loss=bce+dice]

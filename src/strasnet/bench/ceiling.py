@@ -26,7 +26,7 @@ from pathlib import Path
 import yaml
 
 from strasnet.bench.accuracy_report import bar_lines
-from strasnet.bench.accuracy_results import check_bar, curve_of, instruments_of
+from strasnet.bench.accuracy_results import check_bar, curve_of, instruments_of, mean_results
 from strasnet.bench.machine import cpu_model, versions
 from strasnet.data.generate import SPLIT_SHARES
 from strasnet.evaluation.tables import (LABELS, ORACLE, RAW, gain_share_markdown, gain_shares, md_table, results_table,
@@ -79,10 +79,6 @@ def run_seed(work: Path, report: dict, seed: int, root: Path, epochs: int) -> di
             "wall_s": {"fit": None if reused else round(fit_s, 1), "total": round(time.perf_counter() - t0, 1)}}
 
 
-def _mean(rows: Sequence[dict]) -> dict:
-    return {i: {k: sum(r[i][k] for r in rows) / len(rows) for k in rows[0][i]} for i in rows[0]}
-
-
 def against(methods: dict, ceiling: dict) -> dict:
     """The report's rows with its oracle as :data:`SHORT` and ``ceiling`` as the oracle."""
     rows = {m: v for m, v in methods.items() if m != ORACLE}
@@ -95,7 +91,8 @@ def build(report: dict, seeds: dict[int, dict], epochs: int, source: str) -> dic
     for s, run in seeds.items():
         rec = report["per_seed"][str(s)]["methods"]
         per_seed[str(s)] = {**run, "methods": against(rec, run["oracle"])}
-    mean = {"methods": against(report["results"]["methods"], _mean([r["oracle"] for r in seeds.values()]))}
+    ceiling = mean_results({s: {"methods": {ORACLE: r["oracle"]}} for s, r in seeds.items()})["methods"][ORACLE]
+    mean = {"methods": against(report["results"]["methods"], ceiling)}
     without_short = {"methods": {m: v for m, v in mean["methods"].items() if m != SHORT}}
     return {
         "schema": 1, "name": NAME, "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),

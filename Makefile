@@ -62,11 +62,13 @@ bench-train-step: install
 # copies of those folders: docs/networks.md, "Soft MSE L_a").
 # bench-accuracy-warm: bench_cpu with ours' psi starting from BSupSoftK_s's chosen psi
 # (experiment=bench_cpu_warm; docs/networks.md, "Ours from BSupSoftK_s").
+# bench-accuracy-warm-alpha: bench_cpu_warm with L_a's weight in ours' fit 2.5 instead of 10
+# (experiment=bench_cpu_warm_alpha).
 BENCH_OPTS = --seeds $(or $(SEED),0 1) --out reports $(if $(RERUN),--rerun $(RERUN)) \
   $(if $(CARRY),--carry $(CARRY)) $(if $(ALONGSIDE),--alongside "$(ALONGSIDE)")
 # every variant runs experiment=bench_cpu_<its suffix, - read as _> into outputs/<target>
 BENCH_VARIANTS = bench-accuracy-64x80 bench-accuracy-noise-t bench-accuracy-noise-t-sampled \
-  bench-accuracy-noise-t1 bench-accuracy-noise-t025 bench-accuracy-warm
+  bench-accuracy-noise-t1 bench-accuracy-noise-t025 bench-accuracy-warm bench-accuracy-warm-alpha
 .PHONY: bench-accuracy $(BENCH_VARIANTS)
 bench-accuracy: install
 	$(PY) -m strasnet.bench.accuracy $(BENCH_OPTS) --work outputs/bench-accuracy

@@ -214,6 +214,16 @@ def test_bench_cpu_warm_starts_ours_from_bsup_soft_ks_only():
     assert (a["ours_init"], b["ours_init"]) == (None, "bsup_soft_ks")
 
 
+def test_bench_cpu_warm_alpha_lowers_l_a_in_ours_fit_only():
+    """bench_cpu_warm_alpha is bench_cpu_warm but for L_a's weight in ours' fit (2.5, not 10)."""
+    a, b = protocol_settings("bench_cpu_warm"), protocol_settings("bench_cpu_warm_alpha")
+    assert {k: v for k, v in a.items() if k != "ours"} == {k: v for k, v in b.items() if k != "ours"}
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        ours = compose("config", overrides=["experiment=bench_cpu_warm_alpha", "stage=bottleneck", *b["ours"]])
+    assert (a["ours"], ours.stage.task.alpha_a) == ([], 2.5)
+
+
 def test_the_report_says_where_ours_started(tmp_path):
     table = {"raw_ks": RAW, "bsup_ks": BASE, "bsup_soft_ks": BASE, "ours": BASE}
     for seed in (0, 1):

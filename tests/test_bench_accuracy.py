@@ -372,7 +372,11 @@ def test_one_seed_of_the_protocol_end_to_end(smoke_bench):
     assert min(curves["ours"], key=lambda r: r["select"])["epoch"] == best  # the checkpoint is the min
     # ours' val L_r beside it (t-independent, the label-free comparison across settings); none for psi alone
     assert all(r["loss_r"] > 0 for r in curves["ours"]) and "loss_r" not in curves["bsup_ks"][0]
-    assert "Validation per epoch" in (out / "bench-accuracy.md").read_text()
+    # mse_ks (k_hat against k_s) for every regressor; BSupK_s's L_a at t = 0 is that MSE
+    assert all(r["mse_ks"] > 0 for m in ("bsup_ks", "bsup_soft_ks", "ours", "oracle_k") for r in curves[m])
+    assert [r["mse_ks"] for r in curves["bsup_ks"]] == pytest.approx([r["select"] for r in curves["bsup_ks"]])
+    md = (out / "bench-accuracy.md").read_text()
+    assert "Validation per epoch" in md and "ours mse_ks" in md
     for figure in ("errors.png", "iou.png", "qualitative.png"):
         assert (tmp_path / "seed3" / figure).stat().st_size > 1000
         assert (out / f"bench-accuracy-{figure}").stat().st_size > 1000

@@ -240,18 +240,23 @@ def curves_markdown(report: dict) -> list[str]:
     methods = [m for m in REGRESSORS if curves.get(m)]
     instruments = instruments_of(report["per_seed"][seed])
     short = " / ".join(inst[:1].upper() for inst in instruments)
-    lines = [f"Validation per epoch, seed {seed}: the label-free `val/select` (bold: the chosen checkpoint) "
-             f"and, never used for a choice, the validation ground truth's IoU {' / '.join(instruments)}:", ""]
-    lines += md_head(["epoch", *(f"{LABELS[m]} {c}" for m in methods for c in ("select", f"IoU {short}"))])
+    mse = any("mse_ks" in r for m in methods for r in curves[m])  # reports from before it was kept lack it
+    lines = [f"Validation per epoch, seed {seed}: the label-free `val/select` (bold: the chosen checkpoint)"
+             + (", the label-free `mse_ks` (k_hat against k_s, the same for every t and loss weight)" if mse else "")
+             + f" and, never used for a choice, the validation ground truth's IoU {' / '.join(instruments)}:", ""]
+    cols = ("select", *(("mse_ks",) if mse else ()), f"IoU {short}")
+    lines += md_head(["epoch", *(f"{LABELS[m]} {c}" for m in methods for c in cols)])
     for epoch in range(max(len(curves[m]) for m in methods)):
         cells = [epoch]
         for m in methods:
             row = next((r for r in curves[m] if r["epoch"] == epoch), None)
             if row is None:
-                cells += ["", ""]
+                cells += [""] * len(cols)
                 continue
             sel = f"{row['select']:.4f}"
             cells.append(f"**{sel}**" if best.get(m) == epoch else sel)
+            if mse:
+                cells.append("-" if row.get("mse_ks") is None else f"{row['mse_ks']:.5f}")
             cells.append(" / ".join("-" if v is None else f"{v:.3f}" for v in row["gt_iou"]))
         lines.append(md_row(cells))
     return [*lines, ""]

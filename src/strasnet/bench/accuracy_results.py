@@ -173,23 +173,25 @@ def tip_sensitivity(size: Sequence[int], samples: int = 20000, seed: int = 0) ->
 
 
 def validation_curves(seed_dir: Path, epochs: int, instruments: Sequence[str]) -> dict[str, list[dict]]:
-    """Per regressor run of one seed, per epoch: the label-free ``val/select`` (and ours' val L_r,
-    ``loss_r``, which does not depend on t) and, beside them, the validation split's ground-truth
-    mean IoU of each instrument; read from the runs' metrics.csv."""
+    """Per regressor run of one seed, per epoch: the label-free ``val/select``, ``mse_ks`` (MSE of
+    k_hat against k_s, which depends on neither t nor the losses' weights, so it compares settings;
+    docs/criteria.md) and ours' val L_r (``loss_r``), and beside them the validation split's
+    ground-truth mean IoU of each instrument; read from the runs' metrics.csv."""
     return {method: curve_of(seed_dir / "runs" / method / "csv" / "metrics.csv", epochs, instruments)
             for method in REGRESSORS}
 
 
 def curve_of(metrics_csv: Path, epochs: int, instruments: Sequence[str]) -> list[dict]:
     """One run's validation curve from its metrics.csv: per epoch ``select``, ``gt_iou`` per
-    instrument and, for ours, ``loss_r``; epochs without a validation are left out."""
+    instrument, and ``mse_ks`` and (ours) ``loss_r`` where the run logged them; epochs without a
+    validation are left out."""
     rows = []
     for epoch in range(epochs):
         m = metrics_at_epoch(metrics_csv, epoch, "val/") or {}
         if "val/select" in m:
+            extra = {key: m[col] for key, col in (("mse_ks", "val/crit/mse_ks"), ("loss_r", "val/loss_r")) if col in m}
             rows.append({"epoch": epoch, "select": m["val/select"],
-                         "gt_iou": [m.get(f"val/gt/iou_{inst}") for inst in instruments],
-                         **({"loss_r": m["val/loss_r"]} if "val/loss_r" in m else {})})
+                         "gt_iou": [m.get(f"val/gt/iou_{inst}") for inst in instruments], **extra})
     return rows
 
 

@@ -426,7 +426,8 @@ def test_protocol_dataset_is_reused_only_when_it_matches(tmp_path):
 
 @pytest.mark.parametrize("name", ["bench-accuracy", "bench-accuracy-64x80", "bench-accuracy-noise-t",
                                   "bench-accuracy-noise-t-sampled", "bench-accuracy-noise-t1",
-                                  "bench-accuracy-noise-t025", "bench-accuracy-warm"])
+                                  "bench-accuracy-noise-t025", "bench-accuracy-warm",
+                                  "bench-accuracy-warm-alpha"])
 def test_the_committed_report_is_its_json_rendered(name):
     """reports/<name>.md is to_markdown of reports/<name>.json (paper's Table II from
     conf/paper_table_ii.yaml), and its bar is check_bar of its mean."""

@@ -424,15 +424,10 @@ def test_protocol_dataset_is_reused_only_when_it_matches(tmp_path):
     assert (root / "frames.csv").stat().st_mtime_ns == stamp
 
 
-@pytest.mark.parametrize("name", ["bench-accuracy", "bench-accuracy-64x80", "bench-accuracy-noise-t",
-                                  "bench-accuracy-noise-t-sampled", "bench-accuracy-noise-t1",
-                                  "bench-accuracy-noise-t025", "bench-accuracy-warm",
-                                  "bench-accuracy-warm-alpha"])
+@pytest.mark.parametrize("name", sorted(p.stem for p in REPORTS.glob("bench-accuracy*.json")))
 def test_the_committed_report_is_its_json_rendered(name):
-    """reports/<name>.md is to_markdown of reports/<name>.json (paper's Table II from
+    """Every committed reports/bench-accuracy*.md is to_markdown of its .json (paper's Table II from
     conf/paper_table_ii.yaml), and its bar is check_bar of its mean."""
-    if not (REPORTS / f"{name}.json").is_file():
-        pytest.skip(f"reports/{name}.json not committed")
     report = json.loads((REPORTS / f"{name}.json").read_text())
     assert to_markdown(report) == (REPORTS / f"{name}.md").read_text()
     assert check_bar(report["results"]) == report["bar"]

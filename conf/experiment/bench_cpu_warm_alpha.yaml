@@ -4,7 +4,7 @@
 # rather than on more of L_a, whose further epochs memorise the left instrument's k_s noise
 # (reports/bench-accuracy-warm.md: left t 2.37 mm warm against 2.12 cold; docs/networks.md,
 # "Ours from BSupSoftK_s"). The baselines, the oracle and every other stage are bench_cpu's.
-# reports/bench-accuracy-warm-alpha.md: seed 0 only, ours ahead of both baselines on every column.
+# reports/bench-accuracy-warm-alpha.md, seeds 0 and 1: ours ahead of both baselines on every column.
 defaults:
   - bench_cpu_warm
 

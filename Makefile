@@ -63,7 +63,7 @@ bench-train-step: install
 # bench-accuracy-warm: bench_cpu with ours' psi starting from BSupSoftK_s's chosen psi
 # (experiment=bench_cpu_warm; docs/networks.md, "Ours from BSupSoftK_s").
 # bench-accuracy-warm-alpha: bench_cpu_warm with L_a's weight in ours' fit 2.5 instead of 10
-# (experiment=bench_cpu_warm_alpha; seed 0 measured: docs/networks.md, "Ours from BSupSoftK_s").
+# (experiment=bench_cpu_warm_alpha; seeds 0 and 1 measured: docs/networks.md, "Ours from BSupSoftK_s").
 BENCH_OPTS = --seeds $(or $(SEED),0 1) --out reports $(if $(RERUN),--rerun $(RERUN)) \
   $(if $(CARRY),--carry $(CARRY)) $(if $(ALONGSIDE),--alongside "$(ALONGSIDE)")
 # every variant runs experiment=bench_cpu_<its suffix, - read as _> into outputs/<target>

@@ -60,14 +60,16 @@ bench-train-step: install
 # bench-accuracy-noise-t1 / -t025: bench_cpu_noise_t with a tolerance of one / a quarter noise
 # sigma (experiment=bench_cpu_noise_t1 / _t025; their reports re-ran BSupSoftK_s and ours in
 # copies of those folders: docs/networks.md, "Soft MSE L_a").
-# bench-accuracy-warm: bench_cpu with ours' psi starting from BSupSoftK_s's chosen psi
+# bench-accuracy-cold: bench_cpu with ours' psi from the trunk's weights and L_a weighed 10, as the
+# paper trains it (experiment=bench_cpu_cold; the record until ours' warm start became bench_cpu's default).
+# bench-accuracy-warm: bench_cpu_cold with ours' psi starting from BSupSoftK_s's chosen psi
 # (experiment=bench_cpu_warm; docs/networks.md, "Ours from BSupSoftK_s").
 # bench-accuracy-warm-alpha: bench_cpu_warm with L_a's weight in ours' fit 2.5 instead of 10
-# (experiment=bench_cpu_warm_alpha; seeds 0 and 1 measured: docs/networks.md, "Ours from BSupSoftK_s").
+# (experiment=bench_cpu_warm_alpha, which bench_cpu now is; docs/networks.md, "Ours from BSupSoftK_s").
 BENCH_OPTS = --seeds $(or $(SEED),0 1) --out reports $(if $(RERUN),--rerun $(RERUN)) \
   $(if $(CARRY),--carry $(CARRY)) $(if $(ALONGSIDE),--alongside "$(ALONGSIDE)")
 # every variant runs experiment=bench_cpu_<its suffix, - read as _> into outputs/<target>
-BENCH_VARIANTS = bench-accuracy-64x80 bench-accuracy-noise-t bench-accuracy-noise-t-sampled \
+BENCH_VARIANTS = bench-accuracy-64x80 bench-accuracy-cold bench-accuracy-noise-t bench-accuracy-noise-t-sampled \
   bench-accuracy-noise-t1 bench-accuracy-noise-t025 bench-accuracy-warm bench-accuracy-warm-alpha
 .PHONY: bench-accuracy $(BENCH_VARIANTS)
 bench-accuracy: install

@@ -161,16 +161,16 @@ def test_bench_cpu_has_one_fixed_dataset():
     assert protocol_settings("bench_cpu")["data_seed"] == 0
 
 
-def test_bench_cpu_noise_t_is_bench_cpu_but_for_t_and_rho():
-    """Its report is read against bench_cpu's: the same dataset, sizes, regressors and epochs; only
+def test_bench_cpu_noise_t_is_bench_cpu_cold_but_for_t_and_rho():
+    """Its report is read against bench_cpu_cold's (the record of then): the same dataset, sizes, regressors and epochs; only
     the tolerance (0.49 sigma per joint: t = 0.1 of the range on the left joints) and rho's steps."""
     from strasnet.losses.soft_mse import tolerance_per_joint
     from strasnet.robot.config import default_robot
 
-    base, noise = bottleneck_config("bench_cpu"), bottleneck_config("bench_cpu_noise_t")
+    base, noise = bottleneck_config("bench_cpu_cold"), bottleneck_config("bench_cpu_noise_t")
     for key in ("data", "trainer", "regressor", "physical"):
         assert base[key] == noise[key]
-    a, b = protocol_settings("bench_cpu"), protocol_settings("bench_cpu_noise_t")
+    a, b = protocol_settings("bench_cpu_cold"), protocol_settings("bench_cpu_noise_t")
     assert {k: v for k, v in a.items() if k != "physical"} == {k: v for k, v in b.items() if k != "physical"}
     assert (base.tolerance, base.tolerance_unit, noise.tolerance_unit) == (0.1, "range", "noise")
     t = tolerance_per_joint(noise.tolerance, noise.tolerance_unit, default_robot().joints)
@@ -208,10 +208,23 @@ def test_bench_cpu_noise_t_sampled_changes_ours_hole_only():
 
 
 def test_bench_cpu_warm_starts_ours_from_bsup_soft_ks_only():
-    """bench_cpu_warm is bench_cpu but for protocol.ours_init; every stage's overrides the same."""
-    a, b = protocol_settings("bench_cpu"), protocol_settings("bench_cpu_warm")
+    """bench_cpu_warm is bench_cpu_cold but for protocol.ours_init; every stage's overrides the same."""
+    a, b = protocol_settings("bench_cpu_cold"), protocol_settings("bench_cpu_warm")
     assert {k: v for k, v in a.items() if k != "ours_init"} == {k: v for k, v in b.items() if k != "ours_init"}
     assert (a["ours_init"], b["ours_init"]) == (None, "bsup_soft_ks")
+
+
+def test_bench_cpu_is_the_measured_warm_start_with_alpha_2_5():
+    """bench_cpu composes as bench_cpu_warm_alpha, the experiment its default was measured as, and
+    bench_cpu_cold (the record before it) differs from it in ours' start and L_a weight only."""
+    now, measured, cold = (protocol_settings(e) for e in ("bench_cpu", "bench_cpu_warm_alpha", "bench_cpu_cold"))
+    assert now == measured
+    assert {k: v for k, v in now.items() if k not in ("ours", "ours_init")} == \
+        {k: v for k, v in cold.items() if k not in ("ours", "ours_init")}
+    assert (now["ours_init"], now["ours"], cold["ours_init"], cold["ours"]) == \
+        ("bsup_soft_ks", ["stage.task.alpha_a=2.5"], None, [])
+    for e in ("bench_cpu", "bench_cpu_warm_alpha", "bench_cpu_cold"):
+        assert bottleneck_config(e).stage.task.alpha_a == 10  # the weight itself is changed by protocol.ours alone
 
 
 def test_bench_cpu_warm_alpha_lowers_l_a_in_ours_fit_only():

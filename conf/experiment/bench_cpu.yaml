@@ -14,11 +14,13 @@
 #   ours alone is then ~20 min. t = 0.1, the nominal tolerance (a sweep of t does not fit).
 # - psi = EfficientNet-Lite0 with its offline ImageNet weights, the stand-in for the paper's
 #   ImageNet ResNet-50 (which this machine has no weights for); the same trunk for all methods.
-# - The report, reports/bench-accuracy.md, ran this file as it stands (2026-12-18, an AMD EPYC,
-#   each seed alone). The record before it (2026-12-17, a Xeon) is that file at commit 78504b7:
-#   it first trained phi with lr_decoder 1e-4 (the default until the demo-scale colour study made
-#   it 1e-3), re-ran ours and rho with `--rerun physical ours` and rho twice more with `--rerun
-#   physical`, and its rho was one stack for the whole k (40 epochs in steps of 32, IoU 0.966).
+# - Ours starts from BSupSoftK_s's chosen psi (protocol.ours_init), and weighs L_a 2.5 instead of
+#   10 in its fit (protocol.ours): that psi has already fitted k_s, so its 3 epochs lean on L_r.
+#   No stage costs more time. Measured as experiment=bench_cpu_warm_alpha before it became this
+#   file's default (reports/bench-accuracy-warm-alpha.md, 2 seeds: ours ahead of both baselines on
+#   every column of the mean); the cold start (the trunk's weights, alpha_a 10) is
+#   experiment=bench_cpu_cold, whose report (reports/bench-accuracy-cold.md) was this benchmark's
+#   record until then (docs/networks.md, "Ours from BSupSoftK_s").
 defaults:
   - override /regressor: efficientnet_lite0
   - override /trainer: cpu
@@ -52,9 +54,9 @@ protocol:
   # [data/augment=photometric, regressor.head_dropout=0.2]; the final evaluation takes none of them
   regressors: []
   # overrides of ours' fit alone: what only the bottleneck has, e.g. [stage.task.expansion=sampled]
-  ours: []
+  ours: [stage.task.alpha_a=2.5]
   # the baseline whose chosen psi ours starts from (bsup_ks | bsup_soft_ks); null: the trunk's weights
-  ours_init: null
+  ours_init: bsup_soft_ks
   # overrides of oracle_k's fit alone, e.g. [trainer.max_epochs=10]: the ceiling trained longer than
   # the methods (its checkpoint chosen on val loss against k); []: the regressors' schedule
   oracle: []

@@ -1,7 +1,8 @@
 # @package _global_
-# `make bench-accuracy-noise-t`: experiment=bench_cpu (128 x 160, the same dataset, stages and
-# epochs) with the tolerance in multiples of each joint's noise sigma, to compare with the
-# benchmark of record (reports/bench-accuracy.md, t = 0.1 of the range):
+# `make bench-accuracy-noise-t`: experiment=bench_cpu_cold (128 x 160, the same dataset, stages and
+# epochs, ours from the trunk's weights) with the tolerance in multiples of each joint's noise
+# sigma, to compare with the benchmark's record of then (reports/bench-accuracy-cold.md, t = 0.1 of
+# the range):
 # - t = 0.49 sigma (tolerance_unit: noise) is t = 0.1 of the range on the three left joints
 #   (sigma is 0.21 of their ranges) and 0.041 / 0.070 / 0.052 on the right ones, whose noise is
 #   0.083 / 0.14 / 0.11 of their ranges: with t = 0.1 there, L_a ignored most of right t's error
@@ -14,7 +15,7 @@
 #   29 min and the seed 72 min, over the 60 minutes bench_cpu was sized for on the Xeon of its
 #   report (there: 19 and 56 min).
 defaults:
-  - bench_cpu
+  - bench_cpu_cold
 
 tolerance: 0.49
 tolerance_unit: noise

@@ -5,6 +5,7 @@
 # (reports/bench-accuracy-warm.md: left t 2.37 mm warm against 2.12 cold; docs/networks.md,
 # "Ours from BSupSoftK_s"). The baselines, the oracle and every other stage are bench_cpu's.
 # reports/bench-accuracy-warm-alpha.md, seeds 0 and 1: ours ahead of both baselines on every column.
+# Since then bench_cpu's own default: this experiment composes to bench_cpu.
 defaults:
   - bench_cpu_warm
 

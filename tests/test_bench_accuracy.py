@@ -131,22 +131,42 @@ def test_report_says_what_was_rerun_and_the_renderers_agreement(tmp_path):
     assert "Seed 0: stages re-run" not in md
 
 
+def test_the_report_says_each_fits_precision(tmp_path):
+    """trainer.precision=auto is bf16-mixed on a CPU with native bf16 and 32-true elsewhere: the
+    report names each seed's, from results.json or, for seeds run before it held them, each fit.json."""
+    table = {"raw_ks": RAW, "bsup_ks": BASE, "bsup_soft_ks": BASE, "ours": BASE}
+    for seed in (0, 1):
+        r = {**fake_results(seed, table), "epochs": {"physical": 20, "ours": 3}, "best_epochs": {"physical": 19, "ours": 2}}
+        if seed == 1:
+            r["precision"] = {"physical": "32-true", "ours": "32-true"}
+        folder = tmp_path / f"seed{seed}"
+        (folder / "runs" / "ours").mkdir(parents=True)
+        (folder / "runs" / "ours" / "fit.json").write_text(json.dumps({"precision": "bf16-mixed"}))
+        (folder / "results.json").write_text(json.dumps(r))  # seed 0: physical has no fit.json
+    assert accuracy.main(["--report-only", "--work", str(tmp_path), "--out", str(tmp_path / "rep")]) == 0
+    report = json.loads((tmp_path / "rep" / "bench-accuracy.json").read_text())
+    assert report["per_seed"]["0"]["precision"] == {"physical": None, "ours": "bf16-mixed"}
+    md = (tmp_path / "rep" / "bench-accuracy.md").read_text()
+    assert "- Precision of the fits, seed 0 (the final test runs in float32): bf16-mixed: ours\n" in md
+    assert "- Precision of the fits, seed 1 (the final test runs in float32): 32-true: physical, ours\n" in md
+
+
 def test_report_only_without_seeds_fails_clearly(tmp_path):
     with pytest.raises(SystemExit, match="no finished seed"):
         accuracy.main(["--report-only", "--work", str(tmp_path), "--out", str(tmp_path / "rep")])
     assert not (tmp_path / "rep").exists() or not list((tmp_path / "rep").iterdir())
 
 
-@pytest.mark.parametrize("experiment", ["smoke", "demo", "bench_cpu", "bench_cpu_64x80", "bench_cpu_noise_t",
-                                        "bench_cpu_noise_t_aug", "bench_cpu_noise_t_sampled", "bench_cpu_noise_t1",
-                                        "bench_cpu_noise_t025"])
+@pytest.mark.parametrize("experiment", ["smoke", "demo", *sorted(p.stem for p in (CONF_DIR / "experiment").glob("bench_cpu*.yaml"))])
 def test_protocol_blocks_compose_with_their_stages(experiment):
     settings = protocol_settings(experiment)
     assert settings["frames"] >= 8 and len(settings["image_size"]) == 2
-    for stage in ("physical", "inpaint"):
+    fits = {"physical": settings["physical"], "inpaint": settings["inpaint"],
+            "bottleneck": [*settings.get("regressors", []), *settings.get("ours", [])]}
+    for stage, overrides in fits.items():
         GlobalHydra.instance().clear()
         with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-            cfg = compose("config", overrides=[f"experiment={experiment}", f"stage={stage}", *settings[stage]])
+            cfg = compose("config", overrides=[f"experiment={experiment}", f"stage={stage}", *overrides])
         assert cfg.stage.name == stage
 
 

@@ -138,6 +138,7 @@ def stages_lines(report: dict) -> list[str]:
         *(f"- Epochs run / label-free best epoch (0-based), seed {s}: "
           + ", ".join(f"{k} {r['epochs'][k]}/{r['best_epochs'][k]}" for k in r["epochs"])
           for s, r in ((s, per_seed[str(s)]) for s in seeds)),
+        *_precision_lines(per_seed, seeds),
         "",
         *curves_markdown(report),
         "Wall time [s] per stage (`total` includes the dataset and the final test):",
@@ -156,6 +157,20 @@ def stages_lines(report: dict) -> list[str]:
     for seed, c in (report.get("carried") or {}).items():
         lines += ["", f"Seed {seed}: carried (`--carry`) from `{c['report']}`, written {c['created']} on "
                       f"{c['machine']}; what else ran then: {c.get('alongside') or 'not said'}"]
+    return lines
+
+
+def _precision_lines(per_seed: dict, seeds) -> list[str]:
+    """The precision each seed's fits ran in (``trainer.precision=auto`` resolves per CPU), where recorded."""
+    lines = []
+    for s in seeds:
+        known = {k: v for k, v in (per_seed[str(s)].get("precision") or {}).items() if v}
+        if known:
+            groups: dict[str, list[str]] = {}
+            for fit, value in known.items():
+                groups.setdefault(value, []).append(fit)
+            said = "; ".join(f"{v}: {', '.join(fits)}" for v, fits in groups.items())
+            lines.append(f"- Precision of the fits, seed {s} (the final test runs in float32): {said}")
     return lines
 
 

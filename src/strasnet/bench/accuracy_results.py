@@ -37,13 +37,24 @@ def instruments_of(results: dict) -> list[str]:
 
 
 def collect(work: Path, experiment: str = EXPERIMENT) -> dict[int, dict]:
-    """Every finished seed of ``experiment`` under ``work`` (``seed<n>/results.json``)."""
+    """Every finished seed of ``experiment`` under ``work`` (``seed<n>/results.json``), with each
+    fit's precision read from its ``runs/<fit>/fit.json`` where results.json predates it."""
     found = {}
     for path in sorted(work.glob("seed*/results.json")):
         res = json.loads(path.read_text())
         if res.get("experiment") == experiment:
+            res.setdefault("precision", fit_precisions(path.parent / "runs", res.get("epochs") or {}))
             found[int(res["seed"])] = res
     return dict(sorted(found.items()))
+
+
+def fit_precisions(runs: Path, fits) -> dict[str, str | None]:
+    """The Lightning precision each fit ran in (its fit.json; None where it is not recorded)."""
+    out = {}
+    for fit in fits:
+        path = runs / fit / "fit.json"
+        out[fit] = json.loads(path.read_text()).get("precision") if path.is_file() else None
+    return out
 
 
 def carried_seeds(path: Path, experiment: str, have: dict[int, dict]) -> tuple[dict[int, dict], dict[str, dict]]:

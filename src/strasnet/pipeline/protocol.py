@@ -205,6 +205,7 @@ def run_protocol(
     results["paired"] = paired_of_test(read_per_frame(runs / "test" / "per_frame.csv"), results, BASELINES)
     fits = {"physical": physical, "inpaint": inpaint, **methods}
     results["epochs"] = {k: s.get("epochs") for k, s in fits.items()}
+    results["precision"] = {k: s.get("precision") for k, s in fits.items()}  # trainer.precision=auto varies by CPU
     results["model_files"] = {k: s.get("model_file") for k, s in methods.items()}
     results["best_epochs"] = {k: _best_epoch(s) for k, s in fits.items()}
     results["wall_s"] = {k: round(v, 1) for k, v in wall.items()}

@@ -245,6 +245,8 @@ def test_bench_cpu_is_the_measured_warm_start_with_alpha_2_5():
         ("bsup_soft_ks", ["stage.task.alpha_a=2.5"], None, [])
     for e in ("bench_cpu", "bench_cpu_warm_alpha", "bench_cpu_cold"):
         assert bottleneck_config(e).stage.task.alpha_a == 10  # the weight itself is changed by protocol.ours alone
+    demo = protocol_settings("demo")  # make demo shows the benchmark's method
+    assert (demo["ours_init"], demo["ours"]) == (now["ours_init"], now["ours"])
 
 
 def test_bench_cpu_warm_alpha_lowers_l_a_in_ours_fit_only():

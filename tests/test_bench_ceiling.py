@@ -5,6 +5,7 @@ shares against it by hand, a finished fit reused, a changed dataset refused."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -73,11 +74,12 @@ def test_another_dataset_or_no_report_is_refused(report, tmp_path):
         ceiling.main(["--report", str(report), "--seeds", "7"])
 
 
-def test_the_committed_report_is_its_json_rendered():
-    """reports/bench-ceiling.md is to_markdown of reports/bench-ceiling.json."""
-    from pathlib import Path
+REPORTS = Path(__file__).resolve().parents[1] / "reports"
 
-    reports = Path(__file__).resolve().parents[1] / "reports"
-    rep = json.loads((reports / "bench-ceiling.json").read_text())
-    assert ceiling.to_markdown(rep) == (reports / "bench-ceiling.md").read_text()
+
+@pytest.mark.parametrize("name", sorted(p.stem for p in REPORTS.glob("bench-ceiling*.json")))
+def test_the_committed_report_is_its_json_rendered(name):
+    """Every committed reports/bench-ceiling*.md is to_markdown of its .json."""
+    rep = json.loads((REPORTS / f"{name}.json").read_text())
+    assert ceiling.to_markdown(rep) == (REPORTS / f"{name}.md").read_text()
     assert rep["epochs"] == 10 and rep["short_epochs"] == 3 and rep["seeds"] == [0, 1]

@@ -33,10 +33,17 @@ def fit(*args: str, kill: dict | None = None) -> subprocess.CompletedProcess:
                           text=True, timeout=600, env=env)
 
 
+# Left out of the comparison: best_k_models (paths of files: they name the run) and ModelCheckpoint's
+# current_score, the score of its last improvement, which Lightning's ModelCheckpoint.load_state_dict
+# does not restore (lightning 2.6): a fit resumed after its last improvement holds None there. It
+# decides nothing after a resume (best_model_score and kth_value are restored and compared).
+SKIPPED_KEYS = ("best_k_models", "current_score")
+
+
 def tensors(obj, prefix="") -> dict[str, torch.Tensor]:
-    """Every tensor of a checkpoint by its path (paths of files left out: they name the run)."""
+    """Every tensor of a checkpoint by its path, but for SKIPPED_KEYS."""
     if isinstance(obj, dict):
-        return {k: v for key, val in obj.items() if "best_k_models" not in str(key)
+        return {k: v for key, val in obj.items() if str(key) not in SKIPPED_KEYS
                 for k, v in tensors(val, f"{prefix}/{key}").items()}
     if isinstance(obj, (list, tuple)):
         return {k: v for i, val in enumerate(obj) for k, v in tensors(val, f"{prefix}/{i}").items()}

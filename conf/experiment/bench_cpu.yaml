@@ -48,7 +48,7 @@ protocol:
   # test IoU 0.971 in both seeds, 10-11 min). The record of 2026-12-17 trained one stack for
   # the whole k, 40 epochs in steps of 32 (test IoU 0.966). In float32 also where
   # trainer.precision=auto picks bf16-mixed (a CPU with native bf16): there this schedule reached
-  # 0.9690 / 0.9707 (2026-12-24, seeds 0 / 1) against float32's 0.9707 / 0.9709, under 0.97.
+  # 0.9690 / 0.9707 (2026-12-24, seeds 0 / 1) against float32's 0.9710 / 0.9703 on that CPU.
   physical: [data.train_size=8192, data.fresh=false, data.batch_size=8, trainer.max_epochs=20, stage.task.subpixel=4, stage.task.per_instrument=true, stage.task.lr_schedule=onecycle, stage.task.lr=3e-3, stage.task.loss=bce+dice, trainer.precision=32]
   # 2400 background frames, 3 epochs (450 batches; the 64 x 80 benchmark took 600)
   inpaint: [trainer.max_epochs=3]

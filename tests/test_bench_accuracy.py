@@ -108,6 +108,7 @@ def test_report_from_seed_folders(tmp_path):
     assert report["physical_iou"]["mean"] == pytest.approx(0.805)
     md = (tmp_path / "rep" / "bench-accuracy.md").read_text()
     assert "Seed 0:" in md and "Seed 1:" in md and "The bar:" in md and "torch 2." in md
+    assert ", native bf16: " in md and isinstance(report["machine"]["cpu_bf16"], list)  # auto's precision hangs on it
     assert not list((tmp_path / "rep").glob("*.tmp"))
     assert "agrees with the VTK reference" not in md and "stages re-run" not in md  # neither was recorded
 

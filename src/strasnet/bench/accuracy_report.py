@@ -199,7 +199,9 @@ def machine_lines(report: dict) -> list[str]:
     mach, ver, seeds, name = report["machine"], report["versions"], report["seeds"], report_name(report)
     return [
         "",
-        f"Machine: {mach['cpu']}, {mach['cpu_count']} cores; {mach['platform']}.",
+        f"Machine: {mach['cpu']}, {mach['cpu_count']} cores"
+        + (f", native bf16: {', '.join(mach['cpu_bf16']) or 'none'}" if "cpu_bf16" in mach else "")
+        + f"; {mach['platform']}.",
         "",
         "Versions: " + ", ".join(f"{k} {v}" for k, v in ver.items()) + ".",
         "",

@@ -18,6 +18,7 @@ from strasnet.bench.paper import table_ii
 from strasnet.errors import InputError
 from strasnet.evaluation.paired import paired_of_test
 from strasnet.evaluation.tables import IOU_KEY, LABELS, ORACLE, gain_shares
+from strasnet.inference.runtime import cpu_bf16_flags
 from strasnet.paths import CONF_DIR
 from strasnet.pipeline.protocol import protocol_settings
 from strasnet.pipeline.sweep import metrics_at_epoch
@@ -264,6 +265,6 @@ def build_report(per_seed: dict[int, dict], experiment: str = EXPERIMENT, work: 
         } if work is not None else {},
         "carried": carried,
         "machine": {"cpu": cpu_model(), "cpu_count": os.cpu_count(), "torch_threads": {str(s): r.get("torch_threads") for s, r in per_seed.items()},
-                    "platform": platform.platform()},
+                    "platform": platform.platform(), "cpu_bf16": cpu_bf16_flags()},
         "versions": versions(),
     }

@@ -68,12 +68,14 @@ bench-train-step: install
 # (experiment=bench_cpu_warm_alpha, which bench_cpu now is; docs/networks.md, "Ours from BSupSoftK_s").
 # bench-accuracy-alpha1: bench_cpu with L_a weighed 1 in ours' fit (experiment=bench_cpu_alpha1; its report
 # re-ran ours in copies of bench-accuracy's seed folders: docs/networks.md, "Ours from BSupSoftK_s").
+# bench-accuracy-ours4: bench_cpu with a fourth epoch in ours' fit (experiment=bench_cpu_ours4; its report
+# likewise re-ran ours in copies of bench-accuracy's seed folders).
 BENCH_OPTS = --seeds $(or $(SEED),0 1) --out reports $(if $(RERUN),--rerun $(RERUN)) \
   $(if $(CARRY),--carry $(CARRY)) $(if $(ALONGSIDE),--alongside "$(ALONGSIDE)")
 # every variant runs experiment=bench_cpu_<its suffix, - read as _> into outputs/<target>
 BENCH_VARIANTS = bench-accuracy-64x80 bench-accuracy-cold bench-accuracy-noise-t bench-accuracy-noise-t-sampled \
   bench-accuracy-noise-t1 bench-accuracy-noise-t025 bench-accuracy-warm bench-accuracy-warm-alpha \
-  bench-accuracy-alpha1
+  bench-accuracy-alpha1 bench-accuracy-ours4
 .PHONY: bench-accuracy $(BENCH_VARIANTS)
 bench-accuracy: install
 	$(PY) -m strasnet.bench.accuracy $(BENCH_OPTS) --work outputs/bench-accuracy

@@ -44,7 +44,8 @@ def collect(work: Path, experiment: str = EXPERIMENT) -> dict[int, dict]:
     for path in sorted(work.glob("seed*/results.json")):
         res = json.loads(path.read_text())
         if res.get("experiment") == experiment:
-            res.setdefault("precision", fit_precisions(path.parent / "runs", res.get("epochs") or {}))
+            if "precision" not in res:  # seeds run before results.json recorded it
+                res["precision"] = fit_precisions(path.parent / "runs", res.get("epochs") or {})
             found[int(res["seed"])] = res
     return dict(sorted(found.items()))
 

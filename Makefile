@@ -70,12 +70,14 @@ bench-train-step: install
 # re-ran ours in copies of bench-accuracy's seed folders: docs/networks.md, "Ours from BSupSoftK_s").
 # bench-accuracy-ours4: bench_cpu with a fourth epoch in ours' fit (experiment=bench_cpu_ours4; its report
 # likewise re-ran ours in copies of bench-accuracy's seed folders).
+# bench-accuracy-ours8-mse: bench_cpu with eight epochs in ours' fit chosen by mse_ks (experiment=bench_cpu_ours8_mse; its report
+# likewise re-ran ours in copies of bench-accuracy's seed folders).
 BENCH_OPTS = --seeds $(or $(SEED),0 1) --out reports $(if $(RERUN),--rerun $(RERUN)) \
   $(if $(CARRY),--carry $(CARRY)) $(if $(ALONGSIDE),--alongside "$(ALONGSIDE)")
 # every variant runs experiment=bench_cpu_<its suffix, - read as _> into outputs/<target>
 BENCH_VARIANTS = bench-accuracy-64x80 bench-accuracy-cold bench-accuracy-noise-t bench-accuracy-noise-t-sampled \
   bench-accuracy-noise-t1 bench-accuracy-noise-t025 bench-accuracy-warm bench-accuracy-warm-alpha \
-  bench-accuracy-alpha1 bench-accuracy-ours4
+  bench-accuracy-alpha1 bench-accuracy-ours4 bench-accuracy-ours8-mse
 .PHONY: bench-accuracy $(BENCH_VARIANTS)
 bench-accuracy: install
 	$(PY) -m strasnet.bench.accuracy $(BENCH_OPTS) --work outputs/bench-accuracy
@@ -102,13 +104,13 @@ bench-uncertainty: install
 	$(PY) -m strasnet.bench.uncertainty --models $(MODELS) --data $(DATA) --split $(or $(SPLIT),test) --out reports
 
 # The label-free checkpoint criteria against the validation ground truth, per epoch, over fits'
-# CSV logs (docs/criteria.md): reports/criteria-study.{json,md}.
+# CSV logs (docs/criteria.md): reports/criteria-study.{json,md}, or reports/<NAME>.{json,md} with NAME=.
 #   make bench-criteria RUNS="outputs/demo/runs outputs/bench-accuracy/seed0/runs/ours"
 # A path is a run folder (csv/metrics.csv) or a folder of them.
 .PHONY: bench-criteria
 bench-criteria: install
 	@test -n "$(RUNS)" || { echo 'usage: make bench-criteria RUNS="run_dir [run_dir ...]"' >&2; exit 2; }
-	$(PY) -m strasnet.bench.criteria --runs $(RUNS) --out reports
+	$(PY) -m strasnet.bench.criteria --runs $(RUNS) --out reports $(if $(NAME),--name $(NAME))
 
 # How much of the true instruments each of beta's hole-mask expansions leaves outside the hole, and
 # how much of the image it masks, on a dataset's split: reports/mask-leak.{json,md}.

@@ -220,6 +220,21 @@ def test_pooling_is_the_mean_of_the_per_run_rho_and_legacy_runs_are_read(tmp_pat
     assert "| `good` |" in md and "best by IoU (GT)" in md
 
 
+def test_a_named_study_is_written_beside_the_default_one(tmp_path):
+    """--name writes reports/<name>.{json,md}, and the default name stays criteria-study."""
+    from strasnet.bench.criteria import main
+
+    write_run(tmp_path / "runs" / "a", synthetic_rows([9.0, 5.0, 6.0, 7.0, 8.0]))
+    out = tmp_path / "reports"
+    assert main(["--runs", str(tmp_path / "runs"), "--out", str(out)]) == 0
+    assert main(["--runs", str(tmp_path / "runs"), "--out", str(out), "--name", "criteria-study-long"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["criteria-study-long.json", "criteria-study-long.md",
+                                                     "criteria-study.json", "criteria-study.md"]
+    named, default = (json.loads((out / f"{n}.json").read_text()) for n in ("criteria-study-long", "criteria-study"))
+    assert named["command"] == "make bench-criteria NAME=criteria-study-long"
+    assert default["command"] == "make bench-criteria" and named["runs"] == default["runs"]
+
+
 # -- fits ----------------------------------------------------------------------------------------
 
 FIT = ["experiment=smoke", "trainer.max_epochs=3", "trainer.limit_train_batches=2", "trainer.limit_val_batches=2",

@@ -232,13 +232,16 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     p = argparse.ArgumentParser(prog="python -m strasnet.bench.criteria", description=__doc__.split("\n")[0])
     p.add_argument("--runs", type=Path, nargs="+", required=True, help="run folders, or folders of them")
-    p.add_argument("--out", type=Path, default=Path("reports"), help="where criteria-study.{json,md} go")
+    p.add_argument("--out", type=Path, default=Path("reports"), help="where <name>.{json,md} go")
+    p.add_argument("--name", default="criteria-study", help="the report's file name (without suffix)")
     args = p.parse_args(argv)
     try:
         report = study(args.runs)
+        if args.name != "criteria-study":
+            report["command"] = f"make bench-criteria NAME={args.name}"
     except UserError as e:
         raise SystemExit(f"bench-criteria: {e}") from None
-    for path in write_report(report, args.out):
+    for path in write_report(report, args.out, args.name):
         print(f"wrote {path}")
     return 0
 

@@ -126,10 +126,11 @@ def _clean(v: Any) -> Any:
     return v
 
 
-def write_report(report: dict, out: Path) -> list[Path]:
+def write_report(report: dict, out: Path, name: str = "criteria-study") -> list[Path]:
+    """``OUT/<name>.{json,md}`` (default ``criteria-study``; another name keeps a study beside it)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     report = {**report, "created": datetime.now(timezone.utc).isoformat(timespec="seconds")}
     text = json.dumps(_clean(report), indent=2)
     md = markdown(report)
-    return write_texts({out / "criteria-study.json": text, out / "criteria-study.md": md})
+    return write_texts({out / f"{name}.json": text, out / f"{name}.md": md})

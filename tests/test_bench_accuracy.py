@@ -235,19 +235,33 @@ def test_bench_cpu_warm_starts_ours_from_bsup_soft_ks_only():
     assert (a["ours_init"], b["ours_init"]) == (None, "bsup_soft_ks")
 
 
-def test_bench_cpu_is_the_measured_warm_start_with_alpha_2_5():
-    """bench_cpu composes as bench_cpu_warm_alpha, the experiment its default was measured as, and
-    bench_cpu_cold (the record before it) differs from it in ours' start and L_a weight only."""
-    now, measured, cold = (protocol_settings(e) for e in ("bench_cpu", "bench_cpu_warm_alpha", "bench_cpu_cold"))
-    assert now == measured
-    assert {k: v for k, v in now.items() if k not in ("ours", "ours_init")} == \
-        {k: v for k, v in cold.items() if k not in ("ours", "ours_init")}
-    assert (now["ours_init"], now["ours"], cold["ours_init"], cold["ours"]) == \
-        ("bsup_soft_ks", ["stage.task.alpha_a=2.5"], None, [])
-    for e in ("bench_cpu", "bench_cpu_warm_alpha", "bench_cpu_cold"):
-        assert bottleneck_config(e).stage.task.alpha_a == 10  # the weight itself is changed by protocol.ours alone
-    demo = protocol_settings("demo")  # make demo shows the benchmark's method
+OURS = ["stage.task.alpha_a=2.5", "trainer.max_epochs=8", "stage.task.select=loss_r_frozen0"]
+
+
+def test_bench_cpu_is_the_warm_start_trained_eight_epochs_chosen_by_loss_r_frozen0():
+    """bench_cpu: the warm start with L_a weighed 2.5 (bench_cpu_warm_alpha), ours trained eight
+    epochs and chosen by loss_r_frozen0; bench_cpu_ours8_mse (the run that measured the eight
+    epochs) differs from it in ours' criterion alone, bench_cpu_cold (the record before both) in
+    ours' overrides and start only."""
+    settings = {e: protocol_settings(e) for e in ("bench_cpu", "bench_cpu_ours8_mse", "bench_cpu_warm_alpha",
+                                                  "bench_cpu_cold")}
+    now, cold = settings["bench_cpu"], settings["bench_cpu_cold"]
+    assert {**now, "ours": None} == {**settings["bench_cpu_ours8_mse"], "ours": None}
+    assert settings["bench_cpu_ours8_mse"]["ours"] == [*OURS[:2], "stage.task.select=mse_ks"]
+    assert {**now, "ours": None} == {**settings["bench_cpu_warm_alpha"], "ours": None}
+    assert {**now, "ours": None, "ours_init": None} == {**cold, "ours": None, "ours_init": None}
+    assert (now["ours_init"], now["ours"], cold["ours_init"], cold["ours"]) == ("bsup_soft_ks", OURS, None, [])
+    for e in settings:
+        cfg = bottleneck_config(e)  # the weight, the epochs and the criterion are changed by protocol.ours alone
+        assert (cfg.stage.task.alpha_a, cfg.trainer.max_epochs, cfg.stage.task.select) == (10, 3, "select")
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        ours = compose("config", overrides=["experiment=bench_cpu", "stage=bottleneck", *now["ours"]])
+    assert (ours.stage.task.alpha_a, ours.trainer.max_epochs, ours.stage.task.select) == (2.5, 8, "loss_r_frozen0")
+    assert ours.stage.monitor == "val/select" and 0 in ours.stage.task.criteria.frozen_epochs
+    demo = protocol_settings("demo")  # make demo shows the benchmark's method, in its own 8 epochs
     assert (demo["ours_init"], demo["ours"]) == (now["ours_init"], now["ours"])
+    assert bottleneck_config("demo").trainer.max_epochs == 8
 
 
 def test_bench_cpu_warm_alpha_lowers_l_a_in_ours_fit_only():

@@ -1,7 +1,9 @@
 # @package _global_
 # `make bench-accuracy`: the semi-synthetic protocol of Table II at 128 x 160 within 60 minutes per
-# seed on a 2-core CPU without native bf16 (experiment=bench_cpu_64x80 keeps the first size for
-# comparison). Seeds run one after the other with both cores (two side by side, one core each, ran
+# seed on a 2-core CPU with native bf16 (25-28 min there, trainer.precision=auto in bf16-mixed; on
+# one without, in float32, ours' 8 epochs alone would take ~50 min and a seed about 1.5 h, an
+# estimate from the float32 stage times below); experiment=bench_cpu_64x80 keeps the first size for
+# comparison. Seeds run one after the other with both cores (two side by side, one core each, ran
 # at half speed each: the step is memory-bound). Why these sizes:
 # - 128 x 160 images: the tip moves twice as many pixels per mm as at 64 x 80. Measured on 2
 #   threads, float32, channels_last, the x_b cache, batch 16 (a 20-batch pilot of every stage):
@@ -10,17 +12,25 @@
 # - 3000 frames (2400 train / 300 val / 300 test), the 64 x 80 benchmark's dataset size: more
 #   distinct images rather than more epochs over few, since every regressor starts to memorise
 #   k_s's noise after 2-3 epochs (issue 10's 64 x 80 runs).
-# - 3 epochs for all four regressors (450 batches each), checkpoint by the label-free val/select;
-#   ours alone is then ~20 min. t = 0.1, the nominal tolerance (a sweep of t does not fit).
+# - 3 epochs for the three psi-only regressors (450 batches each), checkpoint by their label-free
+#   val/select; ours 8 (below). t = 0.1, the nominal tolerance (a sweep of t does not fit).
 # - psi = EfficientNet-Lite0 with its offline ImageNet weights, the stand-in for the paper's
 #   ImageNet ResNet-50 (which this machine has no weights for); the same trunk for all methods.
 # - Ours starts from BSupSoftK_s's chosen psi (protocol.ours_init), and weighs L_a 2.5 instead of
-#   10 in its fit (protocol.ours): that psi has already fitted k_s, so its 3 epochs lean on L_r.
-#   No stage costs more time. Measured as experiment=bench_cpu_warm_alpha before it became this
-#   file's default (reports/bench-accuracy-warm-alpha.md, 2 seeds: ours ahead of both baselines on
-#   every column of the mean); the cold start (the trunk's weights, alpha_a 10) is
-#   experiment=bench_cpu_cold, whose report (reports/bench-accuracy-cold.md) was this benchmark's
-#   record until then (docs/networks.md, "Ours from BSupSoftK_s").
+#   10 in its fit (protocol.ours): that psi has already fitted k_s, so its epochs lean on L_r.
+#   Measured as experiment=bench_cpu_warm_alpha before it became this file's default
+#   (reports/bench-accuracy-warm-alpha.md, 2 seeds: ours ahead of both baselines on every column of
+#   the mean); the cold start (the trunk's weights, alpha_a 10) is experiment=bench_cpu_cold, whose
+#   report (reports/bench-accuracy-cold.md) was this benchmark's record until then
+#   (docs/networks.md, "Ours from BSupSoftK_s").
+# - Ours trains 8 epochs (the demo's count; ~100 s an epoch with native bf16), its checkpoint chosen
+#   by loss_r_frozen0 (val L_r through phi as it was at epoch 0's validation: it falls with psi's
+#   masks only, where `select` and loss_r also fall with phi's own progress while psi overfits k_s).
+#   With 3 or 4 epochs ours' label-free criteria still fell at the last; with 8 chosen by mse_ks
+#   (experiment=bench_cpu_ours8_mse, reports/bench-accuracy-ours8-mse.md) ours was better than with
+#   3 on every column (than with 4 on all but left IoU), and the criterion study of those runs
+#   (reports/criteria-study-ours8.md: rho with the validation IoU +0.96, select's +0.61) chose
+#   loss_r_frozen0. The baselines keep val/select (their L_a): no criterion told their 3 epochs apart.
 defaults:
   - override /regressor: efficientnet_lite0
   - override /trainer: cpu
@@ -56,7 +66,7 @@ protocol:
   # [data/augment=photometric, regressor.head_dropout=0.2]; the final evaluation takes none of them
   regressors: []
   # overrides of ours' fit alone: what only the bottleneck has, e.g. [stage.task.expansion=sampled]
-  ours: [stage.task.alpha_a=2.5]
+  ours: [stage.task.alpha_a=2.5, trainer.max_epochs=8, stage.task.select=loss_r_frozen0]
   # the baseline whose chosen psi ours starts from (bsup_ks | bsup_soft_ks); null: the trunk's weights
   ours_init: bsup_soft_ks
   # overrides of oracle_k's fit alone, e.g. [trainer.max_epochs=10]: the ceiling trained longer than

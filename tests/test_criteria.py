@@ -233,6 +233,9 @@ def test_a_named_study_is_written_beside_the_default_one(tmp_path):
     named, default = (json.loads((out / f"{n}.json").read_text()) for n in ("criteria-study-long", "criteria-study"))
     assert named["command"] == "make bench-criteria NAME=criteria-study-long"
     assert default["command"] == "make bench-criteria" and named["runs"] == default["runs"]
+    with pytest.raises(SystemExit) as e:  # a name with folders in it is refused before any reading
+        main(["--runs", str(tmp_path / "runs"), "--out", str(out), "--name", "../elsewhere"])
+    assert e.value.code == 2 and len(list(out.iterdir())) == 4 and not (tmp_path / "elsewhere.json").exists()
 
 
 # -- fits ----------------------------------------------------------------------------------------

@@ -235,6 +235,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=Path("reports"), help="where <name>.{json,md} go")
     p.add_argument("--name", default="criteria-study", help="the report's file name (without suffix)")
     args = p.parse_args(argv)
+    if not args.name or Path(args.name).name != args.name:
+        p.error(f"--name {args.name!r}: a file name without folders (it is written under --out)")
     try:
         report = study(args.runs)
         if args.name != "criteria-study":

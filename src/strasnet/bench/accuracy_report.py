@@ -258,11 +258,17 @@ def curves_markdown(report: dict) -> list[str]:
     instruments = instruments_of(report["per_seed"][seed])
     short = " / ".join(inst[:1].upper() for inst in instruments)
     mse = any("mse_ks" in r for m in methods for r in curves[m])  # reports from before it was kept lack it
-    lines = [f"Validation per epoch, seed {seed}: the label-free `val/select` (bold: the chosen checkpoint)"
+    named = any(r.get("criterion") for m in methods for r in curves[m])  # curves from before 2026-12-24 lack it
+    lines = [f"Validation per epoch, seed {seed}: the label-free `val/select` (bold: the chosen checkpoint"
+             + ("; its column names the criterion it is, the fit's `stage.task.select`)" if named else ")")
              + (", the label-free `mse_ks` (k_hat against k_s, the same for every t and loss weight)" if mse else "")
              + f" and, never used for a choice, the validation ground truth's IoU {' / '.join(instruments)}:", ""]
     cols = ("select", *(("mse_ks",) if mse else ()), f"IoU {short}")
-    lines += md_head(["epoch", *(f"{LABELS[m]} {c}" for m in methods for c in cols)])
+    def header(m: str, c: str) -> str:  # val/select by the criterion's name, where the curve has it
+        named = next((r["criterion"] for r in curves[m] if r.get("criterion")), None) if c == "select" else None
+        return f"{LABELS[m]} {'`' + named + '`' if named else c}"
+
+    lines += md_head(["epoch", *(header(m, c) for m in methods for c in cols)])
     for epoch in range(max(len(curves[m]) for m in methods)):
         cells = [epoch]
         for m in methods:

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import os
 import platform
+import re
 from collections.abc import Sequence
 from datetime import datetime, timezone
 from pathlib import Path
@@ -196,16 +197,27 @@ def validation_curves(seed_dir: Path, epochs: int, instruments: Sequence[str]) -
 
 def curve_of(metrics_csv: Path, epochs: int, instruments: Sequence[str]) -> list[dict]:
     """One run's validation curve from its metrics.csv: per epoch ``select``, ``gt_iou`` per
-    instrument, and ``mse_ks`` and (ours) ``loss_r`` where the run logged them; epochs without a
-    validation are left out."""
+    instrument, and ``mse_ks`` and (ours) ``loss_r`` where the run logged them, and ``criterion``,
+    the name of the criterion its ``val/select`` is (``stage.task.select``, from the hparams.yaml
+    beside it, where it has one); epochs without a validation are left out."""
+    named = criterion_of(metrics_csv.parent / "hparams.yaml")
     rows = []
     for epoch in range(epochs):
         m = metrics_at_epoch(metrics_csv, epoch, "val/") or {}
         if "val/select" in m:
             extra = {key: m[col] for key, col in (("mse_ks", "val/crit/mse_ks"), ("loss_r", "val/loss_r")) if col in m}
             rows.append({"epoch": epoch, "select": m["val/select"],
-                         "gt_iou": [m.get(f"val/gt/iou_{inst}") for inst in instruments], **extra})
+                         "gt_iou": [m.get(f"val/gt/iou_{inst}") for inst in instruments], **extra,
+                         **({"criterion": named} if named else {})})
     return rows
+
+
+def criterion_of(hparams_yaml: Path) -> str | None:
+    """The top-level ``select`` of a fit's hparams.yaml (the criterion its val/select logs), or None."""
+    if not hparams_yaml.is_file():
+        return None
+    found = re.search(r"^select: *([A-Za-z0-9_]+) *$", hparams_yaml.read_text(), flags=re.MULTILINE)
+    return found.group(1) if found else None
 
 
 def paired_of_seed(seed_dir: Path, results: dict, baselines: Sequence[str]) -> dict | None:

@@ -70,14 +70,20 @@ bench-train-step: install
 # re-ran ours in copies of bench-accuracy's seed folders: docs/networks.md, "Ours from BSupSoftK_s").
 # bench-accuracy-ours4: bench_cpu with a fourth epoch in ours' fit (experiment=bench_cpu_ours4; its report
 # likewise re-ran ours in copies of bench-accuracy's seed folders).
-# bench-accuracy-ours8-mse: bench_cpu with eight epochs in ours' fit chosen by mse_ks (experiment=bench_cpu_ours8_mse; its report
-# likewise re-ran ours in copies of bench-accuracy's seed folders).
+# bench-accuracy-ours8-mse: ours' eight epochs chosen by mse_ks (experiment=bench_cpu_ours8_mse; its
+# report likewise re-ran ours in copies of bench-accuracy's seed folders).
+# bench-accuracy-ours8: ours' eight epochs chosen by loss_r_frozen0 with L_a weighed 2.5
+# (experiment=bench_cpu_ours8; bench_cpu's setting from 05:14 to 06:26 on 2026-12-24, its report
+# `make bench-accuracy RERUN=ours` then).
+# bench-accuracy-ours8-alpha1: that with L_a weighed 1, bench_cpu's setting since
+# (experiment=bench_cpu_ours8_alpha1; its report re-ran ours in copies of bench-accuracy's seed folders).
 BENCH_OPTS = --seeds $(or $(SEED),0 1) --out reports $(if $(RERUN),--rerun $(RERUN)) \
   $(if $(CARRY),--carry $(CARRY)) $(if $(ALONGSIDE),--alongside "$(ALONGSIDE)")
 # every variant runs experiment=bench_cpu_<its suffix, - read as _> into outputs/<target>
 BENCH_VARIANTS = bench-accuracy-64x80 bench-accuracy-cold bench-accuracy-noise-t bench-accuracy-noise-t-sampled \
   bench-accuracy-noise-t1 bench-accuracy-noise-t025 bench-accuracy-warm bench-accuracy-warm-alpha \
-  bench-accuracy-alpha1 bench-accuracy-ours4 bench-accuracy-ours8-mse
+  bench-accuracy-alpha1 bench-accuracy-ours4 bench-accuracy-ours8-mse \
+  bench-accuracy-ours8 bench-accuracy-ours8-alpha1
 .PHONY: bench-accuracy $(BENCH_VARIANTS)
 bench-accuracy: install
 	$(PY) -m strasnet.bench.accuracy $(BENCH_OPTS) --work outputs/bench-accuracy

@@ -235,20 +235,24 @@ def test_bench_cpu_warm_starts_ours_from_bsup_soft_ks_only():
     assert (a["ours_init"], b["ours_init"]) == (None, "bsup_soft_ks")
 
 
-OURS = ["stage.task.alpha_a=2.5", "trainer.max_epochs=8", "stage.task.select=loss_r_frozen0"]
+OURS = ["stage.task.alpha_a=1.0", "trainer.max_epochs=8", "stage.task.select=loss_r_frozen0"]
+OURS_2_5 = ["stage.task.alpha_a=2.5", *OURS[1:]]
 
 
-def test_bench_cpu_is_the_warm_start_trained_eight_epochs_chosen_by_loss_r_frozen0():
-    """bench_cpu: the warm start with L_a weighed 2.5 (bench_cpu_warm_alpha), ours trained eight
-    epochs and chosen by loss_r_frozen0; bench_cpu_ours8_mse (the run that measured the eight
-    epochs) differs from it in ours' criterion alone, bench_cpu_cold (the record before both) in
-    ours' overrides and start only."""
-    settings = {e: protocol_settings(e) for e in ("bench_cpu", "bench_cpu_ours8_mse", "bench_cpu_warm_alpha",
-                                                  "bench_cpu_cold")}
+def test_bench_cpu_is_the_warm_start_trained_eight_epochs_with_l_a_weighed_1():
+    """bench_cpu composes as bench_cpu_ours8_alpha1, the experiment that measured it: the warm
+    start, ours trained eight epochs with L_a weighed 1 and chosen by loss_r_frozen0.
+    bench_cpu_ours8 (the record before it) and bench_cpu_ours8_mse differ from it in ours'
+    overrides alone, bench_cpu_cold (the record before those) in ours' overrides and start."""
+    names = ("bench_cpu", "bench_cpu_ours8_alpha1", "bench_cpu_ours8", "bench_cpu_ours8_mse", "bench_cpu_warm_alpha",
+             "bench_cpu_cold")
+    settings = {e: protocol_settings(e) for e in names}
     now, cold = settings["bench_cpu"], settings["bench_cpu_cold"]
-    assert {**now, "ours": None} == {**settings["bench_cpu_ours8_mse"], "ours": None}
-    assert settings["bench_cpu_ours8_mse"]["ours"] == [*OURS[:2], "stage.task.select=mse_ks"]
-    assert {**now, "ours": None} == {**settings["bench_cpu_warm_alpha"], "ours": None}
+    assert now == settings["bench_cpu_ours8_alpha1"]
+    for e in ("bench_cpu_ours8", "bench_cpu_ours8_mse", "bench_cpu_warm_alpha"):
+        assert {**now, "ours": None} == {**settings[e], "ours": None}, e
+    assert settings["bench_cpu_ours8"]["ours"] == OURS_2_5
+    assert settings["bench_cpu_ours8_mse"]["ours"] == [*OURS_2_5[:2], "stage.task.select=mse_ks"]
     assert {**now, "ours": None, "ours_init": None} == {**cold, "ours": None, "ours_init": None}
     assert (now["ours_init"], now["ours"], cold["ours_init"], cold["ours"]) == ("bsup_soft_ks", OURS, None, [])
     for e in settings:
@@ -257,7 +261,7 @@ def test_bench_cpu_is_the_warm_start_trained_eight_epochs_chosen_by_loss_r_froze
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         ours = compose("config", overrides=["experiment=bench_cpu", "stage=bottleneck", *now["ours"]])
-    assert (ours.stage.task.alpha_a, ours.trainer.max_epochs, ours.stage.task.select) == (2.5, 8, "loss_r_frozen0")
+    assert (ours.stage.task.alpha_a, ours.trainer.max_epochs, ours.stage.task.select) == (1.0, 8, "loss_r_frozen0")
     assert ours.stage.monitor == "val/select" and 0 in ours.stage.task.criteria.frozen_epochs
     demo = protocol_settings("demo")  # make demo shows the benchmark's method, in its own 8 epochs
     assert (demo["ours_init"], demo["ours"]) == (now["ours_init"], now["ours"])
@@ -425,11 +429,24 @@ def test_one_seed_of_the_protocol_end_to_end(smoke_bench):
     # mse_ks (k_hat against k_s) for every regressor; BSupK_s's L_a at t = 0 is that MSE
     assert all(r["mse_ks"] > 0 for m in ("bsup_ks", "bsup_soft_ks", "ours", "oracle_k") for r in curves[m])
     assert [r["mse_ks"] for r in curves["bsup_ks"]] == pytest.approx([r["select"] for r in curves["bsup_ks"]])
+    # each curve names the criterion its val/select is (the fit's stage.task.select)
+    assert {r["criterion"] for r in curves["bsup_ks"]} == {"select"}
     md = (out / "bench-accuracy.md").read_text()
-    assert "Validation per epoch" in md and "ours mse_ks" in md
+    assert "Validation per epoch" in md and "ours mse_ks" in md and "BSupK_s `select`" in md
     for figure in ("errors.png", "iou.png", "qualitative.png"):
         assert (tmp_path / "seed3" / figure).stat().st_size > 1000
         assert (out / f"bench-accuracy-{figure}").stat().st_size > 1000
+
+
+def test_a_curve_names_its_criterion_from_the_fits_hparams(tmp_path):
+    """criterion_of reads the top-level select of a fit's hparams.yaml, not a nested one."""
+    from strasnet.bench.accuracy_results import criterion_of
+
+    hp = tmp_path / "hparams.yaml"
+    hp.write_text("criteria:\n  select: nested\nlr: 0.001\nselect: loss_r_frozen0\n")
+    assert criterion_of(hp) == "loss_r_frozen0"
+    hp.write_text("lr: 0.001\n")
+    assert criterion_of(hp) is None and criterion_of(tmp_path / "missing.yaml") is None
 
 
 def test_tip_sensitivity_scales_with_the_image():

@@ -16,8 +16,9 @@
 #   val/select; ours 8 (below). t = 0.1, the nominal tolerance (a sweep of t does not fit).
 # - psi = EfficientNet-Lite0 with its offline ImageNet weights, the stand-in for the paper's
 #   ImageNet ResNet-50 (which this machine has no weights for); the same trunk for all methods.
-# - Ours starts from BSupSoftK_s's chosen psi (protocol.ours_init), and weighs L_a 2.5 instead of
-#   10 in its fit (protocol.ours): that psi has already fitted k_s, so its epochs lean on L_r.
+# - Ours starts from BSupSoftK_s's chosen psi (protocol.ours_init), and weighs L_a less than 10 in
+#   its fit (protocol.ours; 2.5 first, 1 since, below): that psi has already fitted k_s, so its
+#   epochs lean on L_r.
 #   Measured as experiment=bench_cpu_warm_alpha before it became this file's default
 #   (reports/bench-accuracy-warm-alpha.md, 2 seeds: ours ahead of both baselines on every column of
 #   the mean); the cold start (the trunk's weights, alpha_a 10) is experiment=bench_cpu_cold, whose
@@ -31,6 +32,10 @@
 #   3 on every column (than with 4 on all but left IoU), and the criterion study of those runs
 #   (reports/criteria-study-ours8.md: rho with the validation IoU +0.96, select's +0.61) chose
 #   loss_r_frozen0. The baselines keep val/select (their L_a): no criterion told their 3 epochs apart.
+# - Over those eight epochs L_a weighs 1, not 2.5 (experiment=bench_cpu_ours8_alpha1,
+#   reports/bench-accuracy-ours8-alpha1.md): the label-free mse_ks at the chosen checkpoint was
+#   lower with 1 in both seeds. (With three epochs 1 had been worse by it: bench_cpu_alpha1.) The
+#   setting with 2.5 is experiment=bench_cpu_ours8 (reports/bench-accuracy-ours8.md).
 defaults:
   - override /regressor: efficientnet_lite0
   - override /trainer: cpu
@@ -66,7 +71,7 @@ protocol:
   # [data/augment=photometric, regressor.head_dropout=0.2]; the final evaluation takes none of them
   regressors: []
   # overrides of ours' fit alone: what only the bottleneck has, e.g. [stage.task.expansion=sampled]
-  ours: [stage.task.alpha_a=2.5, trainer.max_epochs=8, stage.task.select=loss_r_frozen0]
+  ours: [stage.task.alpha_a=1.0, trainer.max_epochs=8, stage.task.select=loss_r_frozen0]
   # the baseline whose chosen psi ours starts from (bsup_ks | bsup_soft_ks); null: the trunk's weights
   ours_init: bsup_soft_ks
   # overrides of oracle_k's fit alone, e.g. [trainer.max_epochs=10]: the ceiling trained longer than

@@ -31,10 +31,10 @@ protocol:
   # [data/augment=photometric, regressor.head_dropout=0.2]; the final evaluation takes none of them
   regressors: []
   # overrides of ours' fit alone: what only the bottleneck has, e.g. [stage.task.expansion=sampled]
-  # ours from BSupSoftK_s's chosen psi, L_a weighed 2.5 in its fit, 8 epochs (the demo's own
+  # ours from BSupSoftK_s's chosen psi, L_a weighed 1 in its fit, 8 epochs (the demo's own
   # count) chosen by loss_r_frozen0: the benchmark's setting (conf/experiment/bench_cpu.yaml;
   # docs/networks.md, "Ours from BSupSoftK_s")
-  ours: [stage.task.alpha_a=2.5, trainer.max_epochs=8, stage.task.select=loss_r_frozen0]
+  ours: [stage.task.alpha_a=1.0, trainer.max_epochs=8, stage.task.select=loss_r_frozen0]
   # the baseline whose chosen psi ours starts from (bsup_ks | bsup_soft_ks); null: the trunk's weights
   ours_init: bsup_soft_ks
   # overrides of oracle_k's fit alone, e.g. [trainer.max_epochs=10]: the ceiling trained longer than

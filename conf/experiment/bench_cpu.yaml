@@ -1,6 +1,6 @@
 # @package _global_
 # `make bench-accuracy`: the semi-synthetic protocol of Table II at 128 x 160 within 60 minutes per
-# seed on a 2-core CPU with native bf16 (25-28 min there, trainer.precision=auto in bf16-mixed; on
+# seed on a 2-core CPU with native bf16 (24-28 min there, trainer.precision=auto in bf16-mixed; on
 # one without, in float32, ours' 8 epochs alone would take ~50 min and a seed about 1.5 h, an
 # estimate from the float32 stage times below); experiment=bench_cpu_64x80 keeps the first size for
 # comparison. Seeds run one after the other with both cores (two side by side, one core each, ran

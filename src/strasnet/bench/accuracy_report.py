@@ -265,8 +265,8 @@ def curves_markdown(report: dict) -> list[str]:
              + f" and, never used for a choice, the validation ground truth's IoU {' / '.join(instruments)}:", ""]
     cols = ("select", *(("mse_ks",) if mse else ()), f"IoU {short}")
     def header(m: str, c: str) -> str:  # val/select by the criterion's name, where the curve has it
-        named = next((r["criterion"] for r in curves[m] if r.get("criterion")), None) if c == "select" else None
-        return f"{LABELS[m]} {'`' + named + '`' if named else c}"
+        crit = next((r["criterion"] for r in curves[m] if r.get("criterion")), None) if c == "select" else None
+        return f"{LABELS[m]} {'`' + crit + '`' if crit else c}"
 
     lines += md_head(["epoch", *(header(m, c) for m in methods for c in cols)])
     for epoch in range(max(len(curves[m]) for m in methods)):

@@ -228,21 +228,21 @@ def study(paths: Sequence[Path]) -> dict[str, Any]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from strasnet.bench.criteria_report import write_report
+    from strasnet.bench.criteria_report import NAME, write_report
 
     p = argparse.ArgumentParser(prog="python -m strasnet.bench.criteria", description=__doc__.split("\n")[0])
     p.add_argument("--runs", type=Path, nargs="+", required=True, help="run folders, or folders of them")
     p.add_argument("--out", type=Path, default=Path("reports"), help="where <name>.{json,md} go")
-    p.add_argument("--name", default="criteria-study", help="the report's file name (without suffix)")
+    p.add_argument("--name", default=NAME, help="the report's file name (without suffix)")
     args = p.parse_args(argv)
     if not args.name or Path(args.name).name != args.name:
         p.error(f"--name {args.name!r}: a file name without folders (it is written under --out)")
     try:
         report = study(args.runs)
-        if args.name != "criteria-study":
-            report["command"] = f"make bench-criteria NAME={args.name}"
     except UserError as e:
         raise SystemExit(f"bench-criteria: {e}") from None
+    if args.name != NAME:
+        report["command"] = f"make bench-criteria NAME={args.name}"
     for path in write_report(report, args.out, args.name):
         print(f"wrote {path}")
     return 0

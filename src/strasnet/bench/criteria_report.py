@@ -126,7 +126,10 @@ def _clean(v: Any) -> Any:
     return v
 
 
-def write_report(report: dict, out: Path, name: str = "criteria-study") -> list[Path]:
+NAME = "criteria-study"  # the report's default file name
+
+
+def write_report(report: dict, out: Path, name: str = NAME) -> list[Path]:
     """``OUT/<name>.{json,md}`` (default ``criteria-study``; another name keeps a study beside it)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

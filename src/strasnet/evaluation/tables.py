@@ -8,6 +8,7 @@ where a mean absolute error is keyed ``<kind>_mae_<unit>`` (see ``JointSpace.met
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Mapping
 
 from strasnet.robot.config import split_metric_key
@@ -61,9 +62,18 @@ def md_table(head: Iterable, rows: Iterable[Iterable]) -> list[str]:
     return [*md_head(head), *(md_row(r) for r in rows)]
 
 
+def fmt(value, spec: str = ".2f", missing: str = "-") -> str:
+    """The project's one number formatter for tables: ``value`` by the format ``spec`` (``".3f"``,
+    ``"+.2f"``, ``".4g"``, ``".0%"``), ``missing`` for None, NaN or +-inf (and for what is not a number)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return missing
+    return format(v, spec) if math.isfinite(v) else missing
+
+
 def _cell(entry: Mapping, key: str, digits: int) -> str:
-    v = entry.get(key)
-    return "" if v is None else f"{v:.{digits}f}"
+    return fmt(entry.get(key), f".{digits}f", missing="")
 
 
 def results_table(results: Mapping) -> list[str]:

@@ -18,7 +18,7 @@ from torchmetrics import MeanMetric
 from torchmetrics.wrappers import BootStrapper
 
 from strasnet.evaluation.metrics import ERR_PREFIX, IOU_PREFIX
-from strasnet.evaluation.tables import IOU_KEY, mae_kind_unit
+from strasnet.evaluation.tables import IOU_KEY, fmt, mae_kind_unit
 
 RESAMPLES, LEVEL = 2000, 0.95
 
@@ -131,7 +131,8 @@ def paired_cells(per_instrument: Mapping, instruments: Sequence[str], keys: Sequ
             if c is None:
                 cells.append("")
                 continue
-            text = f"{c['mean']:+.{DIGITS}f} [{c['lo']:+.{DIGITS}f}, {c['hi']:+.{DIGITS}f}]"
+            spec = f"+.{DIGITS}f"
+            text = f"{fmt(c['mean'], spec)} [{fmt(c['lo'], spec)}, {fmt(c['hi'], spec)}]"
             cells.append(mark(text, verdict(c, key == IOU_KEY)))
     return cells
 

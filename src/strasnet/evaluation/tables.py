@@ -175,4 +175,4 @@ def unreachable_sentence(lost: list[str]) -> str:
 
 
 def _percent(share: float | None) -> str:
-    return "-" if share is None else f"{100 * share:.0f} %"
+    return "-" if share is None else fmt(100 * share, ".0f") + " %"

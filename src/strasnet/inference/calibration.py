@@ -22,7 +22,6 @@ image diagonal.
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -37,6 +36,7 @@ from strasnet.inference.sources import list_images
 from strasnet.paths import write_atomically
 from strasnet.render.distortion import undistortion_grid
 from strasnet.render.overlay import MASK_COLOR, MEASURED_COLOR, draw_instruments, draw_legend, instrument_masks
+from strasnet.result_files import write_json
 from strasnet.robot.config import Camera, Robot
 
 NOISE_DRAWS = 2  # perturbations per frame for the noise baseline
@@ -164,6 +164,5 @@ def check_calibration(robot: Robot, frames_dir, table: KsTable, masks_dir=None, 
     report.max_offset_px = float(max_offset_px) if max_offset_px is not None else default_max_offset(report, diag)
     report.warnings = judge(report)
     if out_dir is not None:
-        text = json.dumps(report.to_json(), indent=2)
-        write_atomically(Path(out_dir) / "calibration.json", lambda tmp: tmp.write_text(text + "\n"))
+        write_json(Path(out_dir) / "calibration.json", report.to_json())
     return report

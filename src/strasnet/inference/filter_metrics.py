@@ -17,7 +17,7 @@ import yaml
 from strasnet.data.format.reader import read_dataset
 from strasnet.data.sequence import read_sequence_columns
 from strasnet.errors import UserError
-from strasnet.evaluation.tables import md_table
+from strasnet.evaluation.tables import fmt, md_table
 from strasnet.inference.filters import apply_filter, make_filter
 from strasnet.paths import CONF_DIR
 
@@ -124,7 +124,7 @@ def filter_table(results: Mapping, units: Sequence[str] | None = None) -> str:
     for label, joints in results.items():
         for j, (name, m) in enumerate(joints.items()):
             unit = f" {units[j]}" if units else ""
-            rows.append([label, name, f"{m['mae_raw']:.3g}{unit}", f"{m['mae_filtered']:.3g}{unit}",
-                         f"{1000 * m['lag_s']:.0f} ms", f"{1000 * m['lag_noise_free_s']:.0f} ms"])
+            rows.append([label, name, fmt(m["mae_raw"], ".3g") + unit, fmt(m["mae_filtered"], ".3g") + unit,
+                         fmt(1000 * m["lag_s"], ".0f") + " ms", fmt(1000 * m["lag_noise_free_s"], ".0f") + " ms"])
     head = ["filter", "joint", "MAE raw", "MAE filtered", "lag", "lag, noise-free input"]
     return "\n".join(md_table(head, rows))

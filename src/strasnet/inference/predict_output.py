@@ -16,20 +16,24 @@ the raw and the filtered prediction against k, and against k_s, beside raw k_s a
 from __future__ import annotations
 
 import csv
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from strasnet.evaluation.tables import fmt
 from strasnet.inference.filter_metrics import filter_metrics
 from strasnet.inference.sources import Frame
 from strasnet.paths import write_atomically
+from strasnet.result_files import write_json
 from strasnet.robot.config import Robot
 
 
-def _cell(v: float | None) -> str:
-    return "" if v is None or not np.isfinite(v) else f"{v:.7g}"  # float32 holds about 7 digits
+CELL = ".7g"  # a number of predictions.csv: float32 holds about 7 digits; empty where none
+
+
+def _cells(values) -> list[str]:
+    return [fmt(v, CELL, missing="") for v in values]
 
 
 class PredictionLog:
@@ -63,13 +67,13 @@ class PredictionLog:
     def add(self, frame: Frame, raw: np.ndarray, filtered: np.ndarray, std: np.ndarray | None,
             fit: float | None, ks: np.ndarray | None) -> None:
         row: dict[str, Any] = {"frame": frame.index, "name": frame.name, "time_s": f"{frame.time_s:.6f}",
-                               "clip": frame.clip or "", "fit_score": _cell(fit)}
-        row.update(zip(self.columns(""), map(_cell, raw)))
-        row.update(zip(self.columns("filtered"), map(_cell, filtered)))
-        row.update(zip(self.columns("std"), map(_cell, std) if std is not None else [""] * len(raw)))
+                               "clip": frame.clip or "", "fit_score": fmt(fit, CELL, missing="")}
+        row.update(zip(self.columns(""), _cells(raw)))
+        row.update(zip(self.columns("filtered"), _cells(filtered)))
+        row.update(zip(self.columns("std"), _cells(std) if std is not None else [""] * len(raw)))
         if ks is not None:
             self.any_ks = True
-            row.update(zip([f"ks_{c}" for c in self.columns("")], map(_cell, ks)))
+            row.update(zip([f"ks_{c}" for c in self.columns("")], _cells(ks)))
         self.rows.append(row)
         self.times.append(frame.time_s)
         self.clips.append(frame.clip)
@@ -135,4 +139,4 @@ class PredictionLog:
     def write(self, out: Path, summary: dict[str, Any]) -> None:
         """predictions.csv, then predictions.json (the JSON last: its presence means both are whole)."""
         self.write_csv(out / "predictions.csv")
-        write_atomically(out / "predictions.json", lambda tmp: tmp.write_text(json.dumps(summary, indent=2) + "\n"))
+        write_json(out / "predictions.json", summary)

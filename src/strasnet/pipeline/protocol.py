@@ -37,11 +37,12 @@ from strasnet.data.preview import write_preview
 from strasnet.data.validate import check_data_report
 from strasnet.errors import UsageError
 from strasnet.evaluation.paired import LEVEL, RESAMPLES, paired_cells, paired_of_test
-from strasnet.evaluation.tables import LABELS, md_table, metric_columns
+from strasnet.evaluation.tables import LABELS, fmt, md_table, metric_columns
 from strasnet.evaluation.renderers import renderer_agreement
 from strasnet.inference.model_file import file_sha256
 from strasnet.pipeline.report import write_any_report
 from strasnet.report.per_frame import read_per_frame
+from strasnet.result_files import write_pair
 from strasnet.robot.config import robot_from_dict
 from strasnet.train import build_datamodule, compose_config, run_stage
 
@@ -212,12 +213,11 @@ def run_protocol(
     if previous is not None:
         when = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
         results["rerun"] = [*previous.get("rerun", []), {"stages": [k for k in FITS if k in refit], "when": when}]
-    (out / "results.json").write_text(json.dumps(results, indent=2))
     md = (runs / "test" / "results.md").read_text()
-    md += f"\nPhysical module (learned rho) IoU on its test pairs: {phys_test.get('iou', float('nan')):.3f}\n"
+    md += f"\nPhysical module (learned rho) IoU on its test pairs: {fmt(phys_test.get('iou'), '.3f')}\n"
     md += paired_markdown(results)
-    md += "\nWall time [s]: " + ", ".join(f"{k} {v:.0f}" for k, v in results["wall_s"].items()) + "\n"
-    (out / "results.md").write_text(md)
+    md += "\nWall time [s]: " + ", ".join(f"{k} {fmt(v, '.0f')}" for k, v in results["wall_s"].items()) + "\n"
+    write_pair(out, "results", results, md)
     shutil.copy(runs / "test" / "per_frame.csv", out / "per_frame.csv")
     for figure in write_figures(runs / "test"):
         shutil.copy(figure, out / figure.name)

@@ -14,18 +14,17 @@ to a run that imports Lightning anyway.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
-from typing import Any
 
-from strasnet.evaluation.tables import md_head
-from strasnet.paths import write_atomically
+from strasnet.evaluation.tables import fmt, md_head, md_row, md_table
 from strasnet.pipeline.multirun import MultirunSummary, job_dirs, split_override
-from strasnet.pipeline.sweep import GT_PREFIX, RECONSTRUCTION, finite, mean_gt_iou, read_run, run_joints
+from strasnet.pipeline.sweep import GT_PREFIX, RECONSTRUCTION, mean_gt_iou, read_run, run_joints
 from strasnet.robot.config import JointSpace
 from strasnet.report.multirun import sweep_figure
+from strasnet.result_files import write_pair
 
-SWEEP_JSON, SWEEP_MD, SWEEP_FIGURE = "sweep.json", "sweep.md", "sweep.png"
+SWEEP = "sweep"  # the pair sweep.json / sweep.md
+SWEEP_JSON, SWEEP_MD, SWEEP_FIGURE = f"{SWEEP}.json", f"{SWEEP}.md", "sweep.png"
 
 
 def _swept_keys(runs: list[dict]) -> list[str]:
@@ -96,11 +95,6 @@ def _brief(run: dict | None) -> dict | None:
             "criterion": run["criterion"], "mean_gt_iou": mean_gt_iou(run), "best_ckpt": run["best_ckpt"]}
 
 
-def _fmt(v: Any, digits: int = 4) -> str:
-    f = finite(v)
-    return "" if f is None else f"{f:.{digits}g}"
-
-
 def sweep_markdown(summary: dict, joints: JointSpace | None = None) -> str:
     """sweep.md: one row per run; MAE columns in the order and units of ``joints`` (the robot's)."""
     runs = summary["runs"]
@@ -125,13 +119,13 @@ def sweep_markdown(summary: dict, joints: JointSpace | None = None) -> str:
     ]
     best_job = (summary.get("best") or {}).get("job")
     for r in runs:
-        cells = [r["job"], *(str(r["swept"].get(k)) for k in swept), _fmt(r["criterion"]),
-                 *([_fmt((r.get("label_free") or {}).get(RECONSTRUCTION))] if rec else []),
+        cells = [r["job"], *(str(r["swept"].get(k)) for k in swept), fmt(r["criterion"], ".4g", ""),
+                 *([fmt((r.get("label_free") or {}).get(RECONSTRUCTION), ".4g", "")] if rec else []),
                  "" if r["best_epoch"] is None else str(r["best_epoch"]),
-                 *(_fmt((r["gt"] or {}).get(k)) for k in gt_keys)]
+                 *(fmt((r["gt"] or {}).get(k), ".4g", "") for k in gt_keys)]
         if r["job"] == best_job:
             cells = [f"**{c}**" if c else c for c in cells]
-        lines.append("| " + " | ".join(cells) + " |")
+        lines.append(md_row(cells))
     lines.append("")
     best, best_gt = summary.get("best"), summary.get("best_by_gt_iou")
     if best:
@@ -152,12 +146,10 @@ def sweep_markdown(summary: dict, joints: JointSpace | None = None) -> str:
         )
     tol = [r for r in runs if r.get("tolerance_physical")]
     if tol and any(k.split(".")[-1] == "tolerance" for k in swept):
+        rows = ([r["job"], fmt(r["tolerance"], ".4g", ""), *(fmt(v, ".3g") for v in r["tolerance_physical"].values())]
+                for r in tol)
         lines += ["", "Tolerance t in physical units (t x joint range):", "",
-                  "| job | t | " + " | ".join(tol[0]["tolerance_physical"]) + " |",
-                  "| --- | --- | " + " | ".join("---" for _ in tol[0]["tolerance_physical"]) + " |"]
-        for r in tol:
-            lines.append(f"| {r['job']} | {_fmt(r['tolerance'])} | "
-                         + " | ".join(f"{v:.3g}" for v in r["tolerance_physical"].values()) + " |")
+                  *md_table(["job", "t", *tol[0]["tolerance_physical"]], rows)]
     if summary["failed_jobs"]:
         lines += ["", f"Jobs without fit.json (failed or still running): {', '.join(summary['failed_jobs'])}."]
     sources = sorted({r["gt_source"] for r in runs if r["gt_source"]})
@@ -197,8 +189,7 @@ def write_sweep_summary(multirun_dir: str | Path) -> dict | None:
         return None
     root = Path(multirun_dir)
     joints = next((j for r in summary["runs"] if (j := run_joints(Path(r["dir"]))) is not None), None)
-    for name, text in ((SWEEP_JSON, json.dumps(summary, indent=2)), (SWEEP_MD, sweep_markdown(summary, joints))):
-        write_atomically(root / name, lambda tmp: tmp.write_text(text))
+    write_pair(root, SWEEP, summary, sweep_markdown(summary, joints))
     return summary
 
 

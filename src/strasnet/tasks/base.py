@@ -10,7 +10,6 @@ checkpoint.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -20,7 +19,7 @@ from lightning.pytorch.loggers import TensorBoardLogger
 from torchvision.utils import make_grid
 
 import strasnet
-from strasnet.paths import write_atomically
+from strasnet.result_files import write_pair
 from strasnet.robot.config import Robot, robot_from_dict
 
 # Version of the checkpoint layout written under the "strasnet" key (tasks/checkpoint.py reads 1
@@ -92,6 +91,4 @@ class BaseTask(L.LightningModule):
         """Write results.json and results.md atomically into ``results_dir`` (if set)."""
         if self.results_dir is None or not self.trainer.is_global_zero:
             return
-        out = Path(self.results_dir)
-        for name, text in (("results.json", json.dumps(results, indent=2)), ("results.md", markdown)):
-            write_atomically(out / name, lambda tmp: tmp.write_text(text))
+        write_pair(self.results_dir, "results", results, markdown)

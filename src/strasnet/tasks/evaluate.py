@@ -13,7 +13,6 @@ gain raw k_s -> oracle it closes, per instrument and metric (None where the orac
 from __future__ import annotations
 
 import csv
-import json
 from pathlib import Path
 from typing import Sequence
 
@@ -23,7 +22,9 @@ import torch
 
 from strasnet.evaluation.metrics import ERR_PREFIX, IOU_PREFIX, JointMAE, MaskIoU, per_frame_iou
 from strasnet.evaluation.tables import LABELS, gain_shares, results_markdown
+from strasnet.paths import write_atomically
 from strasnet.render.soft import SoftRenderer
+from strasnet.result_files import write_pair
 from strasnet.robot.config import robot_from_dict
 from strasnet.tasks.checkpoint import CheckpointError, describe, load_regressor, with_article
 
@@ -142,12 +143,13 @@ class EvaluationTask(L.LightningModule):
         if shares:
             results["gain_share"] = shares
         if self.results_dir is not None and self.trainer.is_global_zero:
-            out = Path(self.results_dir)
-            out.mkdir(parents=True, exist_ok=True)
-            (out / "results.json").write_text(json.dumps(results, indent=2))
-            (out / "results.md").write_text(results_markdown(results))
-            with open(out / "per_frame.csv", "w", newline="") as f:
-                w = csv.DictWriter(f, fieldnames=list(self.rows[0].keys()))
-                w.writeheader()
-                w.writerows(self.rows)
+            write_pair(self.results_dir, "results", results, results_markdown(results))
+            write_atomically(Path(self.results_dir) / "per_frame.csv", self._write_rows)
         self.results = results
+
+    def _write_rows(self, path: Path) -> None:
+        """per_frame.csv: one row per frame and method."""
+        with open(path, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(self.rows[0].keys()))
+            w.writeheader()
+            w.writerows(self.rows)

@@ -19,7 +19,7 @@ from torchmetrics import MeanMetric, MetricCollection
 from torchmetrics.image import PeakSignalNoiseRatio, StructuralSimilarityIndexMeasure
 
 from strasnet.errors import UsageError
-from strasnet.evaluation.tables import md_table
+from strasnet.evaluation.tables import fmt, md_table
 from strasnet.losses.inpaint import InpaintingLoss
 from strasnet.losses.perceptual import PerceptualLoss
 from strasnet.losses.soft_mse import tolerance_per_joint
@@ -159,7 +159,8 @@ class InpaintTask(BaseTask):
         }
         table = md_table(
             ["method", "hole L1", "PSNR dB", "SSIM"],
-            ([name, f"{m['hole_l1']:.4f}", f"{m['psnr']:.2f}", f"{m['ssim']:.3f}"] for name, m in results["methods"].items()),
+            ([name, fmt(m["hole_l1"], ".4f"), fmt(m["psnr"], ".2f"), fmt(m["ssim"], ".3f")]
+             for name, m in results["methods"].items()),
         )
         md = (
             "# Backgroundizer (beta) on held-out backgrounds\n\n"

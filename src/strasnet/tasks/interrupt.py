@@ -11,7 +11,6 @@ leaves no stub run folder behind, and its error reaches the CLI as one line.
 
 from __future__ import annotations
 
-import json
 import logging
 import shutil
 import signal
@@ -24,7 +23,6 @@ from hydra.errors import InstantiationException
 from lightning.pytorch.utilities.exceptions import SIGTERMException
 
 from strasnet.errors import Interrupted, UsageError, UserError, sigint_pending
-from strasnet.paths import write_atomically
 
 # What Hydra writes into a run folder before the task runs.
 HYDRA_OWN = {".hydra", "train.log"}
@@ -106,10 +104,5 @@ def user_errors_of_run(folder: Path, single_run: bool) -> Iterator[None]:
             raise
         else:
             raise err from e
-
-
-def write_json(path: Path, data: dict) -> None:
-    """``data`` as JSON at ``path``, written to a temporary name and renamed."""
-    write_atomically(path, lambda tmp: tmp.write_text(json.dumps(data, indent=2)))
 
 

@@ -21,7 +21,7 @@ import torch
 import torch.nn.functional as F
 
 from strasnet.evaluation.metrics import MaskIoU
-from strasnet.evaluation.tables import md_table
+from strasnet.evaluation.tables import fmt, md_table
 from strasnet.models.physical import PhysicalModule
 from strasnet.tasks.base import BaseTask
 
@@ -120,7 +120,7 @@ class PhysicalModuleTask(BaseTask):
         }
         table = md_table(
             ["instrument", "IoU", "frames"],
-            [*([n, f"{float(v):.3f}", int(c)] for n, v, c in zip(names, iou, count)), ["mean", f"{float(iou.mean()):.3f}", ""]],
+            [*([n, fmt(v, ".3f"), int(c)] for n, v, c in zip(names, iou, count)), ["mean", fmt(iou.mean(), ".3f"), ""]],
         )
         md = (
             "# Physical module (rho) on its test pairs\n\n"

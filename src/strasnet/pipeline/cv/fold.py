@@ -24,7 +24,6 @@ stage needs processes started outside (torchrun, srun): see :func:`strasnet.trai
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import shutil
@@ -41,6 +40,7 @@ from strasnet.paths import CONF_DIR
 from strasnet.pipeline.cv.summary import day_order
 from strasnet.pipeline.multirun import override_key
 from strasnet.pipeline.report import write_any_report
+from strasnet.result_files import write_pair
 from strasnet.train import build_datamodule, run_stage
 
 log = logging.getLogger("strasnet")
@@ -229,9 +229,8 @@ def run_fold(cfg: DictConfig) -> dict:
     results = _stage("test", stage_args("evaluate", trained, True), out / "test")
     _check_fold(out / "test", day)
     results["cv"] = {"held_out_day": day, **facts, "dataset": str(root), "runs": runs, "backgrounds": backgrounds}
-    (out / "results.json").write_text(json.dumps(results, indent=2))
-    for name in ("results.md", "per_frame.csv"):
-        shutil.copy(out / "test" / name, out / name)
+    write_pair(out, "results", results, (out / "test" / "results.md").read_text())
+    shutil.copy(out / "test" / "per_frame.csv", out / "per_frame.csv")
     if spec.get("report", True):
         try:
             write_any_report(out, ckpt=runs.get("ours", {}).get("best_ckpt"), data=root)

@@ -15,11 +15,13 @@ from pathlib import Path
 from typing import Any
 
 from strasnet.errors import InputError
-from strasnet.evaluation.tables import IOU_KEY, LABELS, md_head, md_row, md_table, metric_columns
+from strasnet.evaluation.tables import IOU_KEY, LABELS, fmt, md_table, metric_columns
 from strasnet.pipeline.multirun import MultirunSummary, job_dirs
 from strasnet.report.multirun import cv_figure
+from strasnet.result_files import write_pair
 
-CV_JSON, CV_MD, CV_FIGURE = "cv.json", "cv.md", "cv_iou.png"
+CV = "cv"  # the pair cv.json / cv.md
+CV_JSON, CV_MD, CV_FIGURE = f"{CV}.json", f"{CV}.md", "cv_iou.png"
 
 
 def day_order(day: Any) -> tuple:
@@ -107,8 +109,6 @@ def cv_markdown(summary: dict) -> str:
         f"trained on the other days and tested on day d's frames with masks; `mean` is the mean of the "
         f"per-day values. IoU of the re-projected masks ({summary.get('iou_renderer') or 'reference'} "
         f"renderer), higher is better.",
-        "",
-        *md_head(head),
     ]
 
     def cell(m: str, inst: str, d: str | None, key: str, digits: int) -> str:
@@ -116,11 +116,11 @@ def cv_markdown(summary: dict) -> str:
             v = mean.get(m, {}).get(inst, {}).get(key)
         else:
             v = summary["folds"][d]["methods"].get(m, {}).get(inst, {}).get(key)
-        return "" if v is None else f"{v:.{digits}f}"
+        return fmt(v, f".{digits}f", missing="")
 
-    for m in methods:
-        cells = [cell(m, i, d, IOU_KEY, 3) for i in instruments for d in [*days, None]]
-        lines.append(md_row([LABELS.get(m, m), *cells]))
+    rows = ([LABELS.get(m, m), *(cell(m, i, d, IOU_KEY, 3) for i in instruments for d in [*days, None])]
+            for m in methods)
+    lines += ["", *md_table(head, rows)]
     mae = [c for c in metric_columns(mean) if c[0] != IOU_KEY]
     if mae:
         head = ["method"] + [f"{inst} {label}" for inst in instruments for _, label, _ in mae]
@@ -152,8 +152,7 @@ def write_cv_summary(multirun_dir: str | Path) -> dict | None:
     if summary is None:
         return None
     root = Path(multirun_dir)
-    (root / CV_JSON).write_text(json.dumps(summary, indent=2))
-    (root / CV_MD).write_text(cv_markdown(summary))
+    write_pair(root, CV, summary, cv_markdown(summary))
     return summary
 
 

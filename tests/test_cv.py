@@ -84,6 +84,22 @@ def test_aggregate_gives_per_day_values_and_their_mean(cv_dir):
     assert "| day 10 | 1, 2, 3 | 7 | 5 of days 1, 2, 3 (1 of unknown day); 2 of day 10 left out |" in md
 
 
+def test_a_null_value_of_a_fold_is_left_out_of_the_mean_and_of_the_figure(tmp_path):
+    # a fold's results.json holds a NaN IoU as null (an instrument without masks that day)
+    from strasnet.report.multirun import cv_figure
+
+    root = tmp_path / "cv"
+    fold(root, "day_1", 1, {"ours": (0.60, None)})
+    fold(root, "day_2", 2, {"ours": (0.50, 0.40)})
+    s = write_cv_summary(root)
+    assert s["mean"]["ours"]["left"]["iou"] == pytest.approx(0.55)
+    assert s["mean"]["ours"]["right"]["iou"] == 0.40 and s["n_days"]["ours"]["right"] == {"iou": 1}
+    assert "| ours | 0.600 | 0.500 | 0.550 |  | 0.400 | 0.400 |" in (root / "cv.md").read_text()
+    back = json.loads((root / "cv.json").read_text())
+    assert back["folds"]["1"]["methods"]["ours"]["right"]["iou"] is None
+    assert cv_figure(back, root / "cv_iou.png").stat().st_size > 0
+
+
 def test_report_command_rewrites_the_cv_summary(cv_dir):
     res = runner.invoke(app, ["report", str(cv_dir)], catch_exceptions=False)
     assert res.exit_code == 0, res.output

@@ -29,3 +29,13 @@ def test_without_a_comparison_only_the_results_are_printed(capsys):
     print_table({"methods": {m: {"left": dict(ROW)} for m in ("raw_ks", "ours")}}, "demo")
     out = capsys.readouterr().out
     assert "raw k_s" in out and "frame by frame" not in out
+
+
+def test_a_value_read_back_as_null_prints_as_a_dash(capsys):
+    # the demo prints the results as results.json gives them back: a NaN there is null
+    methods = {"raw_ks": {"left": {"t_mae_mm": 8.0, "iou": 0.3}}, "ours": {"left": {"t_mae_mm": 2.0, "iou": None}},
+               "oracle_k": {"left": {"t_mae_mm": 1.0, "iou": 0.8}}}
+    print_table({"methods": methods}, "demo")
+    lines = [" ".join(line.replace("│", " ").split()) for line in capsys.readouterr().out.splitlines()]
+    assert "ours 2.00 -" in lines  # the results
+    assert "ours 86 % -" in lines  # its share of the gain: (8 - 2) / (8 - 1), none for the missing IoU

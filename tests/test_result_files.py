@@ -10,6 +10,7 @@ import torch
 from strasnet.evaluation.tables import fmt
 from strasnet.paths import TMP_MARK
 from strasnet.result_files import json_text, write_json, write_pair
+from strasnet.tasks.evaluate import write_test_results
 
 
 def test_write_pair_writes_both_files_in_one_style(tmp_path):
@@ -57,3 +58,30 @@ def test_write_pair_refuses_a_name_with_folders(tmp_path, name):
 ])
 def test_fmt(value, spec, missing, expected):
     assert fmt(value, spec, missing) == expected
+
+
+def _strict(text: str):
+    """``text`` parsed as JSON that holds no NaN / Infinity (which json.loads would accept)."""
+    def refuse(name):
+        raise AssertionError(f"{name} in a result file")
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_strasnet_test_writes_its_files_as_strict_json_atomically(tmp_path):
+    # what EvaluationTask writes at the end of `strasnet test`: an instrument without masks has
+    # a NaN IoU, which results.json holds as null
+    results = {"dataset": "d", "split": "test", "image_size": [32, 40], "iou_renderer": "reference", "n_frames": 2,
+               "methods": {"raw_ks": {"left": {"t_mae_mm": 1.234, "iou": float("nan")}},
+                           "ours": {"left": {"t_mae_mm": 0.5, "iou": 0.75}}}}
+    rows = [{"frame": f, "method": m, "abs_err_left_t": 1.0} for f in (0, 1) for m in ("raw_ks", "ours")]
+    out = tmp_path / "run"
+    write_test_results(out, results, rows)
+    text = (out / "results.json").read_text()
+    assert text.endswith("\n") and "\n  \"dataset\": \"d\"" in text
+    back = _strict(text)
+    assert back["methods"]["raw_ks"]["left"] == {"t_mae_mm": 1.234, "iou": None}
+    md = (out / "results.md").read_text()
+    assert "| raw k_s | 1.23 |  |" in md and "| ours | 0.50 | 0.750 |" in md
+    assert (out / "per_frame.csv").read_text().splitlines() == [
+        "frame,method,abs_err_left_t", "0,raw_ks,1.0", "0,ours,1.0", "1,raw_ks,1.0", "1,ours,1.0"]
+    assert sorted(p.name for p in out.iterdir()) == ["per_frame.csv", "results.json", "results.md"]  # no temporary file

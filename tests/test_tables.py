@@ -85,6 +85,20 @@ def test_gain_share_by_hand():
     assert gain_share(raw=4.0, method=5.0, oracle=2.0, higher_is_better=False) == -0.5  # worse than raw: negative
 
 
+def test_a_value_read_back_as_null_has_no_share():
+    # results.json writes a NaN as null: neither reads back as a number, so neither makes a share
+    assert gain_share(raw=8.0, method=None, oracle=1.0, higher_is_better=False) is None
+    assert gain_share(raw=None, method=2.0, oracle=1.0, higher_is_better=False) is None
+    assert gain_share(raw=8.0, method=float("nan"), oracle=1.0, higher_is_better=False) is None
+    res = {"methods": {"raw_ks": {"left": {"t_mae_mm": 8.0, "iou": 0.3}},
+                       "ours": {"left": {"t_mae_mm": 2.0, "iou": None}},
+                       "oracle_k": {"left": {"t_mae_mm": 1.0, "iou": 0.8}}},
+           "image_size": [32, 40]}
+    assert gain_shares(res) == {"ours": {"left": {"t_mae_mm": 6.0 / 7.0, "iou": None}}}
+    assert "| ours | 86 % | - |" in results_markdown(res)
+    assert "| ours | 2.00 |  |" in results_markdown(res)  # the missing IoU: an empty cell
+
+
 def test_gain_shares_table_of_stras_with_an_oracle():
     res = {**STRAS, "methods": {**STRAS["methods"], "oracle_k": {"left": entry(1.47, 7.07, 0.20, 0.817),
                                                               "right": entry(3.57, 10.56, 0.53, 0.750)}}}

@@ -116,7 +116,10 @@ MIN_GAIN = 0.05
 def gain_share(raw: float, method: float, oracle: float, higher_is_better: bool) -> float | None:
     """``(raw - method) / (raw - oracle)`` for an error, ``(method - raw) / (oracle - raw)`` for a
     score: 1 = the oracle's result, 0 = no better than the measured k_s. None where the oracle
-    does not beat raw k_s by :data:`MIN_GAIN` (nothing to gain at this size)."""
+    does not beat raw k_s by :data:`MIN_GAIN` (nothing to gain at this size), or where a value is
+    missing (None or not finite, as a result file read back holds it)."""
+    if any(v is None or not math.isfinite(v) for v in (raw, method, oracle)):
+        return None
     gain = (oracle - raw) if higher_is_better else (raw - oracle)
     room = (1.0 - raw) if higher_is_better else raw
     if not gain > MIN_GAIN * room:
@@ -153,7 +156,7 @@ def gain_share_markdown(results: Mapping) -> list[str]:
     instruments = list(results["methods"][RAW])
     present = metric_columns(results["methods"])
     head = ["method"] + [f"{inst} {label}" for inst in instruments for _, label, _ in present]
-    rows = ([LABELS.get(m, m)] + [_percent(per[i].get(key)) for i in instruments for key, _, _ in present]
+    rows = ([LABELS.get(m, m)] + [percent(per[i].get(key)) for i in instruments for key, _, _ in present]
             for m, per in shares.items())
     lost = unreachable(results)
     return [
@@ -174,5 +177,6 @@ def unreachable_sentence(lost: list[str]) -> str:
             + ", ".join(lost) + " (no share there).")
 
 
-def _percent(share: float | None) -> str:
+def percent(share: float | None) -> str:
+    """A share of the gain in whole percent (``"95 %"``), ``"-"`` without one."""
     return "-" if share is None else fmt(100 * share, ".0f") + " %"

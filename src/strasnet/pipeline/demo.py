@@ -14,7 +14,8 @@ from rich.table import Table
 
 from strasnet.data.sequence import generate_sequence
 from strasnet.evaluation.paired import LEVEL, paired_cells, verdict_counts
-from strasnet.evaluation.tables import LABELS, ORACLE, gain_shares, metric_columns, unreachable, unreachable_sentence
+from strasnet.evaluation.tables import (LABELS, ORACLE, fmt, gain_shares, metric_columns, percent, unreachable,
+                                       unreachable_sentence)
 from strasnet.inference.predict import run_predict
 from strasnet.pipeline.protocol import console, run_protocol
 from strasnet.train import compose_config
@@ -34,7 +35,7 @@ def print_table(results: dict, title: str) -> None:
         for key, label, _ in columns:
             table.add_column(f"{inst} {label}", justify="right")
     for m, per in methods.items():
-        cells = [f"{per[i][k]:.{d}f}" if k in per[i] else "-" for i in instruments for k, _, d in columns]
+        cells = [fmt(per[i].get(k), f".{d}f") for i in instruments for k, _, d in columns]
         table.add_row(LABELS.get(m, m), *cells)
     console.print(table)
     print_shares(results, instruments, columns)
@@ -52,7 +53,7 @@ def print_shares(results: dict, instruments: list[str], columns: list) -> None:
         for key, label, _ in columns:
             table.add_column(f"{inst} {label}", justify="right")
     for m, per in shares.items():
-        cells = ["-" if per[i].get(k) is None else f"{100 * per[i][k]:.0f} %" for i in instruments for k, _, _ in columns]
+        cells = [percent(per[i].get(k)) for i in instruments for k, _, _ in columns]
         table.add_row(LABELS.get(m, m), *cells)
     console.print(table)
     console.print(unreachable_sentence(unreachable(results)))

@@ -26,8 +26,8 @@ def cv_figure(summary: dict, out: str | Path) -> Path:
     width = 0.8 / max(1, len(methods))
     for ax, inst in zip(axes, instruments):
         for j, m in enumerate(methods):
-            vals = [summary["folds"][d]["methods"].get(m, {}).get(inst, {}).get("iou", math.nan) for d in days]
-            vals.append(mean[m].get(inst, {}).get("iou", math.nan))
+            vals = [_value(summary["folds"][d]["methods"].get(m, {}).get(inst, {}).get("iou")) for d in days]
+            vals.append(_value(mean[m].get(inst, {}).get("iou")))
             xs = np.arange(len(groups)) + (j - (len(methods) - 1) / 2) * width
             ax.bar(xs, vals, width=width, color=color(m, j), label=label(m))
             err = summary.get("std", {}).get(m, {}).get(inst, {}).get("iou")
@@ -44,6 +44,11 @@ def cv_figure(summary: dict, out: str | Path) -> Path:
     fig.suptitle("Leave-one-day-out cross-validation: IoU on each held-out day (mean: bar +- std over days)",
                  fontsize=11)
     return save(fig, out)
+
+
+def _value(v) -> float:
+    """A number of a summary as a float to plot: nan where there is none (null in the JSON)."""
+    return math.nan if v is None else float(v)
 
 
 def _mean_gt_iou(run: dict) -> float:

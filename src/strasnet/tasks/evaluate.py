@@ -143,13 +143,19 @@ class EvaluationTask(L.LightningModule):
         if shares:
             results["gain_share"] = shares
         if self.results_dir is not None and self.trainer.is_global_zero:
-            write_pair(self.results_dir, "results", results, results_markdown(results))
-            write_atomically(Path(self.results_dir) / "per_frame.csv", self._write_rows)
+            write_test_results(self.results_dir, results, self.rows)
         self.results = results
 
-    def _write_rows(self, path: Path) -> None:
-        """per_frame.csv: one row per frame and method."""
+
+def write_test_results(out_dir: str | Path, results: dict, rows: Sequence[dict]) -> None:
+    """results.json, results.md (:func:`results_markdown`) and per_frame.csv (``rows``: one per
+    frame and method) in ``out_dir``, each written atomically."""
+    write_pair(out_dir, "results", results, results_markdown(results))
+
+    def write_rows(path: Path) -> None:
         with open(path, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(self.rows[0].keys()))
+            w = csv.DictWriter(f, fieldnames=list(rows[0].keys()))
             w.writeheader()
-            w.writerows(self.rows)
+            w.writerows(rows)
+
+    write_atomically(Path(out_dir) / "per_frame.csv", write_rows)

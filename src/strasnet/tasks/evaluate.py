@@ -13,7 +13,6 @@ gain raw k_s -> oracle it closes, per instrument and metric (None where the orac
 from __future__ import annotations
 
 import csv
-import json
 from pathlib import Path
 from typing import Sequence
 
@@ -23,7 +22,9 @@ import torch
 
 from strasnet.evaluation.metrics import ERR_PREFIX, IOU_PREFIX, JointMAE, MaskIoU, per_frame_iou
 from strasnet.evaluation.tables import LABELS, gain_shares, results_markdown
+from strasnet.paths import write_atomically
 from strasnet.render.soft import SoftRenderer
+from strasnet.result_files import write_pair
 from strasnet.robot.config import robot_from_dict
 from strasnet.tasks.checkpoint import CheckpointError, describe, load_regressor, with_article
 
@@ -142,12 +143,19 @@ class EvaluationTask(L.LightningModule):
         if shares:
             results["gain_share"] = shares
         if self.results_dir is not None and self.trainer.is_global_zero:
-            out = Path(self.results_dir)
-            out.mkdir(parents=True, exist_ok=True)
-            (out / "results.json").write_text(json.dumps(results, indent=2))
-            (out / "results.md").write_text(results_markdown(results))
-            with open(out / "per_frame.csv", "w", newline="") as f:
-                w = csv.DictWriter(f, fieldnames=list(self.rows[0].keys()))
-                w.writeheader()
-                w.writerows(self.rows)
+            write_test_results(self.results_dir, results, self.rows)
         self.results = results
+
+
+def write_test_results(out_dir: str | Path, results: dict, rows: Sequence[dict]) -> None:
+    """results.json, results.md (:func:`results_markdown`) and per_frame.csv (``rows``: one per
+    frame and method) in ``out_dir``, each written atomically."""
+    write_pair(out_dir, "results", results, results_markdown(results))
+
+    def write_rows(path: Path) -> None:
+        with open(path, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[0].keys()))
+            w.writeheader()
+            w.writerows(rows)
+
+    write_atomically(Path(out_dir) / "per_frame.csv", write_rows)

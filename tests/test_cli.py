@@ -159,20 +159,31 @@ def _files(root: Path) -> list[str]:
     return sorted(str(p.relative_to(root)) for p in root.rglob("*") if p.is_file() and "tfevents" not in p.name)
 
 
-def test_an_in_process_stage_writes_what_strasnet_fit_writes(tmp_path):
-    """run_stage (the protocol's and the cv folds' way) against `strasnet fit hydra.run.dir=...`."""
+def test_an_in_process_stage_writes_what_strasnet_fit_writes(tmp_path, monkeypatch):
+    """run_stage (the protocol's and the cv folds' way) against `strasnet fit hydra.run.dir=...`;
+    the stage's config holds its run folder as a plain path, with no global Hydra config set."""
     import logging
 
     from hydra.core.hydra_config import HydraConfig
 
-    from strasnet.train import run_stage
+    from strasnet import hydra_app
+    from strasnet.train import run_fit
+
+    seen = {}
+
+    def fit_seen(cfg, in_process):
+        seen.update(hydra=HydraConfig.initialized(), output_dir=cfg.paths.output_dir)
+        return run_fit(cfg, in_process)
 
     cli_dir, lib_dir = tmp_path / "cli", tmp_path / "lib"
     res = runner.invoke(app, ["fit", *TINY_FIT, f"hydra.run.dir={cli_dir}"], catch_exceptions=False)
     assert res.exit_code == 0, res.output
-    handlers, hydra_cfg = logging.getLogger().handlers[:], HydraConfig.instance().cfg
-    summary = run_stage("fit", TINY_FIT, lib_dir)
-    assert logging.getLogger().handlers == handlers and HydraConfig.instance().cfg is hydra_cfg  # put back
+    monkeypatch.setattr(HydraConfig.instance(), "cfg", None)  # no Hydra job around the stage
+    monkeypatch.setitem(hydra_app.RUNS, "fit", fit_seen)
+    handlers = logging.getLogger().handlers[:]
+    summary = hydra_app.run_stage("fit", TINY_FIT, lib_dir)
+    assert seen == {"hydra": False, "output_dir": str(lib_dir.resolve())}
+    assert logging.getLogger().handlers == handlers  # put back
     assert _files(cli_dir) == _files(lib_dir)
     assert ".hydra/config.yaml" in _files(lib_dir) and "train.log" in _files(lib_dir)
     for name in ("config.yaml", "overrides.yaml", "hydra.yaml"):
@@ -185,7 +196,8 @@ def test_an_in_process_stage_writes_what_strasnet_fit_writes(tmp_path):
 
 
 def test_a_stage_of_a_multi_stage_job_refuses_to_start_processes(tmp_path, monkeypatch):
-    from strasnet.train import InProcessDevicesError, run_stage
+    from strasnet.hydra_app import run_stage
+    from strasnet.train import InProcessDevicesError
 
     monkeypatch.delenv("LOCAL_RANK", raising=False)  # no launcher (torchrun, srun) started this one
     ddp = ["trainer=ddp", "trainer.accelerator=cpu", "trainer.devices=2", "trainer.precision=32-true",

@@ -224,7 +224,7 @@ def test_ddp_trains_the_bottleneck_on_two_cpu_processes(tmp_path):
     real `strasnet fit` command: Lightning's launcher starts rank 1 by re-running that command line
     with `hydra.run.dir=<the run> hydra.job.name=train_ddp_process_1 hydra.output_subdir=null`."""
     from strasnet.data.generate import generate_dataset
-    from strasnet.train import run_stage
+    from strasnet.hydra_app import run_stage
 
     data = generate_dataset(tmp_path / "data", frames=30, seed=2, size=(32, 40), days=1, progress=False)
     short = ["experiment=smoke", "trainer.max_epochs=1", "trainer.limit_train_batches=2", "trainer.limit_val_batches=1"]

@@ -12,6 +12,7 @@ from torch import nn
 
 import strasnet.train as train
 from strasnet.errors import UsageError
+from strasnet.hydra_app import compose_config
 from strasnet.inference.runtime import cpu_bf16_flags
 from strasnet.render.soft import SoftRenderer
 from strasnet.robot.config import default_robot
@@ -61,7 +62,7 @@ def test_channels_last_auto_is_on_for_the_cpu_only():
 @pytest.mark.parametrize("flags", [[], ["amx_bf16"]])
 def test_the_runner_resolves_the_config_and_says_why(monkeypatch, caplog, flags):
     monkeypatch.setattr(train, "cpu_bf16_flags", lambda: flags)
-    cfg = train.compose_config("config", ["stage=baseline", "trainer=cpu"])
+    cfg = compose_config("config", ["stage=baseline", "trainer=cpu"])
     with caplog.at_level(logging.INFO, logger="strasnet"):
         tcfg, channels_last = train.trainer_numerics(cfg)
     assert tcfg.precision == ("bf16-mixed" if flags else "32-true") and channels_last is True
@@ -69,10 +70,10 @@ def test_the_runner_resolves_the_config_and_says_why(monkeypatch, caplog, flags)
     (line,) = [r.getMessage() for r in caplog.records if r.getMessage().startswith("precision")]
     assert ("native bf16 (amx_bf16)" if flags else "no native bf16") in line
     assert train.trainer_numerics(cfg, testing=True)[0].precision == "32-true"
-    gpu = train.compose_config("config", ["stage=baseline", "trainer=gpu"])
+    gpu = compose_config("config", ["stage=baseline", "trainer=gpu"])
     gpu_cfg, gpu_cl = train.trainer_numerics(gpu)
     assert gpu_cfg.precision == "16-mixed" and gpu_cl is False  # the GPU configs as they were
-    explicit = train.compose_config("config", ["stage=baseline", "trainer=cpu", "trainer.precision=32"])
+    explicit = compose_config("config", ["stage=baseline", "trainer=cpu", "trainer.precision=32"])
     assert train.trainer_numerics(explicit)[0].precision == 32
 
 

@@ -6,6 +6,8 @@ sweep:
   dir: ${paths.log_dir}/${task_name}/multiruns/${now:%Y-%m-%d_%H-%M-%S-%f}
   subdir: ${hydra.job.num}
 job:
+  # The job's name: its log file is <run>/train.log (a cv fold job's: cv, by `strasnet cv`).
+  name: train
   chdir: false
 job_logging:
   root:

@@ -1,17 +1,11 @@
-"""Running a stage: `run_fit` / `run_test` on a composed configuration, the Hydra entry points of
-`strasnet fit` / `strasnet test`, and the in-process run of a stage for the multi-stage jobs.
+"""Running a stage: the builders of its parts (callbacks, loggers, DataModule, task, Trainer) and
+:func:`run_fit` / :func:`run_test` on a composed configuration.
 
-Every stage runs through :func:`run_fit` / :func:`run_test`, from wherever it is started:
-
-- `strasnet fit|test ARGS`: :func:`hydra_command` hands ARGS to Hydra's own parser and runner,
-  which call :func:`fit_main` / :func:`test_main` with the composed config (``sys.argv`` is
-  read, never rewritten);
-- a multi-stage job (the protocol of `make demo` and of the accuracy benchmark, a cv fold):
-  :func:`run_stage` composes the stage's config with Hydra's compose API (:func:`compose_stage`)
-  and runs it in a given folder (:func:`stage_job`), writing what a `strasnet fit` run writes.
-
-The config (``conf/config.yaml``) names a stage, whose config names its LightningModule
-(``stage.task``) and DataModule (``data``); modules receive plain values, never the config.
+Every stage runs through them, from wherever it is started: `strasnet fit|test` (Hydra's command
+line) and the in-process stages of the multi-stage jobs both come through
+:mod:`strasnet.hydra_app`, which composes the config. The config (``conf/config.yaml``) names a
+stage, whose config names its LightningModule (``stage.task``) and DataModule (``data``); modules
+receive plain values, never the config.
 """
 
 from __future__ import annotations
@@ -19,31 +13,19 @@ from __future__ import annotations
 import copy
 import json
 import logging
-import os
-from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable, Iterator, Sequence
 
 import hydra
 import lightning as L
 import torch
-from hydra import compose, initialize_config_dir, version
-
-# Hydra's own command line: no public API parses a given list, and @hydra.main runs these two.
-from hydra._internal.utils import _run_hydra, get_args_parser
-from hydra.core.global_hydra import GlobalHydra
-from hydra.core.hydra_config import HydraConfig
-from hydra.core.utils import configure_log, env_override
-from hydra.types import RunMode
 from lightning.pytorch.callbacks import ModelCheckpoint
-from omegaconf import DictConfig, OmegaConf, open_dict
+from omegaconf import DictConfig, open_dict
 
 from strasnet.data.order import SamplerEpoch
-from strasnet.errors import UserError, signals_to_lightning
+from strasnet.errors import signals_to_lightning
 from strasnet.inference.model_file import export_model
 from strasnet.inference.runtime import cpu_bf16_flags
-from strasnet.paths import CONF_DIR
-from strasnet.tasks.interrupt import Interruption, deferred, user_errors_of_run, write_json
+from strasnet.tasks.interrupt import Interruption, write_json
 from strasnet.tasks.precision import ChannelsLast, resolve_channels_last, resolve_precision
 from strasnet.tasks.processes import InProcessDevicesError, refuse_child_processes  # noqa: F401 (re-exported)
 from strasnet.tasks.registry import build_test_task, task_kwargs
@@ -55,12 +37,6 @@ from strasnet.tasks.bottleneck import BottleneckTask
 MODEL_FILE = "model.pt"  # next to checkpoints/ in a regressor's run folder: `strasnet export` of best_ckpt
 
 log = logging.getLogger("strasnet")
-
-VERSION_BASE = "1.3"
-HYDRA_ARGS = dict(version_base=VERSION_BASE, config_path=str(CONF_DIR), config_name="config")
-# The root config of each entry point; a stage run's hydra.job.name (its log: <run>/train.log).
-CONFIG_NAMES = {"fit": "config", "test": "test"}
-JOB_NAME = "train"
 
 
 def build_callbacks(cfg: DictConfig) -> list:
@@ -191,136 +167,3 @@ def _to_float(v):
         return float(v)
     except (TypeError, ValueError):
         return None
-
-
-def _in_multirun() -> bool:
-    """A job of a `-m` multirun: its jobs share the process (basic launcher) or the command line."""
-    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
-
-
-@hydra.main(**HYDRA_ARGS)
-def fit_main(cfg: DictConfig) -> float | None:
-    with user_errors_of_run(Path(HydraConfig.get().runtime.output_dir), single_run=not _in_multirun()):
-        return run_fit(cfg, in_process=_in_multirun())["best_score"]  # what Hydra sweepers (Optuna) optimise
-
-
-@hydra.main(**{**HYDRA_ARGS, "config_name": CONFIG_NAMES["test"]})
-def test_main(cfg: DictConfig) -> None:
-    with user_errors_of_run(Path(HydraConfig.get().runtime.output_dir), single_run=not _in_multirun()):
-        run_test(cfg, in_process=_in_multirun())
-
-
-RUNS = {"fit": run_fit, "test": run_test}
-
-
-def hydra_command(task_function: Callable[[DictConfig], object], config_name: str, args: Sequence[str]) -> None:
-    """Run ``task_function`` on ``conf/<config_name>.yaml`` as ``@hydra.main`` does, with ``args``
-    (overrides and Hydra's flags: ``-m``, ``--cfg job``, ...) in place of ``sys.argv[1:]``.
-
-    Hydra names the job after the task function's module (``fit_main``: ``train``, the log file
-    ``<run>/train.log``); ``sys.argv`` is left as it is (Lightning's DDP launcher re-runs it)."""
-    version.setbase(VERSION_BASE)
-    parser = get_args_parser()
-    # Hydra prints an exception of the task with its traceback and exits; with HYDRA_FULL_ERROR it
-    # raises it instead, so that the CLI shows a user's mistake as one line (cli.main).
-    with env_override({"HYDRA_FULL_ERROR": "1"}):
-        _run_hydra(args=parser.parse_args(list(args)), args_parser=parser, task_function=task_function,
-                   config_path=str(CONF_DIR), config_name=config_name)
-    if deferred:
-        raise deferred.pop()
-
-
-def hydra_overrides(args: Sequence[str]) -> list[str]:
-    """The overrides of a Hydra command line, its flags (``-m``, ``--cfg job``, ...) left out."""
-    return list(get_args_parser().parse_args(list(args)).overrides)
-
-
-# --------------------------------------------------------------------------- in-process stages
-
-
-def compose_config(config_name: str, overrides: Sequence[str], hydra_node: bool = False) -> DictConfig:
-    """``conf/<config_name>.yaml`` composed with ``overrides`` (Hydra's compose API).
-
-    Inside a Hydra job (a cv fold) the job's own Hydra, which reads ``conf/``, composes; elsewhere
-    a Hydra for ``conf/`` is set up for the call (``initialize_config_dir`` puts back what was
-    there before)."""
-    gh = GlobalHydra.instance()
-    if gh.is_initialized():
-        sources = gh.config_loader().get_sources()
-        if not any(s.provider == "main" and Path(s.path).resolve() == CONF_DIR.resolve() for s in sources):
-            raise RuntimeError(f"a Hydra application with another configuration than {CONF_DIR} is running")
-        return compose(config_name, overrides=list(overrides), return_hydra_config=hydra_node)
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=VERSION_BASE, job_name=JOB_NAME):
-        return compose(config_name, overrides=list(overrides), return_hydra_config=hydra_node)
-
-
-def compose_stage(entry: str, overrides: Sequence[str], run_dir: str | Path) -> DictConfig:
-    """The config of `strasnet <entry> <overrides> hydra.run.dir=<run_dir>`, hydra node included,
-    completed as Hydra's run_job completes it before the task runs."""
-    run_dir = Path(run_dir).resolve()
-    # hydra.mode=RUN: the override Hydra's runner adds to a single run (hydra.yaml stays the same)
-    overrides = [*overrides, f"hydra.run.dir={run_dir}", "hydra.mode=RUN"]
-    cfg = compose_config(CONFIG_NAMES[entry], overrides, hydra_node=True)
-    with open_dict(cfg.hydra):
-        cfg.hydra.job.name = JOB_NAME
-        cfg.hydra.runtime.output_dir = os.path.abspath(str(cfg.hydra.run.dir))
-    return cfg
-
-
-@contextmanager
-def hydra_config(cfg: DictConfig) -> Iterator[None]:
-    """``cfg`` (with its hydra node) as the Hydra config of the job while the block runs; the
-    caller's (a cv fold's, or none) is put back afterwards. Hydra's API needs it: ``${hydra:...}``
-    interpolations (``paths.output_dir``, ``paths.root_dir``) resolve from this one global."""
-    instance = HydraConfig.instance()
-    saved = instance.cfg
-    instance.set_config(cfg)
-    try:
-        yield
-    finally:
-        instance.cfg = saved
-
-
-@contextmanager
-def stage_job(cfg: DictConfig) -> Iterator[DictConfig]:
-    """Around a stage run in this process, what Hydra's run_job does around a task function: the
-    run folder with ``.hydra/{config,hydra,overrides}.yaml``, logging to the console and to
-    ``<run>/train.log``, ``hydra.job.env_set``. Yields the task config (the hydra node removed);
-    the caller's logging and Hydra config (a cv fold's) are put back afterwards."""
-    task_cfg = copy.deepcopy(cfg)
-    with open_dict(task_cfg):
-        del task_cfg["hydra"]
-    root = logging.getLogger()
-    saved_handlers, saved_level = root.handlers[:], root.level
-    try:
-        with hydra_config(cfg):
-            out = Path(cfg.hydra.runtime.output_dir)
-            out.mkdir(parents=True, exist_ok=True)
-            configure_log(cfg.hydra.job_logging, cfg.hydra.verbose)
-            if cfg.hydra.output_subdir is not None:
-                folder = out / str(cfg.hydra.output_subdir)
-                folder.mkdir(parents=True, exist_ok=True)
-                for name, node in (("config.yaml", task_cfg), ("hydra.yaml", HydraConfig.instance().cfg),
-                                   ("overrides.yaml", cfg.hydra.overrides.task)):
-                    (folder / name).write_text(OmegaConf.to_yaml(node), encoding="utf-8")
-            with env_override(cfg.hydra.job.env_set):
-                yield task_cfg
-    finally:  # the stage's console and train.log handlers out, the caller's back (reopened on use)
-        for handler in root.handlers[:]:
-            if handler not in saved_handlers:
-                root.removeHandler(handler)
-                handler.close()
-        for handler in saved_handlers:
-            root.addHandler(handler)
-        root.setLevel(saved_level)
-
-
-def run_stage(entry: str, overrides: Sequence[str], run_dir: str | Path) -> dict:
-    """`strasnet <entry> <overrides> hydra.run.dir=<run_dir>` in this process; returns its summary
-    (what it writes to fit.json) or its results (results.json)."""
-    cfg = compose_stage(entry, overrides, run_dir)
-    with stage_job(cfg) as task_cfg:
-        summary = RUNS[entry](task_cfg, in_process=True)
-    if not summary:
-        raise RuntimeError(f"strasnet {entry} {' '.join(overrides)}: no results.json in {run_dir}")
-    return summary

@@ -2,7 +2,7 @@
 
 `fit`, `test` and `cv` hand their arguments (typer's extra arguments) to Hydra's own
 command-line parser and runner, as ``@hydra.main`` does with ``sys.argv``
-(:func:`strasnet.train.hydra_command`), so every Hydra feature works (`key=value` overrides, `-m`
+(:func:`strasnet.hydra_app.hydra_command`), so every Hydra feature works (`key=value` overrides, `-m`
 multirun with sweepers, launchers and the multirun callbacks, `--cfg job`, `hydra.run.dir=...`).
 ``sys.argv`` stays the real command line: Lightning's DDP launcher re-runs it for ranks > 0
 (`strasnet fit ... hydra.run.dir=<run> hydra.output_subdir=null`).
@@ -101,7 +101,7 @@ def fit(ctx: typer.Context) -> None:
     when this run's folder (a fixed `hydra.run.dir=...`) holds a last.ckpt, else starts afresh.
     SIGTERM / SIGINT stop at the next step (exit 143 / 130, fit.json "status": "interrupted").
     """
-    from strasnet.train import CONFIG_NAMES, fit_main, hydra_command
+    from strasnet.hydra_app import CONFIG_NAMES, fit_main, hydra_command
 
     hydra_command(fit_main, CONFIG_NAMES["fit"], resume_in_place(ctx.args))
 
@@ -126,7 +126,7 @@ def test(ctx: typer.Context) -> None:
 
     Writes results.json and results.md into the run folder.
     """
-    from strasnet.train import CONFIG_NAMES, hydra_command, test_main
+    from strasnet.hydra_app import CONFIG_NAMES, hydra_command, test_main
 
     hydra_command(test_main, CONFIG_NAMES["test"], ctx.args)
 
@@ -142,7 +142,7 @@ def cv(ctx: typer.Context) -> None:
     """
     from strasnet.pipeline.cv.fold import run_fold
     from strasnet.pipeline.cv.launch import cv_args
-    from strasnet.train import hydra_command
+    from strasnet.hydra_app import hydra_command
 
     hydra_command(run_fold, "config", cv_args(ctx.args))
 

@@ -85,7 +85,7 @@ def predict(
     (provenance, frames per second of each part, errors against k / k_s on a dataset). Options of
     conf/predict.yaml and the filter follow as KEY=VALUE, e.g. `filter.min_cutoff=0.5`."""
     from strasnet.inference.predict import run_predict
-    from strasnet.train import compose_config
+    from strasnet.hydra_app import compose_config
 
     if filter_name is not None and filter_name not in FILTERS:
         raise typer.BadParameter(f"--filter must be one of {', '.join(FILTERS)}, got '{filter_name}'")

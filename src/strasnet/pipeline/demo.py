@@ -17,7 +17,7 @@ from strasnet.evaluation.paired import LEVEL, paired_cells, verdict_counts
 from strasnet.evaluation.tables import LABELS, ORACLE, gain_shares, metric_columns, unreachable, unreachable_sentence
 from strasnet.inference.predict import run_predict
 from strasnet.pipeline.protocol import console, run_protocol
-from strasnet.train import compose_config
+from strasnet.hydra_app import compose_config
 
 # The demo's clip: one of 4 s at 25 frames/s at STRAS's own image size, k_s noise correlated over
 # 0.2 s (a measurement drifts a little from frame to frame, as a cable-driven robot's does).

@@ -7,7 +7,7 @@ and `make bench-accuracy` (experiment=bench_cpu): the experiment config holds th
 epochs, and its ``protocol`` block the dataset size and the schedules of the two frozen stages.
 
 Every stage runs in this process through the same ``run_fit`` / ``run_test`` as `strasnet fit` /
-`strasnet test` (:func:`strasnet.train.run_stage`, its config composed from the overrides below);
+`strasnet test` (:func:`strasnet.hydra_app.run_stage`, its config composed from the overrides below);
 run folders sit under ``OUT/runs``. Every checkpoint is chosen by the stage's label-free monitor on the
 validation split (the oracle's on its validation loss against k: a ceiling may look at labels);
 the test split is read once, by the final evaluation.
@@ -43,7 +43,8 @@ from strasnet.inference.model_file import file_sha256
 from strasnet.pipeline.report import write_any_report
 from strasnet.report.per_frame import read_per_frame
 from strasnet.robot.config import robot_from_dict
-from strasnet.train import build_datamodule, compose_config, run_stage
+from strasnet.hydra_app import compose_config, run_stage
+from strasnet.train import build_datamodule
 
 FITS = ("physical", "inpaint", "bsup_ks", "bsup_soft_ks", "ours", "oracle_k")  # the protocol's fits, in order
 

@@ -28,8 +28,6 @@ from strasnet.paths import write_atomically
 
 # What Hydra writes into a run folder before the task runs.
 HYDRA_OWN = {".hydra", "train.log"}
-# User errors of a single run's task, raised again by the caller once Hydra has returned.
-deferred: list[BaseException] = []
 # Whether the current run's training began (its folder is then kept whatever happens).
 training_started = [False]
 
@@ -82,12 +80,11 @@ def as_user_error(e: BaseException) -> BaseException | None:
 
 
 @contextmanager
-def user_errors_of_run(folder: Path, single_run: bool) -> Iterator[None]:
+def user_errors_of_run(folder: Path) -> Iterator[None]:
     """Around the task of a Hydra run: on a user error before training began, remove ``folder``
     if it held nothing but Hydra's files when the run started (no stub run folder; a full disk
-    after some epochs keeps the folder and what it holds), and, in a single run (not a
-    multirun job), keep the error in :data:`deferred` for the caller to raise once Hydra has
-    returned (Hydra would print its own "Error executing job" line above the one-line message)."""
+    after some epochs keeps the folder and what it holds), and raise the error as one a user
+    caused (:func:`as_user_error`); any other exception passes unchanged."""
     fresh, training_started[0] = is_fresh(folder), False
     try:
         yield
@@ -100,9 +97,7 @@ def user_errors_of_run(folder: Path, single_run: bool) -> Iterator[None]:
                 if isinstance(handler, logging.FileHandler) and Path(handler.baseFilename).parent == folder:
                     handler.close()
             shutil.rmtree(folder, ignore_errors=True)
-        if single_run:
-            deferred.append(err)
-        elif err is e:
+        if err is e:
             raise
         else:
             raise err from e

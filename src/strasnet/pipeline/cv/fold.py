@@ -1,7 +1,7 @@
 """One fold of leave-one-day-out cross-validation: the job ``stage=cv_fold data.fold=<day>`` of
 the multirun `strasnet cv` launches, in its folder ``<multirun>/day_<d>/``.
 
-It runs its stages in this process with :func:`strasnet.train.run_stage` (the same
+It runs its stages in this process with :func:`strasnet.hydra_app.run_stage` (the same
 ``run_fit`` / ``run_test`` as `strasnet fit` / `strasnet test`), each in a sub-folder:
 
 - ``inpaint/``: the backgroundizer, trained on the background-only images of the *other* days
@@ -41,7 +41,8 @@ from strasnet.paths import CONF_DIR
 from strasnet.pipeline.cv.summary import day_order
 from strasnet.pipeline.multirun import override_key
 from strasnet.pipeline.report import write_any_report
-from strasnet.train import build_datamodule, run_stage
+from strasnet.hydra_app import run_stage
+from strasnet.train import build_datamodule
 
 log = logging.getLogger("strasnet")
 

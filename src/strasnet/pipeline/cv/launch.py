@@ -10,7 +10,7 @@ from typing import Sequence
 from strasnet.data.format import read_dataset
 from strasnet.errors import InputError, UsageError
 from strasnet.pipeline.multirun import override_key, split_override
-from strasnet.train import compose_config, hydra_config, hydra_overrides
+from strasnet.hydra_app import compose_config, hydra_overrides
 
 # hydra.job.name of the fold jobs: their log is <fold>/cv.log (docs/results.md).
 JOB_NAME = "cv"
@@ -25,9 +25,7 @@ def resolve_data_root(overrides: Sequence[str]) -> Path:
     """``data.root`` as the fold jobs will see it: the config composed with ``overrides``."""
     keep = [o for o in overrides if not override_key(o).startswith(("hydra.", "hydra/"))]
     keep = [o for o in keep if override_key(o) not in ("stage", "data.fold")]
-    cfg = compose_config("config", [*keep, "stage=cv_fold"], hydra_node=True)
-    with hydra_config(cfg):  # ${hydra:runtime.cwd} in paths
-        return Path(str(cfg.data.root))
+    return Path(str(compose_config("config", [*keep, "stage=cv_fold"]).data.root))
 
 
 def fold_days(root: str | Path) -> list:

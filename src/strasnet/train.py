@@ -25,7 +25,8 @@ from strasnet.data.order import SamplerEpoch
 from strasnet.errors import signals_to_lightning
 from strasnet.inference.model_file import export_model
 from strasnet.inference.runtime import cpu_bf16_flags
-from strasnet.tasks.interrupt import Interruption, write_json
+from strasnet.result_files import write_json
+from strasnet.tasks.interrupt import Interruption
 from strasnet.tasks.precision import ChannelsLast, resolve_channels_last, resolve_precision
 from strasnet.tasks.processes import InProcessDevicesError, refuse_child_processes  # noqa: F401 (re-exported)
 from strasnet.tasks.registry import build_test_task, task_kwargs

@@ -104,8 +104,8 @@ def test_seeded_draws_are_reproducible(robot, ks):
 
 def test_box_options_travel_from_the_inpaint_fit_to_the_bottleneck(tmp_path, make_dataset):
     # stage=inpaint records the expansion and its options; the bottleneck's frozen beta cuts the same hole.
-    from strasnet.tasks.checkpoint import read_checkpoint
     from strasnet.hydra_app import run_stage
+    from strasnet.tasks.checkpoint import read_checkpoint
 
     data = make_dataset(tmp_path / "data", n=12, size=(32, 40))
     tiny = ["experiment=smoke", "trainer.max_epochs=1", "trainer.limit_train_batches=1", "trainer.limit_val_batches=1",

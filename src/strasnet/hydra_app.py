@@ -71,7 +71,7 @@ def hydra_command(task_function: Callable[[DictConfig], object], config_name: st
 
     A single run's user error (a :class:`UserError`, an OSError, an interruption) is raised here
     once Hydra has returned, so that the CLI shows it as one line without Hydra's "Error executing
-    job" line above it; a multirun's is raised through Hydra (its other jobs see it)."""
+    job" line above it; a multirun job's goes through Hydra, which ends the multirun with it."""
     caught: list[BaseException] = []
 
     @functools.wraps(task_function)

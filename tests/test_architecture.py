@@ -15,8 +15,8 @@ import pytest
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "strasnet"
 # Low to high. A layer may import any layer before it.
-LAYERS = ("", "robot", "render", "data", "evaluation", "models", "losses", "tasks", "inference", "train", "report",
-          "pipeline", "bench", "cli")
+LAYERS = ("", "robot", "render", "data", "evaluation", "models", "losses", "tasks", "inference", "train", "hydra_app",
+          "report", "pipeline", "bench", "cli")
 MAX_LINES = 330
 
 

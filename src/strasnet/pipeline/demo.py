@@ -18,7 +18,7 @@ from strasnet.evaluation.tables import (LABELS, ORACLE, fmt, gain_shares, metric
                                        unreachable_sentence)
 from strasnet.inference.predict import run_predict
 from strasnet.pipeline.protocol import console, run_protocol
-from strasnet.train import compose_config
+from strasnet.hydra_app import compose_config
 
 # The demo's clip: one of 4 s at 25 frames/s at STRAS's own image size, k_s noise correlated over
 # 0.2 s (a measurement drifts a little from frame to frame, as a cable-driven robot's does).

@@ -1,5 +1,5 @@
-"""Measurements of strasnet itself (not of the method's accuracy): ``python -m strasnet.bench.speed``.
-
-The paper claims real time (about 30 ms per image on one V100); these modules say how fast psi and
-the renderers are on the machine at hand, in a report that names that machine.
+"""The benchmarks, run as `strasnet bench accuracy|ceiling|speed|train-step|uncertainty|criteria|mask-leak`
+(``strasnet.cli.bench``): the method's accuracy (Table II on a fixed semi-synthetic dataset, its
+ceiling, the uncertainty scores, the checkpoint criteria, beta's hole masks) and strasnet's own
+speed. A leaf: no product module imports it.
 """

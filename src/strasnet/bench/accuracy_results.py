@@ -20,7 +20,6 @@ from strasnet.errors import InputError
 from strasnet.evaluation.paired import paired_of_test
 from strasnet.evaluation.tables import IOU_KEY, LABELS, ORACLE, gain_shares
 from strasnet.inference.runtime import cpu_bf16_flags
-from strasnet.paths import CONF_DIR
 from strasnet.pipeline.protocol import protocol_settings
 from strasnet.pipeline.sweep import metrics_at_epoch
 from strasnet.report.per_frame import read_per_frame
@@ -29,8 +28,19 @@ from strasnet.robot.config import default_robot
 from strasnet.robot.kinematics import tip_positions
 
 EXPERIMENT = "bench_cpu"
-NAME = "bench-accuracy"  # the report's file stem and Makefile target
+NAME = "bench-accuracy"  # the report's file stem and Makefile target for bench_cpu
 REGRESSORS = ("bsup_ks", "bsup_soft_ks", "ours", "oracle_k")  # the protocol's trained regressors, as in its runs/
+
+
+def report_name(experiment: str) -> str:
+    """The report's file stem of an experiment: ``bench-accuracy`` for bench_cpu, else
+    ``bench-accuracy-<experiment, / as ->`` (``ablation/cold`` -> ``bench-accuracy-ablation-cold``)."""
+    return NAME if experiment == EXPERIMENT else f"{NAME}-{experiment.replace('/', '-')}"
+
+
+def make_command(experiment: str) -> str:
+    """The command that writes the report of ``experiment``."""
+    return f"make {NAME}" if experiment == EXPERIMENT else f"make {NAME} EXP={experiment}"
 
 
 def instruments_of(results: dict) -> list[str]:
@@ -39,25 +49,13 @@ def instruments_of(results: dict) -> list[str]:
 
 
 def collect(work: Path, experiment: str = EXPERIMENT) -> dict[int, dict]:
-    """Every finished seed of ``experiment`` under ``work`` (``seed<n>/results.json``), with each
-    fit's precision read from its ``runs/<fit>/fit.json`` where results.json predates it."""
+    """Every finished seed of ``experiment`` under ``work`` (``seed<n>/results.json``)."""
     found = {}
     for path in sorted(work.glob("seed*/results.json")):
         res = json.loads(path.read_text())
         if res.get("experiment") == experiment:
-            if "precision" not in res:  # seeds run before results.json recorded it
-                res["precision"] = fit_precisions(path.parent / "runs", res.get("epochs") or {})
             found[int(res["seed"])] = res
     return dict(sorted(found.items()))
-
-
-def fit_precisions(runs: Path, fits) -> dict[str, str | None]:
-    """The Lightning precision each fit ran in (its fit.json; None where it is not recorded)."""
-    out = {}
-    for fit in fits:
-        path = runs / fit / "fit.json"
-        out[fit] = json.loads(path.read_text()).get("precision") if path.is_file() else None
-    return out
 
 
 def carried_seeds(path: Path, experiment: str, have: dict[int, dict]) -> tuple[dict[int, dict], dict[str, dict]]:
@@ -150,17 +148,6 @@ def check_bar(results: dict, paper: dict | None = None) -> list[dict]:
     return rows
 
 
-def config_header(experiment: str) -> str:
-    """The leading comment of ``conf/experiment/<experiment>.yaml`` (why its sizes), as text."""
-    lines = []
-    for line in (CONF_DIR / "experiment" / f"{experiment}.yaml").read_text().splitlines():
-        if not line.startswith("#"):
-            break
-        if not line.startswith("# @package"):
-            lines.append(line[2:] if line.startswith("# ") else line[1:])
-    return "\n".join(lines)
-
-
 def tip_sensitivity(size: Sequence[int], samples: int = 20000, seed: int = 0) -> dict[str, float]:
     """Median pixels the instrument tip moves per unit of each joint (its physical unit) at ``size``.
 
@@ -229,8 +216,8 @@ def paired_of_seed(seed_dir: Path, results: dict, baselines: Sequence[str]) -> d
 
 def with_paired(per_seed: dict[int, dict], work: Path | None, carried: dict[str, dict]) -> dict[int, dict]:
     """Each seed's results with its ``paired`` comparison: the one its results.json holds (the
-    protocol writes it), else computed from the seed's folder under ``work`` where its per-frame
-    file is there (seeds run before the protocol wrote it), else the one it was carried with."""
+    protocol writes it), else computed from ``runs/test/per_frame.csv`` of the seed's folder under
+    ``work`` where that file is, else the one it was carried with."""
     baselines = table_ii()["bar"]["baselines"]
     out = {}
     for s, r in per_seed.items():
@@ -241,10 +228,11 @@ def with_paired(per_seed: dict[int, dict], work: Path | None, carried: dict[str,
 
 
 def build_report(per_seed: dict[int, dict], experiment: str = EXPERIMENT, work: Path | None = None,
-                 name: str = NAME, carried: dict[str, dict] | None = None) -> dict:
-    """The report dict of the finished seeds (``<name>.json``); ``work``: their folders, for the
-    validation curves; ``carried``: the seeds taken from another report (:func:`carried_seeds`),
-    whose curves come with them."""
+                 name: str | None = None, carried: dict[str, dict] | None = None) -> dict:
+    """The report dict of the finished seeds (``<name>.json``, default :func:`report_name`);
+    ``work``: their folders, for the validation curves; ``carried``: the seeds taken from another
+    report (:func:`carried_seeds`), whose curves come with them. The protocol's description is its
+    ``protocol.description``."""
     carried = carried or {}
     per_seed = with_paired(per_seed, work, carried)
     results = mean_results(per_seed)
@@ -255,10 +243,9 @@ def build_report(per_seed: dict[int, dict], experiment: str = EXPERIMENT, work: 
         "schema": 1,
         "experiment": experiment,
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-        "name": name,
-        "command": f"make {name}",
+        "name": name or report_name(experiment),
+        "command": make_command(experiment),
         "protocol": protocol_settings(experiment),
-        "why": config_header(experiment),
         "seeds": list(per_seed),
         "results": results,
         "per_seed": {str(s): r for s, r in per_seed.items()},

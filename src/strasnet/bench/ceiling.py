@@ -1,6 +1,6 @@
 """The ceiling trained longer: ``oracle_k`` of an accuracy report (psi on the true k) fitted again
 for more epochs, on the report's own dataset and training seeds, tested on the same test frames,
-and every method of the report measured against it (``make bench-ceiling``:
+and every method of the report measured against it (`strasnet bench ceiling`, ``make bench-ceiling``:
 ``reports/bench-ceiling.{json,md}``).
 
 An accuracy report's oracle has the methods' schedule (``bench_cpu``: 3 epochs), so its shares of
@@ -14,10 +14,8 @@ with the same overrides is reused.
 
 from __future__ import annotations
 
-import argparse
 import json
 import shutil
-import sys
 import time
 from collections.abc import Sequence
 from datetime import datetime, timezone
@@ -29,11 +27,12 @@ from strasnet.bench.accuracy_report import bar_lines
 from strasnet.bench.accuracy_results import check_bar, curve_of, instruments_of, mean_results
 from strasnet.bench.machine import cpu_model, versions
 from strasnet.data.generate import SPLIT_SHARES
-from strasnet.evaluation.tables import (LABELS, ORACLE, RAW, gain_share_markdown, gain_shares, md_table, results_table,
-                                        unreachable)
+from strasnet.errors import InputError, UsageError
+from strasnet.evaluation.tables import (LABELS, ORACLE, RAW, fmt, gain_share_markdown, gain_shares, md_table,
+                                        results_table, unreachable)
 from strasnet.inference.model_file import file_sha256
-from strasnet.paths import write_texts
 from strasnet.pipeline.protocol import make_dataset
+from strasnet.result_files import write_pair
 from strasnet.train import run_stage
 
 NAME = "bench-ceiling"
@@ -141,12 +140,12 @@ def to_markdown(rep: dict) -> str:
         short_curve = {c["epoch"]: c for c in rep["short_curves"].get(str(s)) or []}
         for c in rep["per_seed"][str(s)]["curve"]:
             o = short_curve.get(c["epoch"])
-            rows.append([s, c["epoch"], f"{c['select']:.4f}", " / ".join(f"{v:.3f}" for v in c["gt_iou"]),
-                         "" if o is None else f"{o['select']:.4f}",
-                         "" if o is None else " / ".join(f"{v:.3f}" for v in o["gt_iou"])])
+            rows.append([s, c["epoch"], fmt(c["select"], ".4f"), " / ".join(fmt(v, ".3f") for v in c["gt_iou"]),
+                         "" if o is None else fmt(o["select"], ".4f"),
+                         "" if o is None else " / ".join(fmt(v, ".3f") for v in o["gt_iou"])])
     lines += md_table(["seed", "epoch", f"{n} epochs: select", "IoU L / R", f"{short} epochs: select", "IoU L / R"],
                       rows)
-    walls = ", ".join(f"seed {s} {rep['per_seed'][str(s)]['wall_s']['total']:.0f} s"
+    walls = ", ".join(f"seed {s} {fmt(rep['per_seed'][str(s)]['wall_s']['total'], '.0f')} s"
                       + (" (fit reused)" if rep["per_seed"][str(s)]["reused_fit"] else "") for s in rep["seeds"])
     lines += ["", f"Wall time (fit and test): {walls}. Machine: {rep['machine']['cpu']}."]
     if rep.get("alongside"):
@@ -162,41 +161,33 @@ def dataset_of(work: Path, report: dict, seed: int, source: Path) -> Path:
     root = make_dataset(work if fixed else work / f"seed{seed}", proto["frames"], tuple(proto["image_size"]),
                         run.get("data_seed", seed), proto.get("splits") or SPLIT_SHARES)
     if run.get("dataset_frames_sha256") not in (None, file_sha256(root / "frames.csv")):
-        raise SystemExit(f"bench-ceiling: {root / 'frames.csv'} is not the dataset seed {seed} of {source} ran on")
+        raise InputError(f"bench ceiling: {root / 'frames.csv'} is not the dataset seed {seed} of {source} ran on")
     return root
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m strasnet.bench.ceiling", description=__doc__.split("\n")[0])
-    p.add_argument("--report", type=Path, default=Path("reports/bench-accuracy.json"), help="the accuracy report")
-    p.add_argument("--epochs", type=int, default=10, help="epochs of the longer oracle")
-    p.add_argument("--seeds", type=int, nargs="+", default=None, help="default: the report's seeds")
-    p.add_argument("--work", type=Path, default=Path(f"outputs/{NAME}"), help="dataset and seed folders")
-    p.add_argument("--out", type=Path, default=Path("reports"))
-    p.add_argument("--name", default=NAME)
-    p.add_argument("--alongside", default=None, help="what else ran on the machine meanwhile (said in the report)")
-    args = p.parse_args(argv)
-    if not args.report.is_file():
-        raise SystemExit(f"bench-ceiling: --report {args.report}: no such file (run `make bench-accuracy` first)")
-    report = json.loads(args.report.read_text())
-    seeds = args.seeds or report["seeds"]
+def bench(report_path: Path = Path("reports/bench-accuracy.json"), epochs: int = 10, seeds: Sequence[int] | None = None,
+        work: Path = Path(f"outputs/{NAME}"), out: Path = Path("reports"), name: str = NAME,
+        alongside: str | None = None, command: str | None = None) -> tuple[Path, Path]:
+    """Fit and test the longer oracle for ``seeds`` (default: the report's) of the accuracy report
+    at ``report_path``; writes ``out/<name>.{json,md}`` (``command``: what the report says ran) and
+    returns their paths."""
+    report_path = Path(report_path)
+    if not report_path.is_file():
+        raise InputError(f"bench ceiling: --report {report_path}: no such file (run `make bench-accuracy` first)")
+    if epochs < 1:
+        raise UsageError(f"bench ceiling: --epochs {epochs}: need at least 1")
+    report = json.loads(report_path.read_text())
+    seeds = list(seeds or report["seeds"])
     missing = [s for s in seeds if str(s) not in report["per_seed"]]
-    if missing or args.epochs < 1:
-        raise SystemExit(f"bench-ceiling: seeds {missing} are not in {args.report}" if missing
-                         else f"bench-ceiling: --epochs {args.epochs}: need at least 1")
-    work = args.work.resolve()
-    runs = {s: run_seed(work, report, s, dataset_of(work, report, s, args.report), args.epochs) for s in seeds}
-    rep = build(report, runs, args.epochs, str(args.report))
-    said = [a for a in (argv if argv is not None else sys.argv[1:]) if a not in ("--alongside", args.alongside)]
-    rep["command"] = " ".join(["python -m strasnet.bench.ceiling", *said])  # --alongside is said apart
-    if args.alongside:
-        rep["alongside"] = args.alongside
-    out = args.out / args.name
-    for path in write_texts({out.with_suffix(".json"): json.dumps(rep, indent=2),
-                             out.with_suffix(".md"): to_markdown(rep)}):
+    if missing:
+        raise UsageError(f"bench ceiling: seeds {missing} are not in {report_path}")
+    work = Path(work).resolve()
+    runs = {s: run_seed(work, report, s, dataset_of(work, report, s, report_path), epochs) for s in seeds}
+    rep = build(report, runs, epochs, str(report_path))
+    rep["command"] = command or f"strasnet bench ceiling --report {report_path} --epochs {epochs}"
+    if alongside:
+        rep["alongside"] = alongside
+    paths = write_pair(out, name, rep, to_markdown(rep))
+    for path in paths:
         print(f"wrote {path}")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
+    return paths

@@ -1,9 +1,10 @@
-"""The criterion study (`make bench-criteria RUNS="run_dir ..."`): how well each label-free
+"""The criterion study (`strasnet bench criteria --runs RUN_DIR ...`, `make bench-criteria RUNS=...`,
+:func:`bench`): how well each label-free
 checkpoint criterion ranks a fit's epochs by the validation ground truth (docs/criteria.md).
 
 Per run (a regressor's run folder, or a folder of them such as ``outputs/demo/runs``), from its
-CSV log ``csv/metrics.csv``: every criterion logged under ``val/crit/<name>`` per epoch (runs
-from before the criteria existed: ``val/select``, ``val/loss_a``, ``val/loss_r``), the ``_rise``
+CSV log ``csv/metrics.csv``: every criterion logged under ``val/crit/<name>`` per epoch (a log
+without them: ``val/select``, ``val/loss_a``, ``val/loss_r``), the ``_rise``
 variants of ``loss_a`` / ``mse_ks`` computed here when the run did not log them, and the reference
 ``last_epoch`` (the latest is best). The ground truth, never seen by a criterion: the validation
 IoU per instrument and their mean, and the joint MAE normalised by each joint's range (mean over
@@ -18,19 +19,18 @@ per-run rho (each run weighs the same whatever its number of epochs) and of the 
 
 from __future__ import annotations
 
-import argparse
 import csv
 import math
 from pathlib import Path
 from typing import Any, Sequence
 
-from strasnet.errors import UserError
+from strasnet.errors import UsageError, UserError
 from strasnet.evaluation.criteria import UntilRise
 from strasnet.evaluation.tables import ORACLE
 from strasnet.pipeline.sweep import read_yaml, run_joints
 
 CRIT, GT = "val/crit/", "val/gt/"
-LEGACY = {"val/select": "select", "val/loss_a": "loss_a", "val/loss_r": "loss_r"}
+PLAIN_LOSSES = {"val/select": "select", "val/loss_a": "loss_a", "val/loss_r": "loss_r"}
 RISE_OF = {"loss_a_rise": "loss_a", "mse_ks_rise": "mse_ks"}
 MIN_EPOCHS = 3  # fewer epochs give no ranking to speak of
 
@@ -98,8 +98,8 @@ def criteria_series(epochs: dict[int, dict[str, float]]) -> dict[str, list[float
     names = {k[len(CRIT):] for r in rows for k in r if k.startswith(CRIT)}
     if names:
         out = {n: [r.get(CRIT + n, math.nan) for r in rows] for n in sorted(names)}
-    else:  # a run from before val/crit/: its label-free losses
-        out = {n: [r.get(k, math.nan) for r in rows] for k, n in LEGACY.items() if any(k in r for r in rows)}
+    else:  # a log without val/crit/: its label-free losses
+        out = {n: [r.get(k, math.nan) for r in rows] for k, n in PLAIN_LOSSES.items() if any(k in r for r in rows)}
     for rise, base in RISE_OF.items():
         if rise not in out and base in out:
             tracker = UntilRise()
@@ -201,7 +201,7 @@ def expand_runs(paths: Sequence[Path]) -> list[Path]:
 def _has_criteria(run: Path) -> bool:
     with open(run / "csv" / "metrics.csv", newline="") as f:
         header = next(csv.reader(f), [])
-    return any(h.startswith(CRIT) or h in LEGACY for h in header)
+    return any(h.startswith(CRIT) or h in PLAIN_LOSSES for h in header)
 
 
 def short_names(paths: Sequence[Path]) -> list[str]:
@@ -227,26 +227,18 @@ def study(paths: Sequence[Path]) -> dict[str, Any]:
             "pooled": {"all": pool(label_free), **{m: pool([r for r in runs if r["method"] == m]) for m in methods}}}
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def bench(runs: Sequence[Path], out: Path = Path("reports"), name: str | None = None) -> list[Path]:
+    """`strasnet bench criteria`: :func:`study` of ``runs``, written as ``OUT/<name>.{json,md}``
+    (default ``criteria-study``)."""
     from strasnet.bench.criteria_report import NAME, write_report
 
-    p = argparse.ArgumentParser(prog="python -m strasnet.bench.criteria", description=__doc__.split("\n")[0])
-    p.add_argument("--runs", type=Path, nargs="+", required=True, help="run folders, or folders of them")
-    p.add_argument("--out", type=Path, default=Path("reports"), help="where <name>.{json,md} go")
-    p.add_argument("--name", default=NAME, help="the report's file name (without suffix)")
-    args = p.parse_args(argv)
-    if not args.name or Path(args.name).name != args.name:
-        p.error(f"--name {args.name!r}: a file name without folders (it is written under --out)")
-    try:
-        report = study(args.runs)
-    except UserError as e:
-        raise SystemExit(f"bench-criteria: {e}") from None
-    if args.name != NAME:
-        report["command"] = f"make bench-criteria NAME={args.name}"
-    for path in write_report(report, args.out, args.name):
+    name = name or NAME
+    if Path(name).name != name:
+        raise UsageError(f"--name {name!r}: a file name without folders (it is written under --out)")
+    report = study(runs)
+    if name != NAME:
+        report["command"] = f"make bench-criteria NAME={name}"
+    paths = write_report(report, out, name)
+    for path in paths:
         print(f"wrote {path}")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
+    return paths

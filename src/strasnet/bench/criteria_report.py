@@ -3,16 +3,16 @@ the pooled table per criterion (all runs, then per method) and each run's chosen
 
 from __future__ import annotations
 
-import json
 import math
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Sequence
 
-from strasnet.paths import write_texts
+from strasnet.evaluation.tables import fmt, md_table
+from strasnet.result_files import write_pair
 
 ABOUT = {
-    "select": "today's val/select (ours: alpha_a L_a + alpha_r L_r; baselines: L_a)",
+    "select": "the stage's val/select (ours: alpha_a L_a + alpha_r L_r; baselines: L_a)",
     "loss_a": "val L_a against k_s at the task's tolerance",
     "mse_ks": "val MSE against k_s, tolerance 0 (normalised units)",
     "mae_ks": "val MAE against k_s (normalised units)",
@@ -32,10 +32,6 @@ def about(name: str) -> str:
     return ABOUT.get(name, "")
 
 
-def _f(v: Any, digits: int = 2) -> str:
-    return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:+.{digits}f}"
-
-
 def _targets(pooled: dict) -> list[str]:
     seen = dict.fromkeys(t for row in pooled.values() for t in row["rho"])
     iou = [t for t in seen if t.startswith("iou_") and t != "iou_mean"]
@@ -53,42 +49,38 @@ def score(row: dict) -> float:
 def pooled_table(pooled: dict) -> list[str]:
     targets = _targets(pooled)
     head = ["criterion", "runs", *(f"rho {t}" for t in targets), "IoU regret", "nMAE regret [% range]", "best IoU epoch"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    rows = []
     for name, row in sorted(pooled.items(), key=lambda kv: -score(kv[1])):
         reg_iou, reg_mae = row["regret"].get("iou_mean"), row["regret"].get("nmae_mean")
-        cells = [f"`{name}`", str(row["runs"]), *(_f(row["rho"].get(t)) for t in targets),
-                 "-" if reg_iou is None else f"{reg_iou:.3f}", "-" if reg_mae is None else f"{100 * reg_mae:.2f}",
-                 f"{row['best_hits'].get('iou_mean', 0)}/{row['runs']}"]
-        lines.append("| " + " | ".join(cells) + " |")
-    return lines
+        rows.append([f"`{name}`", row["runs"], *(fmt(row["rho"].get(t), "+.2f") for t in targets), fmt(reg_iou, ".3f"),
+                     fmt(None if reg_mae is None else 100 * reg_mae), f"{row['best_hits'].get('iou_mean', 0)}/{row['runs']}"])
+    return md_table(head, rows)
 
 
 def choice_table(runs: Sequence[dict]) -> list[str]:
     head = ["criterion", *(f"{r['run']} ({r['method']})" for r in runs)]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
 
-    def cell(run: dict, c: dict | None) -> str:
+    def cell(c: dict | None) -> str:
         if not c:
             return "-"
-        iou = c["gt"].get("iou_mean")
-        mae = c["gt"].get("nmae_mean")
+        iou, mae = c["gt"].get("iou_mean"), c["gt"].get("nmae_mean")
         parts = [f"e{c['epoch']}"]
         if iou is not None:
-            parts.append(f"IoU {1 - iou:.3f}")
+            parts.append(f"IoU {fmt(1 - iou, '.3f')}")
         if mae is not None:
-            parts.append(f"nMAE {100 * mae:.2f} %")
+            parts.append(f"nMAE {fmt(100 * mae)} %")
         return " ".join(parts)
 
-    for target, label in (("iou_mean", "best by IoU (GT)"), ("nmae_mean", "best by nMAE (GT)")):
-        row = [label]
-        for r in runs:
-            b = r["best"].get(target)
-            row.append("-" if not b else cell(r, {"epoch": b["epoch"], "gt": {t: g[r["epochs"].index(b["epoch"])] for t, g in r["gt"].items()}}))
-        lines.append("| " + " | ".join(row) + " |")
+    def at_best(r: dict, b: dict | None) -> str:
+        if not b:
+            return "-"
+        return cell({"epoch": b["epoch"], "gt": {t: g[r["epochs"].index(b["epoch"])] for t, g in r["gt"].items()}})
+
+    rows = [[label, *(at_best(r, r["best"].get(target)) for r in runs)]
+            for target, label in (("iou_mean", "best by IoU (GT)"), ("nmae_mean", "best by nMAE (GT)"))]
     names = list(dict.fromkeys(n for r in runs for n in r["criteria"]))
-    for name in names:
-        lines.append("| " + " | ".join([f"`{name}`", *(cell(r, r["choice"].get(name)) for r in runs)]) + " |")
-    return lines
+    rows += [[f"`{name}`", *(cell(r["choice"].get(name)) for r in runs)] for name in names]
+    return md_table(head, rows)
 
 
 def markdown(report: dict) -> str:
@@ -115,25 +107,10 @@ def markdown(report: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _clean(v: Any) -> Any:
-    """JSON without NaN / Infinity: non-finite floats become their names as strings."""
-    if isinstance(v, float) and not math.isfinite(v):
-        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf")
-    if isinstance(v, dict):
-        return {k: _clean(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_clean(x) for x in v]
-    return v
-
-
 NAME = "criteria-study"  # the report's default file name
 
 
 def write_report(report: dict, out: Path, name: str = NAME) -> list[Path]:
     """``OUT/<name>.{json,md}`` (default ``criteria-study``; another name keeps a study beside it)."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     report = {**report, "created": datetime.now(timezone.utc).isoformat(timespec="seconds")}
-    text = json.dumps(_clean(report), indent=2)
-    md = markdown(report)
-    return write_texts({out / f"{name}.json": text, out / f"{name}.md": md})
+    return list(write_pair(out, name, report, markdown(report)))

@@ -1,7 +1,7 @@
 """How much of the instruments each hole-mask expansion misses (`make bench-mask-leak`).
 
-``python -m strasnet.bench.mask_leak --data DATASET [--split test] [--expansions grid sampled ...]``
-writes ``reports/mask-leak.{json,md}`` (``--name``: another file name).
+`strasnet bench mask-leak --data DATASET [--split test] [--expansions grid --expansions sampled ...]`
+(:func:`bench`) writes ``reports/mask-leak.{json,md}`` (``--name``: another file name).
 
 beta inpaints the hole grown from m_s, the mask rendered at the measured joints k_s
 (:mod:`strasnet.models.backgroundizer`). Where k_s is wrong the real instrument can lie partly
@@ -30,7 +30,6 @@ Draws are seeded (``--seed``). The statistics and the Markdown are
 
 from __future__ import annotations
 
-import argparse
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -146,29 +145,11 @@ def measure(data: str | Path, split: str = "test", expansions: Sequence[str] = D
     return {**raw, "summary": summarise(raw, worst)}
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m strasnet.bench.mask_leak", description=__doc__.split("\n")[0])
-    p.add_argument("--data", type=Path, required=True, help="a dataset with true masks or true joints k")
-    p.add_argument("--split", default="test")
-    p.add_argument("--expansions", nargs="+", default=list(DEFAULT_EXPANSIONS),
-                   help="expansion names, optionally with options, e.g. sampled:n=64 box:t=2sigma:levels=3")
-    p.add_argument("--size", type=int, nargs=2, default=None, metavar=("H", "W"), help="beta's image size (default: the dataset's)")
-    p.add_argument("--seed", type=int, default=0, help="of the sampled expansions' draws")
-    p.add_argument("--batch-size", type=int, default=32)
-    p.add_argument("--max-frames", type=int, default=None)
-    p.add_argument("--out", type=Path, default=Path("reports"), help="where <name>.{json,md} go")
-    p.add_argument("--name", default=NAME, help="the report's file name (a second dataset's report beside the first)")
-    args = p.parse_args(argv)
-    from strasnet.errors import UserError
-
-    try:
-        report = measure(args.data, args.split, args.expansions, args.size, args.seed, args.batch_size, args.max_frames)
-    except UserError as e:
-        raise SystemExit(f"bench-mask-leak: {e}") from None
-    for path in write_report(report, args.out, args.name):
+def bench(data: str | Path, split: str = "test", expansions: Sequence[str] = DEFAULT_EXPANSIONS,
+          size: Sequence[int] | None = None, seed: int = 0, batch_size: int = 32, max_frames: int | None = None,
+          out: str | Path = "reports", name: str = NAME) -> list[Path]:
+    """`strasnet bench mask-leak`: :func:`measure`, then ``OUT/<name>.{json,md}``."""
+    paths = write_report(measure(data, split, expansions, size, seed, batch_size, max_frames), out, name)
+    for path in paths:
         print(f"wrote {path}")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
+    return paths

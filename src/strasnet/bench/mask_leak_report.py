@@ -5,14 +5,13 @@ frames, per instrument, and the share of the image masked. The measurement is
 
 from __future__ import annotations
 
-import json
-import math
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from strasnet.paths import write_texts
+from strasnet.evaluation.tables import fmt, md_table
+from strasnet.result_files import write_pair
 
 ABOUT = {
     "m(k)": "the mask at the true joints k, not expanded: the renderer's own disagreement with the true masks",
@@ -74,7 +73,8 @@ def summarise(raw: dict[str, Any], worst: int = 5) -> dict[str, dict[str, Any]]:
 
 
 def _pct(v: float | None) -> str:
-    return "-" if v is None or math.isnan(v) else f"{100 * v:.1f}"
+    """A share in per cent with one decimal (``-`` for none)."""
+    return fmt(None if v is None else 100 * v, ".1f")
 
 
 def _options(name: str, kw: dict[str, Any]) -> str:
@@ -106,23 +106,18 @@ def markdown(report: dict[str, Any]) -> str:
         "Leak: the share of a frame's true instrument pixels outside the hole (they stay in x_b); "
         "statistics over the frames with instrument pixels, `pooled` = all leaked pixels / all instrument "
         "pixels. Area: the share of the image inside the hole. Percentages. ms / frame: wall time of the hole "
-        f"on this CPU, {report.get('torch_threads', '?')} torch thread(s), whatever else ran.",
+        f"on this CPU, {report['torch_threads']} torch thread(s), whatever else ran.",
         "",
-        "| expansion | options | leak mean | median | p95 | max | pooled | frames leaking | frames > 10 % "
-        "| area mean | area p95 | ms / frame |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    for row, r in s.items():
-        opts = _options(row, report["expansions"][row]) if row in report["expansions"] else ""
-        lines.append(f"| `{row}` | {opts} | {_pct(r['mean'])} | {_pct(r['median'])} | {_pct(r['p95'])} | {_pct(r['max'])} "
-                     f"| {_pct(r['pooled'])} | {_pct(r['frames_leaking'])} | {_pct(r['frames_over_10pct'])} "
-                     f"| {_pct(r['area_mean'])} | {_pct(r['area_p95'])} | {r['ms_per_frame']:.1f} |")
-    lines += ["", "Per instrument (its own pixels, over the frames where it is visible):", "",
-              "| expansion | instrument | frames | leak mean | p95 | max | pooled |", "|---|---|---:|---:|---:|---:|---:|"]
-    for row, r in s.items():
-        for name, q in r["per_instrument"].items():
-            lines.append(f"| `{row}` | {name} | {q['frames']} | {_pct(q['mean'])} | {_pct(q['p95'])} | {_pct(q['max'])} "
-                         f"| {_pct(q['pooled'])} |")
+    head = ["expansion", "options", "leak mean", "median", "p95", "max", "pooled", "frames leaking", "frames > 10 %",
+            "area mean", "area p95", "ms / frame"]
+    keys = ("mean", "median", "p95", "max", "pooled", "frames_leaking", "frames_over_10pct", "area_mean", "area_p95")
+    lines += md_table(head, ([f"`{row}`", _options(row, report["expansions"][row]) if row in report["expansions"] else "",
+                              *(_pct(r[k]) for k in keys), fmt(r["ms_per_frame"], ".1f")] for row, r in s.items()))
+    lines += ["", "Per instrument (its own pixels, over the frames where it is visible):", ""]
+    lines += md_table(["expansion", "instrument", "frames", "leak mean", "p95", "max", "pooled"],
+                      ([f"`{row}`", name, q["frames"], *(_pct(q[k]) for k in ("mean", "p95", "max", "pooled"))]
+                       for row, r in s.items() for name, q in r["per_instrument"].items()))
     lines += ["", "Worst frames (frame id: leak %):", ""]
     for row, r in s.items():
         lines.append(f"- `{row}`: " + ", ".join(f"{x['frame']}: {_pct(x['leak'])}" for x in r["worst"]))
@@ -134,6 +129,5 @@ def markdown(report: dict[str, Any]) -> str:
 
 
 def write_report(report: dict[str, Any], out: str | Path, name: str = NAME) -> list[Path]:
-    out = Path(out)
-    text, md = json.dumps(report, indent=1), markdown(report)
-    return write_texts({out / f"{name}.json": text, out / f"{name}.md": md})
+    """``OUT/<name>.{json,md}`` (:func:`strasnet.result_files.write_pair`)."""
+    return list(write_pair(out, name, report, markdown(report)))

@@ -1,7 +1,7 @@
 """Inference speed of the regressor psi and of the two renderers, on the CPU and on CUDA when present.
 
-``python -m strasnet.bench.speed`` (``make bench-speed``) writes ``reports/bench-speed.json`` and
-``reports/bench-speed.md`` and prints the tables. What is measured, and why so:
+`strasnet bench speed` (``make bench-speed``, :func:`bench`) writes ``reports/bench-speed.json``
+and ``reports/bench-speed.md`` and prints the tables. What is measured, and why so:
 
 - psi as deployed: eval mode, ``torch.inference_mode``, through the runners of
   :mod:`strasnet.inference.runtime` (backends float32, float32-cl, bf16, bf16-cl, bf16-model-cl,
@@ -28,11 +28,10 @@ to ``warmup_s`` seconds (CUDA kernels, cuDNN's algorithm search, the allocator's
 then up to ``runs`` timed calls, stopping early once ``budget_s`` seconds have been spent (at least
 one call): the median is what is reported, robust to the spikes other people's jobs cause on a
 shared machine, and the number of calls behind it is reported too. On CUDA every call is
-bracketed by ``torch.cuda.synchronize``. A full CPU run takes about six minutes on two shared cores;
-``--quick`` (the goals' rows at batch 1) about a minute; ``--backends``, ``--sizes``,
-``--regressors``, ``--parts`` and ``--latency-only`` pick rows.
+bracketed by ``torch.cuda.synchronize``. ``--quick`` times the goals' rows alone, at batch 1;
+``--backends``, ``--sizes``, ``--regressors``, ``--parts`` and ``--latency-only`` pick rows.
 
-Here: the run over devices, parts, sizes and backends, and the command line. What is timed is in
+Here: the run over devices, parts, sizes and backends, and what the command does with its options. What is timed is in
 :mod:`strasnet.bench.speed_psi` and :mod:`strasnet.bench.speed_parts`, the goals and the loop hook
 in :mod:`strasnet.bench.speed_goals`, the report in :mod:`strasnet.bench.speed_report`, the
 machine's facts in :mod:`strasnet.bench.machine`.
@@ -40,7 +39,6 @@ machine's facts in :mod:`strasnet.bench.machine`.
 
 from __future__ import annotations
 
-import argparse
 import os
 import platform
 import sys
@@ -64,6 +62,7 @@ from strasnet.bench.speed_parts import (
 from strasnet.bench.speed_psi import GEMM_N, bench_psi, build_psi, gemm_rates, gflop_per_frame
 from strasnet.bench.speed_predict import predict_loops
 from strasnet.bench.speed_report import to_markdown, write_reports
+from strasnet.errors import UsageError
 from strasnet.inference.model_file import load_model
 from strasnet.inference.runtime import BACKENDS, cpu_bf16_flags
 from strasnet.paths import CONF_DIR
@@ -222,17 +221,18 @@ def parse_size(text: str) -> tuple[int, int]:
     try:
         h, w = (int(v) for v in text.lower().split("x"))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"--sizes: '{text}' is not HEIGHTxWIDTH (e.g. 570x760)") from None
+        raise UsageError(f"--sizes: '{text}' is not HEIGHTxWIDTH (e.g. 570x760)") from None
     if h < 4 or w < 4:
-        raise argparse.ArgumentTypeError(f"--sizes: '{text}' is smaller than 4 x 4")
+        raise UsageError(f"--sizes: '{text}' is smaller than 4 x 4")
     return h, w
 
 
-def _csv(text: str) -> list[str]:
-    return [v.strip() for v in text.split(",") if v.strip()]
+def csv_list(text: str | None) -> list[str] | None:
+    """``'a, b,c'`` -> ``['a', 'b', 'c']``; None stays None."""
+    return None if text is None else [v.strip() for v in text.split(",") if v.strip()]
 
 
-# --quick: the rows of the goals alone, for a check in about a minute
+# --quick: the rows of the goals alone, at batch 1
 QUICK = {"sizes": [(570, 760)], "parts": ["regressors"], "backends": ["float32-cl", "bf16-cl", "onnx"],
          "budget_s": 1.0, "latency_only": True}
 
@@ -241,66 +241,43 @@ def _log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m strasnet.bench.speed", description=__doc__.split("\n\n")[0])
-    p.add_argument("--sizes", type=lambda t: [parse_size(v) for v in _csv(t)],
-                   default=None, help="HxW,HxW,... (default 570x760,128x160,64x80)")
-    p.add_argument("--regressors", type=_csv, default=list(REGRESSORS),
-                   help="names of conf/regressor/*.yaml (default resnet50,efficientnet_lite0; resnet18 too)")
-    p.add_argument("--backends", type=_csv, default=None,
-                   help=f"psi's backends (default {','.join(PSI_BACKENDS)}; bf16-model-cl too)")
-    p.add_argument("--models", type=_csv, default=[],
-                   help="model files (strasnet export) to time at their own size: bf16's cost on trained weights")
-    p.add_argument("--predict-model", default=None,
-                   help="a model file whose whole `strasnet predict` loop is timed on generated clips")
-    p.add_argument("--devices", type=_csv, default=None, help="cpu,cuda (default: cpu, and cuda when available)")
-    p.add_argument("--parts", type=_csv, default=None, help="regressors,soft,reference (default all)")
-    p.add_argument("--batch", type=int, default=BATCH, help="throughput and soft-renderer batch (default 16)")
-    p.add_argument("--latency-only", action="store_true", help="psi at batch 1 only (no throughput calls)")
-    p.add_argument("--max-call-s", type=float, default=10.0,
-                   help="leave out a throughput call expected to take longer (default 10 s)")
-    p.add_argument("--quick", action="store_true",
-                   help="the goals' rows only: 570x760, float32-cl / bf16-cl / onnx, batch 1, 1 s each")
-    p.add_argument("--runs", type=int, default=20, help="most timed calls per measurement (default 20)")
-    p.add_argument("--budget-s", type=float, default=None, help="seconds of timed calls per measurement (default 2)")
-    p.add_argument("--warmup-s", type=float, default=0.5, help="seconds of warm-up calls, at least one (default 0.5)")
-    p.add_argument("--gemm-n", type=int, default=GEMM_N,
-                   help="size of the GEMM whose float32 / bf16 rates are reported (default 2048; emulated "
-                        "bf16 runs a 2048 GEMM in about a minute a call)")
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
-    p.add_argument("--out", default="reports", help="folder of bench-speed.json / .md (default reports)")
-    args = p.parse_args(argv)
-    preset = QUICK if args.quick else {}
-    pick = lambda key, default: getattr(args, key) if getattr(args, key) is not None else preset.get(key, default)  # noqa: E731
-    if args.threads is not None:
-        torch.set_num_threads(args.threads)
+def bench(sizes: str | None = None, regressors: str = ",".join(REGRESSORS), backends: str | None = None,
+          models: str | None = None, predict_model: str | None = None, devices: str | None = None,
+          parts: str | None = None, batch: int = BATCH, latency_only: bool = False, max_call_s: float = 10.0,
+          quick: bool = False, runs: int = 20, budget_s: float | None = None, warmup_s: float = 0.5,
+          gemm_n: int = GEMM_N, threads: int | None = None, out: str | Path = "reports",
+          command: str | None = None) -> tuple[Path, Path]:
+    """`strasnet bench speed`: the options as the command takes them (comma-separated lists,
+    None for the default or ``--quick``'s), the run, the report in ``out``; returns its paths."""
+    preset = QUICK if quick else {}
+    given = {"sizes": None if sizes is None else [parse_size(v) for v in csv_list(sizes)],
+             "parts": csv_list(parts), "budget_s": budget_s, "backends": csv_list(backends)}
+    pick = lambda key, default: given[key] if given[key] is not None else preset.get(key, default)  # noqa: E731
+    if threads is not None:
+        torch.set_num_threads(threads)
     cudnn_was = torch.backends.cudnn.benchmark
     torch.backends.cudnn.benchmark = True  # fixed sizes: let cuDNN pick its fastest algorithms
     try:
         result = run_benchmark(
             sizes=pick("sizes", list(SIZES)),
-            regressors=args.regressors,
-            devices=args.devices,
+            regressors=csv_list(regressors),
+            devices=csv_list(devices),
             parts=pick("parts", list(PARTS)),
-            batch=args.batch,
-            runs=args.runs,
+            batch=batch,
+            runs=runs,
             budget_s=pick("budget_s", 2.0),
-            warmup_s=args.warmup_s,
+            warmup_s=warmup_s,
             backends=pick("backends", list(PSI_BACKENDS)),
-            models=args.models,
-            loops=predict_loops(args.predict_model, log=_log) if args.predict_model else (),
-            gemm_n=args.gemm_n,
-            max_call_s=0.0 if (args.latency_only or preset.get("latency_only")) else args.max_call_s,
+            models=csv_list(models) or [],
+            loops=predict_loops(predict_model, log=_log) if predict_model else (),
+            gemm_n=gemm_n,
+            max_call_s=0.0 if (latency_only or preset.get("latency_only")) else max_call_s,
             log=_log,
-            command=" ".join(["python -m strasnet.bench.speed", *(sys.argv[1:] if argv is None else argv)]),
+            command=command,
         )
     finally:
         torch.backends.cudnn.benchmark = cudnn_was
-    json_path, md_path = write_reports(result, args.out)
+    json_path, md_path = write_reports(result, out)
     print(to_markdown(result))
     print(f"wrote {json_path} and {md_path}")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
+    return json_path, md_path

@@ -3,48 +3,42 @@ then one table per part that was run) beside ``bench-speed.json`` (the result di
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 from typing import Any
 
-from strasnet.evaluation.tables import md_table
-from strasnet.paths import write_texts
+from strasnet.evaluation.tables import fmt, md_table
+from strasnet.result_files import write_pair
+
+NAME = "bench-speed"
 
 
 def _size(row: dict[str, Any]) -> str:
     return f"{row['height']} x {row['width']}"
 
 
-def _num(value: float | None, fmt: str = ".1f") -> str:
-    return "-" if value is None else format(value, fmt)
-
-
 def _load(row: dict[str, Any]) -> str:
-    load = row.get("load_1min")
-    return "-" if load is None else f"{load:.1f}"
+    return fmt(row["load_1min"], ".1f")
 
 
 def machine_lines(result: dict[str, Any]) -> list[str]:
     """The report's head: the command, the machine, the load and the timing settings."""
     m, s = result["machine"], result["settings"]
-    load = m.get("load_average")
-    load_end = m.get("load_average_end")
+    load, load_end = m["load_average"], m["load_average_end"]
     lines = [
         "# Inference speed of psi and the renderers",
         "",
-        f"Written by `{result.get('command') or 'strasnet.bench.speed.run_benchmark'}` on {result['date']} "
-        f"(`make bench-speed`; {result.get('wall_s', 0):.0f} s).",
+        f"Written by `{result['command'] or 'strasnet.bench.speed.run_benchmark'}` on {result['date']} "
+        f"(`make bench-speed`; {fmt(result['wall_s'], '.0f')} s).",
         "",
         f"- CPU: {m['cpu']}, {m['cpu_count']} cores seen, torch threads {m['torch_threads']}",
         f"- torch {m['torch']} (built for CUDA {m['cuda'] or 'none'}), Python {m['python']}, {m['platform']}",
         "- devices: " + "; ".join(f"{d}: {name}" for d, name in m["devices"].items()),
     ]
-    flags = m.get("cpu_bf16")
-    if flags is not None:
-        lines.append("- native bf16 on the CPU: " + (", ".join(flags) if flags else
-                     "none (no avx512_bf16 / amx_bf16 in /proc/cpuinfo: torch emulates bf16 on it)"))
-    for device, rates in (result.get("gemm") or {}).items():
+    flags = m["cpu_bf16"]
+    lines.append("- native bf16 on the CPU: " + (", ".join(flags) if flags else
+                 "none (no avx512_bf16 / amx_bf16 in /proc/cpuinfo: torch emulates bf16 on it)"))
+    for device, rates in result["gemm"].items():
         lines.append(f"- {device} GEMM {rates['float32']['n']} x {rates['float32']['n']}, measured in this run: "
                      + ", ".join(f"{k} {v['gflop_per_s']:.0f} GFLOP/s" for k, v in rates.items()))
     if "opengl" in m:
@@ -56,7 +50,7 @@ def machine_lines(result: dict[str, Any]) -> list[str]:
             "1-minute load when each row started, this benchmark's own threads included (about the thread "
             "count once it runs): a value well above the core count means other jobs shared the cores"
         )
-    busy = m.get("busy_processes")
+    busy = m["busy_processes"]
     if busy is not None:
         lines.append("- other processes busy at the start (% of one core over 0.5 s): "
                      + (", ".join(f"{p['name']} ({p['pid']}) {p['cpu_percent']:.0f} %" for p in busy) or "none"))
@@ -79,10 +73,10 @@ def goal_lines(result: dict[str, Any]) -> list[str]:
     def faster(g):
         f = g.get("faster_disagreeing")
         return "-" if not f else (f"{f['backend']}: {f['frames_per_s']:.1f} frames / s, max abs d "
-                                  f"{_num(f['max_abs_diff_vs_float32'], '.1e')}")
+                                  f"{fmt(f['max_abs_diff_vs_float32'], '.1e')}")
 
-    rows = ([g["goal"], f"{g['target_frames_per_s']:.0f}", _num(g["frames_per_s"]), g["backend"] or "-",
-             _num(g["max_abs_diff_vs_float32"], ".1e"), _num(g["ceiling_frames_per_s"]), verdict[g["met"]], faster(g)]
+    rows = ([g["goal"], fmt(g["target_frames_per_s"], ".0f"), fmt(g["frames_per_s"], ".1f"), g["backend"] or "-",
+             fmt(g["max_abs_diff_vs_float32"], ".1e"), fmt(g["ceiling_frames_per_s"], ".1f"), verdict[g["met"]], faster(g)]
             for g in result["goals"])
     return [
         "## Goals (issue 11)",
@@ -107,12 +101,12 @@ def regressor_lines(result: dict[str, Any]) -> list[str]:
     head = ["regressor", "parameters", "device", "size", "backend", "GFLOP / frame", "latency ms (batch 1)",
             "frames / s", "GFLOP/s", "of bf16 GEMM", "of float32 GEMM", f"images / s (batch {batch})",
             "max abs d vs float32", "load"]
-    rows = ([f"{r['name']} ({r['backbone']} / {r['cut'] or 'default'})", f"{r['parameters_M']:.2f} M", r["device"],
-             _size(r), r["runner"], f"{r['gflop_per_frame']:.2f}", f"{r['latency_ms']:.1f} (n={r['latency_runs']})",
-             f"{r['frames_per_s']:.1f}", f"{r['gflop_per_s']:.0f}", f"{100 * r['fraction_of_bf16_gemm']:.0f} %",
-             f"{100 * r['fraction_of_float32_gemm']:.0f} %",
-             f"{r['throughput_images_per_s']:.1f} (n={r['batch_runs']})" if r["batch_ms"] else "-",
-             f"{r['max_abs_diff_vs_float32']:.1e}", _load(r)]
+    rows = ([f"{r['name']} ({r['backbone']} / {r['cut'] or 'default'})", f"{fmt(r['parameters_M'])} M", r["device"],
+             _size(r), r["runner"], fmt(r["gflop_per_frame"]), f"{fmt(r['latency_ms'], '.1f')} (n={r['latency_runs']})",
+             fmt(r["frames_per_s"], ".1f"), fmt(r["gflop_per_s"], ".0f"), f"{fmt(100 * r['fraction_of_bf16_gemm'], '.0f')} %",
+             f"{fmt(100 * r['fraction_of_float32_gemm'], '.0f')} %",
+             f"{fmt(r['throughput_images_per_s'], '.1f')} (n={r['batch_runs']})" if r["batch_ms"] else "-",
+             fmt(r["max_abs_diff_vs_float32"], ".1e"), _load(r)]
             for r in result["regressors"])
     skipped = [r for r in result["regressors"] if r["batch_skipped"]]
     note = []
@@ -143,12 +137,11 @@ def loop_lines(result: dict[str, Any]) -> list[str]:
             "start-up s", "load"]
 
     def part(r, p):
-        v = (r.get("parts_frames_per_s") or {}).get(p)
-        return "-" if v is None else f"{v:.0f}"
+        return fmt((r.get("parts_frames_per_s") or {}).get(p), ".0f")
 
-    rows = ([r["name"], r["backend"] or "-", r["device"], _size(r), r["frames"], f"{r['seconds']:.2f}",
-             f"{r['frames_per_s']:.1f}", *(part(r, p) for p in parts),
-             f"{r['startup_s']:.2f}" if r.get("startup_s") is not None else "-", _load(r)] for r in result["loops"])
+    rows = ([r["name"], r["backend"] or "-", r["device"], _size(r), r["frames"], fmt(r["seconds"]),
+             fmt(r["frames_per_s"], ".1f"), *(part(r, p) for p in parts), fmt(r.get("startup_s")), _load(r)]
+            for r in result["loops"])
     note = ("`strasnet predict` on generated clips (mp4, decoded with PyAV), model file "
             "`--predict-model`; the default settings unless the name says otherwise (batch 16, backend "
             "auto, One-Euro filter, no overlay, no fit score); frames / s of the loop over the frames, after "
@@ -160,16 +153,16 @@ def loop_lines(result: dict[str, Any]) -> list[str]:
 def soft_lines(result: dict[str, Any]) -> list[str]:
     """The table of the analytic soft renderer."""
     head = ["device", "size", "batch", "forward ms / batch", "forward + backward ms / batch", "forward ms / frame", "load"]
-    rows = ([r["device"], _size(r), r["batch"], f"{r['forward_ms']:.1f} (n={r['forward_runs']})",
-             f"{r['forward_backward_ms']:.1f} (n={r['forward_backward_runs']})", f"{r['forward_ms_per_frame']:.1f}",
-             _load(r)] for r in result["soft_renderer"])
+    rows = ([r["device"], _size(r), r["batch"], f"{fmt(r['forward_ms'], '.1f')} (n={r['forward_runs']})",
+             f"{fmt(r['forward_backward_ms'], '.1f')} (n={r['forward_backward_runs']})",
+             fmt(r["forward_ms_per_frame"], ".1f"), _load(r)] for r in result["soft_renderer"])
     return ["## Analytic soft renderer (random joints)", "", *md_table(head, rows), ""]
 
 
 def reference_lines(result: dict[str, Any]) -> list[str]:
     """The table of the VTK reference renderer."""
     head = ["size", "supersample", "ms / frame", "frames / s", "frames timed", "load"]
-    rows = ([_size(r), r["supersample"], f"{r['ms_per_frame']:.1f}", f"{r['frames_per_s']:.1f}", r["frames"], _load(r)]
+    rows = ([_size(r), r["supersample"], fmt(r["ms_per_frame"], ".1f"), fmt(r["frames_per_s"], ".1f"), r["frames"], _load(r)]
             for r in result["reference_renderer"])
     return [
         "## Reference renderer (VTK off-screen; shaded image and masks read back, one frame per call)",
@@ -182,11 +175,11 @@ def reference_lines(result: dict[str, Any]) -> list[str]:
 def to_markdown(result: dict[str, Any]) -> str:
     """The report: the machine, then one table per part (only those that were run)."""
     lines = machine_lines(result)
-    if result.get("goals"):
+    if result["goals"]:
         lines += goal_lines(result)
     if result["regressors"]:
         lines += regressor_lines(result)
-    if result.get("loops"):
+    if result["loops"]:
         lines += loop_lines(result)
     if result["soft_renderer"]:
         lines += soft_lines(result)
@@ -196,8 +189,5 @@ def to_markdown(result: dict[str, Any]) -> str:
 
 
 def write_reports(result: dict[str, Any], out_dir: str | os.PathLike = "reports") -> tuple[Path, Path]:
-    """``bench-speed.json`` and ``bench-speed.md`` in ``out_dir`` (created if needed)."""
-    out = Path(out_dir)
-    json_path, md_path = write_texts({out / "bench-speed.json": json.dumps(result, indent=2) + "\n",
-                                      out / "bench-speed.md": to_markdown(result)})
-    return json_path, md_path
+    """``bench-speed.json`` and ``bench-speed.md`` in ``out_dir`` (:func:`strasnet.result_files.write_pair`)."""
+    return write_pair(out_dir, NAME, result, to_markdown(result))

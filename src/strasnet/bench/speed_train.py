@@ -1,5 +1,5 @@
-"""The bottleneck's training step on the CPU: ``python -m strasnet.bench.speed_train``
-(``make bench-train-step``) prints the tables and writes ``reports/bench-train-step.{json,md}``.
+"""The bottleneck's training step on the CPU: `strasnet bench train-step` (``make bench-train-step``,
+:func:`bench`) prints the tables and writes ``reports/bench-train-step.{json,md}``.
 
 One step as ``BottleneckTask.training_step`` takes it, without Lightning around it: a batch of 16
 through beta (frozen), psi (EfficientNet-Lite0 / block4, as ``conf/regressor/``), rho (the
@@ -19,26 +19,25 @@ load and the busiest other processes are recorded at the start and at the end.
 
 from __future__ import annotations
 
-import argparse
-import json
 import statistics
-import sys
 import time
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import torch
 
 from strasnet.bench.machine import busy_processes, cpu_model, load_averages, versions
 from strasnet.bench.speed_parts import regressor_spec
 from strasnet.bench.speed_psi import GEMM_N, gemm_rates
-from strasnet.evaluation.tables import md_table
+from strasnet.errors import UsageError
+from strasnet.evaluation.tables import fmt, md_table
 from strasnet.inference.runtime import cpu_bf16_flags
-from strasnet.paths import write_texts
+from strasnet.result_files import write_pair
 from strasnet.robot.config import default_robot
 from strasnet.tasks.bottleneck import BottleneckTask
 
+NAME = "bench-train-step"
 SIZES = ((64, 80), (128, 160))
 BATCH = 16
 PRECISIONS = {"float32": False, "bf16-mixed": True}  # name -> bf16 autocast
@@ -180,8 +179,8 @@ def to_markdown(result: dict[str, Any]) -> str:
     m, g = result["machine"], result["gemm"]
     busy = lambda procs: ", ".join(f"{p['name']} {p['cpu_percent']:.0f} %" for p in procs or []) or "none"  # noqa: E731
     lines = ["# The bottleneck's training step on the CPU", "",
-             f"Written by `{result.get('command') or 'strasnet.bench.speed_train.run'}` on {result['date']} "
-             f"({result['wall_s']:.0f} s). Batch {result['settings']['batch']}, {result['settings']['threads']} torch "
+             f"Written by `{result['command'] or 'strasnet.bench.speed_train.run'}` on {result['date']} "
+             f"({fmt(result['wall_s'], '.0f')} s). Batch {result['settings']['batch']}, {result['settings']['threads']} torch "
              f"threads, median (min) of {result['settings']['rounds']} interleaved rounds.", "",
              f"- CPU: {m['cpu']}; native bf16: {', '.join(m['cpu_bf16']) or 'none (torch emulates bf16)'}",
              f"- {g['float32']['n']} x {g['float32']['n']} GEMM: float32 {g['float32']['gflop_per_s']:.0f} GFLOP/s, "
@@ -192,15 +191,15 @@ def to_markdown(result: dict[str, Any]) -> str:
     for h, w in sorted({(s["height"], s["width"]) for s in result["steps"]}):
         rows = [s for s in result["steps"] if (s["height"], s["width"]) == (h, w)]
         base = next((s for s in rows if s["variant"] == "float32"), None)
-        ratio = lambda s, key: f"{s[key] / base[key]:.2f}" if base else "-"  # noqa: E731
+        ratio = lambda s, key: fmt(s[key] / base[key]) if base else "-"  # noqa: E731
         lines += [f"## Step at {h} x {w}", ""]
         lines += md_table(["variant", "ms (median)", "ms (min)", "median / float32's", "min / float32's"],
-                          [[s["variant"], f"{s['median_ms']:.0f}", f"{s['min_ms']:.0f}", ratio(s, "median_ms"),
+                          [[s["variant"], fmt(s["median_ms"], ".0f"), fmt(s["min_ms"], ".0f"), ratio(s, "median_ms"),
                             ratio(s, "min_ms")] for s in rows])
         parts = [p for p in result["parts"] if (p["height"], p["width"]) == (h, w)]
         if parts:
             variants = list(dict.fromkeys(p["variant"] for p in parts))
-            cell = {(p["part"], p["variant"]): f"{p['median_ms']:.0f} ({p['min_ms']:.0f})" for p in parts}
+            cell = {(p["part"], p["variant"]): f"{fmt(p['median_ms'], '.0f')} ({fmt(p['min_ms'], '.0f')})" for p in parts}
             lines += ["", f"Parts at {h} x {w}, ms, median (min):", ""]
             lines += md_table(["part", *variants], [[part, *(cell[part, v] for v in variants)]
                                                     for part in dict.fromkeys(p["part"] for p in parts)])
@@ -208,24 +207,28 @@ def to_markdown(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(prog="python -m strasnet.bench.speed_train", description=__doc__.split("\n")[0])
-    ap.add_argument("--sizes", nargs="+", default=[f"{h}x{w}" for h, w in SIZES], help="HxW, e.g. 64x80 128x160")
-    ap.add_argument("--rounds", type=int, default=5)
-    ap.add_argument("--budget-s", type=float, default=300.0, help="per size: no new round after this")
-    ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--no-parts", action="store_true", help="the whole steps only")
-    ap.add_argument("--gemm-n", type=int, default=GEMM_N, help="size of the GEMM whose float32 / bf16 rates are reported")
-    ap.add_argument("--out", default="reports", help="folder of bench-train-step.{json,md}")
-    args = ap.parse_args(argv)
-    sizes = [tuple(int(v) for v in s.lower().split("x")) for s in args.sizes]
-    command = "python -m strasnet.bench.speed_train " + " ".join(argv if argv is not None else sys.argv[1:])
-    result = run(sizes, args.rounds, args.budget_s, not args.no_parts, args.threads, args.gemm_n,
-                 command=command.strip())
-    out, md = Path(args.out), to_markdown(result)
-    write_texts({out / "bench-train-step.json": json.dumps(result, indent=2) + "\n", out / "bench-train-step.md": md})
-    print(md)
+def write_report(result: dict[str, Any], out: str | Path = "reports") -> tuple[Path, Path]:
+    """``OUT/bench-train-step.{json,md}`` (:func:`strasnet.result_files.write_pair`)."""
+    return write_pair(out, NAME, result, to_markdown(result))
 
 
-if __name__ == "__main__":
-    main()
+def parse_sizes(sizes: Sequence[str]) -> list[tuple[int, int]]:
+    """``["64x80", "128x160"]`` -> ``[(64, 80), (128, 160)]``."""
+    out = []
+    for size in sizes:
+        parts = size.lower().split("x")
+        if len(parts) != 2 or not all(v.isdigit() and int(v) > 0 for v in parts):
+            raise UsageError(f"--sizes: '{size}' is not HxW (e.g. 64x80)")
+        out.append((int(parts[0]), int(parts[1])))
+    return out
+
+
+def bench(sizes: Sequence[str] = tuple(f"{h}x{w}" for h, w in SIZES), rounds: int = 5, budget_s: float = 300.0,
+          threads: int = 2, parts: bool = True, gemm_n: int = GEMM_N, out: str | Path = "reports",
+          command: str | None = None) -> tuple[Path, Path]:
+    """`strasnet bench train-step`: :func:`run` at ``sizes`` (``HxW``), the report in ``out``, the
+    tables printed; returns the report's paths."""
+    result = run(parse_sizes(sizes), rounds, budget_s, parts, threads, gemm_n, command=command)
+    paths = write_report(result, out)
+    print(to_markdown(result))
+    return paths

@@ -1,7 +1,7 @@
 """How well each uncertainty score ranks frames by their true error (`make bench-uncertainty`).
 
-``python -m strasnet.bench.uncertainty --models A.pt [B.pt ...] --data DATASET [--split test]``
-runs the model files on the dataset's frames of ``split`` that have ground-truth joints k (a
+`strasnet bench uncertainty --models A.pt [--models B.pt ...] --data DATASET [--split test]`
+(:func:`bench`) runs the model files on the dataset's frames of ``split`` that have ground-truth joints k (a
 semi-synthetic test split) and writes ``reports/bench-uncertainty.{json,md}``.
 
 The true per-frame error is the mean over joints of |k_hat - k| in normalised units (each joint
@@ -27,7 +27,6 @@ statistics and the Markdown are :mod:`strasnet.bench.uncertainty_report`.
 
 from __future__ import annotations
 
-import argparse
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -110,28 +109,11 @@ def measure(models: Sequence[str | Path], data: str | Path, split: str = "test",
     return {**raw, "keep": keep, "scores": score_rows(raw, keep)}
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m strasnet.bench.uncertainty", description=__doc__.split("\n")[0])
-    p.add_argument("--models", type=Path, nargs="+", required=True, help="model files (strasnet export)")
-    p.add_argument("--data", type=Path, required=True, help="a dataset with ground-truth joints k")
-    p.add_argument("--split", default="test")
-    p.add_argument("--no-tta", action="store_true", help="skip the test-time augmentation score")
-    p.add_argument("--batch-size", type=int, default=16)
-    p.add_argument("--device", default="cpu")
-    p.add_argument("--max-frames", type=int, default=None)
-    p.add_argument("--out", type=Path, default=Path("reports"), help="where the report goes")
-    args = p.parse_args(argv)
-    from strasnet.errors import UserError
-
-    try:
-        report = measure(args.models, args.data, args.split, not args.no_tta, args.batch_size, args.device,
-                         max_frames=args.max_frames)
-    except UserError as e:
-        raise SystemExit(f"bench-uncertainty: {e}") from None
-    for path in write_report(report, args.out):
+def bench(models: Sequence[str | Path], data: str | Path, split: str = "test", tta: bool = True,
+          batch_size: int = 16, device: str = "cpu", max_frames: int | None = None,
+          out: str | Path = "reports") -> list[Path]:
+    """`strasnet bench uncertainty`: :func:`measure`, then ``OUT/bench-uncertainty.{json,md}``."""
+    paths = write_report(measure(models, data, split, tta, batch_size, device, max_frames=max_frames), out)
+    for path in paths:
         print(f"wrote {path}")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
+    return paths

@@ -3,7 +3,6 @@ true per-frame error (torchmetrics), the error of the most trusted frames, and t
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Any
@@ -11,7 +10,10 @@ from typing import Any
 import torch
 from torchmetrics.functional import spearman_corrcoef
 
-from strasnet.paths import write_texts
+from strasnet.evaluation.tables import fmt, md_table
+from strasnet.result_files import write_pair
+
+NAME = "bench-uncertainty"
 
 # score -> (the error it is judged against, what that prediction is, per-joint score or per-frame)
 SCORES = {
@@ -75,10 +77,6 @@ def score_rows(raw: dict[str, Any], keep: float) -> dict[str, dict[str, Any]]:
     return rows
 
 
-def _f(v: float | None, digits: int = 3) -> str:
-    return "n/a" if v is None else f"{v:.{digits}f}"
-
-
 def markdown(report: dict[str, Any]) -> str:
     keep = report["keep"]
     pct = f"{keep:.0%}"
@@ -93,32 +91,31 @@ def markdown(report: dict[str, Any]) -> str:
         f"A good score ranks frames like their error (Spearman rho near 1) and its {pct} most trusted "
         "frames (lowest score) have a lower error than all frames (the oracle keeps the lowest true errors).",
         "",
-        f"| score | judges | Spearman rho | error, all | error, {pct} trusted | oracle {pct} |",
-        "|---|---|---:|---:|---:|---:|",
     ]
-    for name, row in report["scores"].items():
-        lines.append(f"| `{name}` | {row['judges']} | {_f(row['spearman'])} | {_f(row['error_all'], 4)} | "
-                     f"{_f(row['error_trusted'], 4)} | {_f(row['error_oracle'], 4)} |")
-    lines += ["", "Per instrument (the instrument's joints' error; std scores over its joints, the fit score per frame):",
-              "", "| score | instrument | Spearman rho | error, all | error, trusted |", "|---|---|---:|---:|---:|"]
-    for name, row in report["scores"].items():
-        for label, r in row["per_instrument"].items():
-            lines.append(f"| `{name}` | {label} | {_f(r['spearman'])} | {_f(r['error_all'], 4)} | {_f(r['error_trusted'], 4)} |")
+    scores = report["scores"]
+    lines += md_table(["score", "judges", "Spearman rho", "error, all", f"error, {pct} trusted", f"oracle {pct}"],
+                      ([f"`{name}`", row["judges"], fmt(row["spearman"], ".3f", "n/a"), fmt(row["error_all"], ".4f", "n/a"),
+                        fmt(row["error_trusted"], ".4f", "n/a"), fmt(row["error_oracle"], ".4f", "n/a")]
+                       for name, row in scores.items()))
+    lines += ["", "Per instrument (the instrument's joints' error; std scores over its joints, the fit score per frame):", ""]
+    lines += md_table(["score", "instrument", "Spearman rho", "error, all", "error, trusted"],
+                      ([f"`{name}`", label, fmt(r["spearman"], ".3f", "n/a"), fmt(r["error_all"], ".4f", "n/a"),
+                        fmt(r["error_trusted"], ".4f", "n/a")]
+                       for name, row in scores.items() for label, r in row["per_instrument"].items()))
     lines += ["", "Scores:", ""] + [f"- `{name}`: {ABOUT[name]}" for name in report["scores"]]
-    if report.get("fit_score_model") and report["fit_score_loss"] == "none":
+    if report["fit_score_model"] and report["fit_score_loss"] == "none":
         lines.append(f"- fit score from `{report['fit_score_model']}`: its fit's L_r was the pixel loss "
                      "(perceptual_backbone=none), so the score is the frame's mean squared pixel error.")
-    elif report.get("fit_score_model"):
+    elif report["fit_score_model"]:
         lines.append(f"- fit score from `{report['fit_score_model']}`: L_r = `{report['fit_score_loss']}` "
                      f"features (Gamma's weights as the fit used them: {report['fit_score_gamma_weights']}).")
     else:
         lines.append("- no fit score: no model file carries the decoder (`strasnet export --with-decoder`).")
-    if report.get("tta_variants"):
+    if report["tta_variants"]:
         lines.append("- TTA variants: " + ", ".join(f"{k} {v:g}" for k, v in report["tta_variants"]) + " (and the frame).")
     return "\n".join(lines) + "\n"
 
 
 def write_report(report: dict[str, Any], out: str | Path) -> list[Path]:
-    out = Path(out)
-    text, md = json.dumps(report, indent=1), markdown(report)
-    return write_texts({out / "bench-uncertainty.json": text, out / "bench-uncertainty.md": md})
+    """``OUT/bench-uncertainty.{json,md}`` (:func:`strasnet.result_files.write_pair`)."""
+    return list(write_pair(out, NAME, report, markdown(report)))

@@ -127,5 +127,5 @@ def smoke_bench(tmp_path_factory) -> Path:
     from strasnet.bench import accuracy
 
     work = tmp_path_factory.mktemp("smoke_bench")
-    assert accuracy.main(["--experiment", "smoke", "--seeds", "3", "--work", str(work), "--out", str(work / "rep")]) == 0
+    accuracy.bench(seeds=[3], experiment="smoke", work=work, out=work / "rep")
     return work

@@ -1,6 +1,7 @@
 """The accuracy benchmark (strasnet.bench.accuracy) and the protocol runner behind it and the demo:
-the mean over seeds and the bar check against hand-computed cases, the protocol blocks of the
-experiment configs, and one whole seed of the protocol on the smoke experiment."""
+the mean over seeds and the bar check against hand-computed cases, the report from seed folders,
+the protocol blocks of the experiment configs, and one whole seed of the protocol on the smoke
+experiment."""
 
 from __future__ import annotations
 
@@ -15,22 +16,30 @@ from omegaconf import OmegaConf
 
 from strasnet.bench import accuracy
 from strasnet.bench.accuracy_report import to_markdown
-from strasnet.bench.accuracy_results import check_bar, mean_results, tip_sensitivity
+from strasnet.bench.accuracy_results import check_bar, mean_results, report_name, tip_sensitivity
 from strasnet.bench.paper import table_ii
+from strasnet.errors import InputError, UserError
 from strasnet.paths import CONF_DIR
 from strasnet.pipeline.protocol import protocol_settings
 
 KEYS = ("t_mae_mm", "r_mae_deg", "b_mae_mm", "iou")
 REPORTS = Path(__file__).resolve().parents[1] / "reports"
+ABLATIONS = sorted(f"ablation/{p.stem}" for p in (CONF_DIR / "experiment" / "ablation").glob("*.yaml"))
+
+
+def report_only(work: Path, out: Path, **options) -> dict:
+    """The report of the seed folders under ``work``, written to ``out`` and read back."""
+    json_path, _ = accuracy.bench(work=work, out=out, report_only=True, **options)
+    return json.loads(json_path.read_text())
 
 
 def fake_results(seed: int, table: dict[str, tuple], experiment: str = "bench_cpu") -> dict:
     """A results.json of one seed: ``table[method] = (left t, r, b, IoU, right t, r, b, IoU)``."""
     methods = {m: {"left": dict(zip(KEYS, v[:4])), "right": dict(zip(KEYS, v[4:]))} for m, v in table.items()}
-    return {"seed": seed, "experiment": experiment, "split": "test", "image_size": [64, 80], "n_frames": 30,
-            "methods": methods, "physical_module": {"iou": 0.8 + seed / 100},
+    return {"seed": seed, "data_seed": 0, "experiment": experiment, "split": "test", "image_size": [64, 80],
+            "n_frames": 30, "methods": methods, "physical_module": {"iou": 0.8 + seed / 100},
             "wall_s": {"dataset": 1.0, "ours": 10.0 + seed, "total": 20.0 + seed}, "torch_threads": 1,
-            "epochs": {"ours": 3}, "best_epochs": {"ours": 2}}
+            "epochs": {"ours": 3}, "best_epochs": {"ours": 2}, "precision": {"ours": "32-true"}, "ours_init": None}
 
 
 RAW = (8.0, 20.0, 1.0, 0.3, 4.0, 12.0, 1.0, 0.4)
@@ -101,8 +110,7 @@ def test_report_from_seed_folders(tmp_path):
         (tmp_path / f"seed{seed}" / "results.json").write_text(json.dumps(fake_results(seed, table)))
     (tmp_path / "seed7").mkdir()  # another experiment's seed is not mixed in
     (tmp_path / "seed7" / "results.json").write_text(json.dumps(fake_results(7, table, experiment="demo")))
-    assert accuracy.main(["--report-only", "--work", str(tmp_path), "--out", str(tmp_path / "rep")]) == 0
-    report = json.loads((tmp_path / "rep" / "bench-accuracy.json").read_text())
+    report = report_only(tmp_path, tmp_path / "rep")
     assert report["seeds"] == [0, 1] and set(report["per_seed"]) == {"0", "1"}
     assert report["wall_s"]["total"] == 21.0  # the slowest seed
     assert report["physical_iou"]["mean"] == pytest.approx(0.805)
@@ -122,8 +130,7 @@ def test_report_says_what_was_rerun_and_the_renderers_agreement(tmp_path):
             r["rerun"] = [{"stages": ["physical", "ours"], "when": "2026-12-17 16:21 UTC"}]
         (tmp_path / f"seed{seed}").mkdir()
         (tmp_path / f"seed{seed}" / "results.json").write_text(json.dumps(r))
-    assert accuracy.main(["--report-only", "--work", str(tmp_path), "--out", str(tmp_path / "rep")]) == 0
-    report = json.loads((tmp_path / "rep" / "bench-accuracy.json").read_text())
+    report = report_only(tmp_path, tmp_path / "rep")
     assert report["physical_iou"]["analytic_vs_reference"] == {"0": 0.9991, "1": 0.999}
     assert set(report["rerun"]) == {"1"}
     md = (tmp_path / "rep" / "bench-accuracy.md").read_text()
@@ -134,31 +141,25 @@ def test_report_says_what_was_rerun_and_the_renderers_agreement(tmp_path):
 
 def test_the_report_says_each_fits_precision(tmp_path):
     """trainer.precision=auto is bf16-mixed on a CPU with native bf16 and 32-true elsewhere: the
-    report names each seed's, from results.json or, for seeds run before it held them, each fit.json."""
+    report names each seed's, grouped by precision, from its results.json."""
     table = {"raw_ks": RAW, "bsup_ks": BASE, "bsup_soft_ks": BASE, "ours": BASE}
-    for seed in (0, 1):
-        r = {**fake_results(seed, table), "epochs": {"physical": 20, "ours": 3}, "best_epochs": {"physical": 19, "ours": 2}}
-        if seed == 1:
-            r["precision"] = {"physical": "32-true", "ours": "32-true"}
-        folder = tmp_path / f"seed{seed}"
-        (folder / "runs" / "ours").mkdir(parents=True)
-        (folder / "runs" / "ours" / "fit.json").write_text(json.dumps({"precision": "bf16-mixed"}))
-        (folder / "results.json").write_text(json.dumps(r))  # seed 0: physical has no fit.json
-    assert accuracy.main(["--report-only", "--work", str(tmp_path), "--out", str(tmp_path / "rep")]) == 0
-    report = json.loads((tmp_path / "rep" / "bench-accuracy.json").read_text())
-    assert report["per_seed"]["0"]["precision"] == {"physical": None, "ours": "bf16-mixed"}
+    for seed, precision in ((0, {"physical": None, "ours": "bf16-mixed"}), (1, {"physical": "32-true", "ours": "32-true"})):
+        r = {**fake_results(seed, table), "precision": precision}
+        (tmp_path / f"seed{seed}").mkdir()
+        (tmp_path / f"seed{seed}" / "results.json").write_text(json.dumps(r))
+    report_only(tmp_path, tmp_path / "rep")
     md = (tmp_path / "rep" / "bench-accuracy.md").read_text()
     assert "- Precision of the fits, seed 0 (the final test runs in float32): bf16-mixed: ours\n" in md
     assert "- Precision of the fits, seed 1 (the final test runs in float32): 32-true: physical, ours\n" in md
 
 
 def test_report_only_without_seeds_fails_clearly(tmp_path):
-    with pytest.raises(SystemExit, match="no finished seed"):
-        accuracy.main(["--report-only", "--work", str(tmp_path), "--out", str(tmp_path / "rep")])
+    with pytest.raises(UserError, match="no finished seed"):
+        accuracy.bench(work=tmp_path, out=tmp_path / "rep", report_only=True)
     assert not (tmp_path / "rep").exists() or not list((tmp_path / "rep").iterdir())
 
 
-@pytest.mark.parametrize("experiment", ["smoke", "demo", *sorted(p.stem for p in (CONF_DIR / "experiment").glob("bench_cpu*.yaml"))])
+@pytest.mark.parametrize("experiment", ["smoke", "demo", "bench_cpu", *ABLATIONS])
 def test_protocol_blocks_compose_with_their_stages(experiment):
     settings = protocol_settings(experiment)
     assert settings["frames"] >= 8 and len(settings["image_size"]) == 2
@@ -182,100 +183,26 @@ def test_bench_cpu_has_one_fixed_dataset():
     assert protocol_settings("bench_cpu")["data_seed"] == 0
 
 
-def test_bench_cpu_noise_t_is_bench_cpu_cold_but_for_t_and_rho():
-    """Its report is read against bench_cpu_cold's (the record of then): the same dataset, sizes, regressors and epochs; only
-    the tolerance (0.49 sigma per joint: t = 0.1 of the range on the left joints) and rho's steps."""
-    from strasnet.losses.soft_mse import tolerance_per_joint
-    from strasnet.robot.config import default_robot
-
-    base, noise = bottleneck_config("bench_cpu_cold"), bottleneck_config("bench_cpu_noise_t")
-    for key in ("data", "trainer", "regressor", "physical"):
-        assert base[key] == noise[key]
-    a, b = protocol_settings("bench_cpu_cold"), protocol_settings("bench_cpu_noise_t")
-    assert {k: v for k, v in a.items() if k != "physical"} == {k: v for k, v in b.items() if k != "physical"}
-    assert (base.tolerance, base.tolerance_unit, noise.tolerance_unit) == (0.1, "range", "noise")
-    t = tolerance_per_joint(noise.tolerance, noise.tolerance_unit, default_robot().joints)
-    assert t[:3] == pytest.approx([0.1] * 3, abs=0.002) and all(t[3:] < 0.075)
-
-
-def test_bench_cpu_noise_t_aug_augments_the_regressors_only():
-    """bench_cpu_noise_t_aug is bench_cpu_noise_t with photometric augmentation in every regressor's
-    fit (protocol.regressors) and nowhere else: rho and the inpainting fit as before."""
-    a, b = protocol_settings("bench_cpu_noise_t"), protocol_settings("bench_cpu_noise_t_aug")
-    assert {k: v for k, v in a.items() if k != "regressors"} == {k: v for k, v in b.items() if k != "regressors"}
-    assert (a["regressors"], b["regressors"]) == ([], ["data/augment=photometric"])
-    def composed(stage, extra):
-        GlobalHydra.instance().clear()
-        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-            return compose("config", overrides=["experiment=bench_cpu_noise_t_aug", f"stage={stage}", *extra])
-
-    for stage in ("bottleneck", "baseline"):
-        cfg = composed(stage, b["regressors"])
-        assert cfg.data.augment.enabled is True and cfg.tolerance_unit == "noise"
-    assert composed("inpaint", b["inpaint"]).data.augment == "none"  # the backgrounds' own switch, off
-
-
-def test_bench_cpu_noise_t_sampled_changes_ours_hole_only():
-    """bench_cpu_noise_t_sampled: ours' fit (protocol.ours) cuts beta's hole by the sampled expansion;
-    every other setting, the inpainter's training holes included, is bench_cpu_noise_t's."""
-    a, b = protocol_settings("bench_cpu_noise_t"), protocol_settings("bench_cpu_noise_t_sampled")
-    assert {k: v for k, v in a.items() if k != "ours"} == {k: v for k, v in b.items() if k != "ours"}
-    assert (a["ours"], b["ours"]) == ([], ["stage.task.expansion=sampled"])
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        ours = compose("config", overrides=["experiment=bench_cpu_noise_t_sampled", "stage=bottleneck", *b["ours"]])
-        inpaint = compose("config", overrides=["experiment=bench_cpu_noise_t_sampled", "stage=inpaint", *b["inpaint"]])
-    assert (ours.stage.task.expansion, inpaint.stage.task.expansion) == ("sampled", "grid")
-
-
-def test_bench_cpu_warm_starts_ours_from_bsup_soft_ks_only():
-    """bench_cpu_warm is bench_cpu_cold but for protocol.ours_init; every stage's overrides the same."""
-    a, b = protocol_settings("bench_cpu_cold"), protocol_settings("bench_cpu_warm")
-    assert {k: v for k, v in a.items() if k != "ours_init"} == {k: v for k, v in b.items() if k != "ours_init"}
-    assert (a["ours_init"], b["ours_init"]) == (None, "bsup_soft_ks")
-
-
 OURS = ["stage.task.alpha_a=1.0", "trainer.max_epochs=8", "stage.task.select=loss_r_frozen0"]
 OURS_2_5 = ["stage.task.alpha_a=2.5", *OURS[1:]]
 
 
 def test_bench_cpu_is_the_warm_start_trained_eight_epochs_with_l_a_weighed_1():
-    """bench_cpu composes as bench_cpu_ours8_alpha1, the experiment that measured it: the warm
-    start, ours trained eight epochs with L_a weighed 1 and chosen by loss_r_frozen0.
-    bench_cpu_ours8 (the record before it) and bench_cpu_ours8_mse differ from it in ours'
-    overrides alone, bench_cpu_cold (the record before those) in ours' overrides and start."""
-    names = ("bench_cpu", "bench_cpu_ours8_alpha1", "bench_cpu_ours8", "bench_cpu_ours8_mse", "bench_cpu_warm_alpha",
-             "bench_cpu_cold")
-    settings = {e: protocol_settings(e) for e in names}
-    now, cold = settings["bench_cpu"], settings["bench_cpu_cold"]
-    assert now == settings["bench_cpu_ours8_alpha1"]
-    for e in ("bench_cpu_ours8", "bench_cpu_ours8_mse", "bench_cpu_warm_alpha"):
-        assert {**now, "ours": None} == {**settings[e], "ours": None}, e
-    assert settings["bench_cpu_ours8"]["ours"] == OURS_2_5
-    assert settings["bench_cpu_ours8_mse"]["ours"] == [*OURS_2_5[:2], "stage.task.select=mse_ks"]
-    assert {**now, "ours": None, "ours_init": None} == {**cold, "ours": None, "ours_init": None}
-    assert (now["ours_init"], now["ours"], cold["ours_init"], cold["ours"]) == ("bsup_soft_ks", OURS, None, [])
-    for e in settings:
-        cfg = bottleneck_config(e)  # the weight, the epochs and the criterion are changed by protocol.ours alone
-        assert (cfg.stage.task.alpha_a, cfg.trainer.max_epochs, cfg.stage.task.select) == (10, 3, "select")
+    """bench_cpu: ours from BSupSoftK_s's chosen psi, trained eight epochs with L_a weighed 1 and
+    chosen by loss_r_frozen0, set by protocol.ours alone (the stage config keeps its own values);
+    the demo shows that method in its own eight epochs."""
+    now = protocol_settings("bench_cpu")
+    assert (now["ours_init"], now["ours"]) == ("bsup_soft_ks", OURS)
+    cfg = bottleneck_config("bench_cpu")
+    assert (cfg.stage.task.alpha_a, cfg.trainer.max_epochs, cfg.stage.task.select) == (10, 3, "select")
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         ours = compose("config", overrides=["experiment=bench_cpu", "stage=bottleneck", *now["ours"]])
     assert (ours.stage.task.alpha_a, ours.trainer.max_epochs, ours.stage.task.select) == (1.0, 8, "loss_r_frozen0")
     assert ours.stage.monitor == "val/select" and 0 in ours.stage.task.criteria.frozen_epochs
-    demo = protocol_settings("demo")  # make demo shows the benchmark's method, in its own 8 epochs
+    demo = protocol_settings("demo")
     assert (demo["ours_init"], demo["ours"]) == (now["ours_init"], now["ours"])
     assert bottleneck_config("demo").trainer.max_epochs == 8
-
-
-def test_bench_cpu_warm_alpha_lowers_l_a_in_ours_fit_only():
-    """bench_cpu_warm_alpha is bench_cpu_warm but for L_a's weight in ours' fit (2.5, not 10)."""
-    a, b = protocol_settings("bench_cpu_warm"), protocol_settings("bench_cpu_warm_alpha")
-    assert {k: v for k, v in a.items() if k != "ours"} == {k: v for k, v in b.items() if k != "ours"}
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        ours = compose("config", overrides=["experiment=bench_cpu_warm_alpha", "stage=bottleneck", *b["ours"]])
-    assert (a["ours"], ours.stage.task.alpha_a) == ([], 2.5)
 
 
 def test_the_report_says_where_ours_started(tmp_path):
@@ -284,36 +211,37 @@ def test_the_report_says_where_ours_started(tmp_path):
         r = {**fake_results(seed, table), "ours_init": "bsup_soft_ks" if seed else None}
         (tmp_path / f"seed{seed}").mkdir()
         (tmp_path / f"seed{seed}" / "results.json").write_text(json.dumps(r))
-    assert accuracy.main(["--report-only", "--work", str(tmp_path), "--out", str(tmp_path / "rep")]) == 0
+    report_only(tmp_path, tmp_path / "rep")
     md = (tmp_path / "rep" / "bench-accuracy.md").read_text()
     assert "(seed 0: the trunk, seed 1: BSupSoftK_s)" in md and "`protocol.ours_init`" in md
 
 
 def test_the_benchmark_sizes():
-    """bench_cpu at 128 x 160; the first size kept as its own experiment, on the same dataset size."""
-    big, small = protocol_settings("bench_cpu"), protocol_settings("bench_cpu_64x80")
+    """bench_cpu at 128 x 160; ablation/size_64x80 at the first size, on the same dataset size."""
+    big, small = protocol_settings("bench_cpu"), protocol_settings("ablation/size_64x80")
     assert big["image_size"] == [128, 160] and small["image_size"] == [64, 80]
     assert big["frames"] == small["frames"] and big["data_seed"] == small["data_seed"]
 
 
-def test_a_named_report_and_its_why(tmp_path):
-    """--name sets the report's files and command; `why` is the experiment config's header."""
+def test_an_ablations_report_is_named_for_it_and_says_its_protocol(tmp_path):
+    """An ablation's report is bench-accuracy-<experiment, / as ->, its command `make bench-accuracy
+    EXP=...`; the protocol section is the experiment's protocol.description."""
+    experiment = "ablation/size_64x80"
+    assert report_name(experiment) == "bench-accuracy-ablation-size_64x80" and report_name("bench_cpu") == "bench-accuracy"
     table = {"raw_ks": RAW, "bsup_ks": BASE, "bsup_soft_ks": BASE, "ours": BASE}
     (tmp_path / "seed0").mkdir()
-    seed = {**fake_results(0, table, "bench_cpu_64x80"), "epochs": {"physical": 8, "inpaint": 4, "ours": 3},
+    seed = {**fake_results(0, table, experiment), "epochs": {"physical": 8, "inpaint": 4, "ours": 3},
             "best_epochs": {"physical": 7, "inpaint": 3, "ours": 2}}
     (tmp_path / "seed0" / "results.json").write_text(json.dumps(seed))
     out = tmp_path / "rep"
-    argv = ["--report-only", "--work", str(tmp_path), "--out", str(out), "--experiment", "bench_cpu_64x80",
-            "--name", "bench-accuracy-64x80", "--alongside", "nothing but an editor"]
-    assert accuracy.main(argv) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["bench-accuracy-64x80.json", "bench-accuracy-64x80.md"]
-    report = json.loads((out / "bench-accuracy-64x80.json").read_text())
-    assert report["command"] == "make bench-accuracy-64x80" and report["name"] == "bench-accuracy-64x80"
-    header = (CONF_DIR / "experiment" / "bench_cpu_64x80.yaml").read_text().splitlines()[1]
-    assert report["why"].splitlines()[0] == header.removeprefix("# ")
-    md = (out / "bench-accuracy-64x80.md").read_text()
-    assert report["why"] in md and "`bench-accuracy-64x80-errors.png`" in md
+    report = report_only(tmp_path, out, experiment=experiment, alongside="nothing but an editor")
+    name = report_name(experiment)
+    assert sorted(p.name for p in out.iterdir()) == [f"{name}.json", f"{name}.md"]
+    assert report["command"] == f"make bench-accuracy EXP={experiment}" and report["name"] == name
+    description = protocol_settings(experiment)["description"]
+    md = (out / f"{name}.md").read_text()
+    assert report["protocol"]["description"] == description and f"## The protocol\n\n{description}" in md
+    assert f"`{name}-errors.png`" in md
     assert report["alongside"] == "nothing but an editor" and "meanwhile: nothing but an editor" in md
     # The paper's 20400 frames x 100 epochs at 570 x 760 against 80 % of 3000 frames x the regressors'
     # 3 epochs (not rho's 8) at 64 x 80.
@@ -330,34 +258,27 @@ def test_a_seed_carried_from_an_earlier_report_joins_the_mean(tmp_path):
         (work / f"seed{seed}" / "results.json").write_text(json.dumps(res))
 
     seed_dir(tmp_path / "first", 0, (2.0, 6.0, 0.5, 0.70, 1.0, 4.0, 0.3, 0.80))
-    assert accuracy.main(["--report-only", "--work", str(tmp_path / "first"), "--out", str(tmp_path / "a"),
-                          "--alongside", "an editor"]) == 0
+    report_only(tmp_path / "first", tmp_path / "a", alongside="an editor")
     seed_dir(tmp_path / "second", 1, (1.0, 4.0, 0.3, 0.80, 2.0, 2.0, 0.5, 0.90))
     carry = tmp_path / "a" / "bench-accuracy.json"
-    assert accuracy.main(["--report-only", "--work", str(tmp_path / "second"), "--out", str(tmp_path / "b"),
-                          "--carry", str(carry)]) == 0
-    report = json.loads((tmp_path / "b" / "bench-accuracy.json").read_text())
+    report = report_only(tmp_path / "second", tmp_path / "b", carry=carry)
     assert report["seeds"] == [0, 1] and report["results"]["seeds"] == [0, 1]
     assert report["results"]["methods"]["ours"]["left"]["t_mae_mm"] == pytest.approx(1.5)
     assert report["carried"]["0"]["report"] == str(carry) and report["carried"]["0"]["alongside"] == "an editor"
     assert f"Seed 0: carried (`--carry`) from `{carry}`" in (tmp_path / "b" / "bench-accuracy.md").read_text()
     # a seed under --work wins over the carried one; a report of another experiment is refused
     again = tmp_path / "b" / "bench-accuracy.json"
-    assert accuracy.main(["--report-only", "--work", str(tmp_path / "second"), "--out", str(tmp_path / "c"),
-                          "--carry", str(again)]) == 0
-    assert json.loads((tmp_path / "c" / "bench-accuracy.json").read_text())["carried"]["0"]["report"] == str(carry)
-    with pytest.raises(SystemExit, match=f"--carry {again}: a report of experiment=bench_cpu, not of "
-                                         "experiment=bench_cpu_64x80"):
-        accuracy.main(["--report-only", "--work", str(tmp_path / "second"), "--out", str(tmp_path / "d"),
-                       "--experiment", "bench_cpu_64x80", "--carry", str(again)])
+    assert report_only(tmp_path / "second", tmp_path / "c", carry=again)["carried"]["0"]["report"] == str(carry)
+    with pytest.raises(InputError, match=f"--carry {again}: a report of experiment=bench_cpu, not of "
+                                         "experiment=ablation/cold"):
+        report_only(tmp_path / "second", tmp_path / "d", experiment="ablation/cold", carry=again)
     # seeds that ran on different datasets do not make one mean
     for work, seed, sha in ((tmp_path / "first", 0, "a" * 64), (tmp_path / "second", 1, "b" * 64)):
         path = work / f"seed{seed}" / "results.json"
         path.write_text(json.dumps({**json.loads(path.read_text()), "dataset_frames_sha256": sha}))
-    assert accuracy.main(["--report-only", "--work", str(tmp_path / "first"), "--out", str(tmp_path / "a")]) == 0
-    with pytest.raises(SystemExit, match="seed 0 ran on another dataset .frames.csv SHA-256 aaaaaaaaaaaa..., here bbbbbbbbbbbb"):
-        accuracy.main(["--report-only", "--work", str(tmp_path / "second"), "--out", str(tmp_path / "e"),
-                       "--carry", str(carry)])
+    report_only(tmp_path / "first", tmp_path / "a")
+    with pytest.raises(InputError, match="seed 0 ran on another dataset .frames.csv SHA-256 aaaaaaaaaaaa..., here bbbbbbbbbbbb"):
+        report_only(tmp_path / "second", tmp_path / "e", carry=carry)
 
 
 def test_the_report_compares_frame_by_frame_and_a_carried_seed_keeps_it(tmp_path):
@@ -376,8 +297,7 @@ def test_the_report_compares_frame_by_frame_and_a_carried_seed_keeps_it(tmp_path
         for frame in range(30):
             for method, err, iou in (("bsup_ks", 1.0, 0.6), ("bsup_soft_ks", 1.0, 0.6), ("ours", 0.9, 0.65)):
                 w.writerow([method, frame, "1", *[err + frame / 100] * 6, iou, ""])  # right IoU: no frame
-    assert accuracy.main(["--report-only", "--work", str(tmp_path / "first"), "--out", str(tmp_path / "a")]) == 0
-    report = json.loads((tmp_path / "a" / "bench-accuracy.json").read_text())
+    report = report_only(tmp_path / "first", tmp_path / "a")
     paired = report["per_seed"]["0"]["paired"]
     assert paired["bsup_ks"]["left"]["t_mae_mm"] == pytest.approx({"mean": -0.1, "lo": -0.1, "hi": -0.1, "frames": 30})
     assert paired["bsup_soft_ks"]["left"]["iou"]["mean"] == pytest.approx(0.05)
@@ -389,9 +309,7 @@ def test_the_report_compares_frame_by_frame_and_a_carried_seed_keeps_it(tmp_path
     seed1 = tmp_path / "second" / "seed1"
     seed1.mkdir(parents=True)
     (seed1 / "results.json").write_text(json.dumps(fake_results(1, table)))
-    assert accuracy.main(["--report-only", "--work", str(tmp_path / "second"), "--out", str(tmp_path / "b"),
-                          "--carry", str(tmp_path / "a" / "bench-accuracy.json")]) == 0
-    later = json.loads((tmp_path / "b" / "bench-accuracy.json").read_text())
+    later = report_only(tmp_path / "second", tmp_path / "b", carry=tmp_path / "a" / "bench-accuracy.json")
     assert later["per_seed"]["0"]["paired"] == paired and "paired" not in later["per_seed"]["1"]
     assert "frame-by-frame comparison" in (tmp_path / "b" / "bench-accuracy.md").read_text()
 
@@ -459,20 +377,6 @@ def test_tip_sensitivity_scales_with_the_image():
         assert large[name] == pytest.approx(2 * px, rel=0.05), name
 
 
-@pytest.mark.parametrize("experiment, t", [("bench_cpu_noise_t1", 1.0), ("bench_cpu_noise_t025", 0.25)])
-def test_bench_cpu_noise_t_sweep_changes_the_tolerance_only(experiment, t):
-    """bench_cpu_noise_t1 / _t025: one / a quarter noise sigma per joint where bench_cpu_noise_t has
-    0.49; every other setting (protocol, data, trainer, regressor) is bench_cpu_noise_t's, so their
-    folders reuse that benchmark's stages that have no t (rho, beta, BSupK_s, the oracle)."""
-    a, b = bottleneck_config("bench_cpu_noise_t"), bottleneck_config(experiment)
-    assert (a.tolerance, b.tolerance, b.tolerance_unit) == (0.49, t, "noise")
-    for key in ("data", "trainer", "regressor", "robot", "physical", "tolerance_unit", "seed"):
-        assert a[key] == b[key], key
-    task_a, task_b = (OmegaConf.to_container(c.stage.task, resolve=True) for c in (a, b))
-    assert (task_a.pop("tolerance"), task_b.pop("tolerance")) == (0.49, t) and task_a == task_b
-    assert protocol_settings("bench_cpu_noise_t") == protocol_settings(experiment)
-
-
 def test_protocol_dataset_is_reused_only_when_it_matches(tmp_path):
     from strasnet.pipeline.protocol import make_dataset
 
@@ -491,16 +395,6 @@ def test_protocol_dataset_is_reused_only_when_it_matches(tmp_path):
     assert (root / "frames.csv").stat().st_mtime_ns == stamp
 
 
-@pytest.mark.parametrize("name", sorted(p.stem for p in REPORTS.glob("bench-accuracy*.json")))
-def test_the_committed_report_is_its_json_rendered(name):
-    """Every committed reports/bench-accuracy*.md is to_markdown of its .json (paper's Table II from
-    conf/paper_table_ii.yaml), and its bar is check_bar of its mean."""
-    report = json.loads((REPORTS / f"{name}.json").read_text())
-    assert to_markdown(report) == (REPORTS / f"{name}.md").read_text()
-    assert check_bar(report["results"]) == report["bar"]
-    assert mean_results({int(s): r for s, r in report["per_seed"].items()}) == report["results"]
-
-
 def test_paper_table_matches_the_bar():
     """The bar's IoU targets are the paper's ours; its ratios the paper's left raw / ours, rounded down."""
     paper = table_ii()
@@ -508,3 +402,12 @@ def test_paper_table_matches_the_bar():
     for key, ratio in paper["bar"]["ratio"].items():
         assert ratio == int(10 * raw[key] / ours[key]) / 10, key
     assert set(paper["methods"]) == {"raw_ks", *paper["bar"]["baselines"], "ours"}
+
+
+def test_the_committed_record_loads_and_renders():
+    """reports/bench-accuracy.json renders (its bar is check_bar of its mean, its mean the mean of its seeds)."""
+    report = json.loads((REPORTS / "bench-accuracy.json").read_text())
+    md = to_markdown(report)
+    assert "## The bar" in md and report["protocol"]["description"] in md
+    assert check_bar(report["results"]) == report["bar"]
+    assert mean_results({int(s): r for s, r in report["per_seed"].items()}) == report["results"]

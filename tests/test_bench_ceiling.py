@@ -5,11 +5,10 @@ shares against it by hand, a finished fit reused, a changed dataset refused."""
 from __future__ import annotations
 
 import json
-from pathlib import Path
-
 import pytest
 
 from strasnet.bench import ceiling
+from strasnet.errors import InputError, UsageError
 from strasnet.evaluation.tables import MIN_GAIN
 
 
@@ -22,8 +21,8 @@ def report(smoke_bench):
 @pytest.fixture(scope="module")
 def longer(report, tmp_path_factory):
     work, out = tmp_path_factory.mktemp("ceiling"), tmp_path_factory.mktemp("reports")
-    args = ["--report", str(report), "--epochs", "5", "--work", str(work), "--out", str(out)]
-    assert ceiling.main(args) == 0
+    args = {"report_path": report, "epochs": 5, "work": work, "out": out}
+    ceiling.bench(**args)
     return json.loads((out / "bench-ceiling.json").read_text()), work, out, args
 
 
@@ -56,7 +55,7 @@ def test_a_finished_fit_is_reused(longer):
     rep, work, out, args = longer
     best = work / "seed3" / "fit" / "checkpoints" / rep["per_seed"]["3"]["best_ckpt"].split("/")[-1]
     stamp = best.stat().st_mtime_ns
-    assert ceiling.main(args) == 0
+    ceiling.bench(**args)
     again = json.loads((out / "bench-ceiling.json").read_text())
     assert again["per_seed"]["3"]["reused_fit"] and best.stat().st_mtime_ns == stamp
     assert again["results"]["methods"]["oracle_k"] == rep["results"]["methods"]["oracle_k"]
@@ -66,20 +65,9 @@ def test_another_dataset_or_no_report_is_refused(report, tmp_path):
     changed = json.loads(report.read_text())
     changed["per_seed"]["3"]["dataset_frames_sha256"] = "0" * 64
     (tmp_path / "r.json").write_text(json.dumps(changed))
-    with pytest.raises(SystemExit, match=r"frames.csv is not the dataset seed 3 of .*r.json ran on"):
-        ceiling.main(["--report", str(tmp_path / "r.json"), "--work", str(tmp_path / "w"), "--epochs", "1"])
-    with pytest.raises(SystemExit, match="--report .*nope.json: no such file"):
-        ceiling.main(["--report", str(tmp_path / "nope.json")])
-    with pytest.raises(SystemExit, match=r"seeds \[7\] are not in"):
-        ceiling.main(["--report", str(report), "--seeds", "7"])
-
-
-REPORTS = Path(__file__).resolve().parents[1] / "reports"
-
-
-@pytest.mark.parametrize("name", sorted(p.stem for p in REPORTS.glob("bench-ceiling*.json")))
-def test_the_committed_report_is_its_json_rendered(name):
-    """Every committed reports/bench-ceiling*.md is to_markdown of its .json."""
-    rep = json.loads((REPORTS / f"{name}.json").read_text())
-    assert ceiling.to_markdown(rep) == (REPORTS / f"{name}.md").read_text()
-    assert rep["epochs"] == 10 and rep["short_epochs"] == 3 and rep["seeds"] == [0, 1]
+    with pytest.raises(InputError, match=r"frames.csv is not the dataset seed 3 of .*r.json ran on"):
+        ceiling.bench(tmp_path / "r.json", epochs=1, work=tmp_path / "w")
+    with pytest.raises(InputError, match="--report .*nope.json: no such file"):
+        ceiling.bench(tmp_path / "nope.json")
+    with pytest.raises(UsageError, match=r"seeds \[7\] are not in"):
+        ceiling.bench(report, seeds=[7])

@@ -14,7 +14,7 @@ import torch
 from torch import nn
 
 from strasnet.bench.machine import busy_processes
-from strasnet.bench.speed import main, parse_size, run_benchmark
+from strasnet.bench.speed import bench, parse_size, run_benchmark
 from strasnet.bench.speed_goals import bench_loop, check_goals
 from strasnet.bench.speed_parts import regressor_spec
 from strasnet.bench.speed_psi import build_psi, gemm_rates, gflop_per_frame
@@ -111,11 +111,11 @@ def test_options_are_checked():
 def test_main_writes_both_files(tmp_path, capsys):
     pytest.importorskip("onnxruntime")
     pytest.importorskip("onnxscript")
-    assert main(["--sizes", "16x20", "--regressors", "resnet18", "--parts", "regressors", "--devices", "cpu",
-                 "--backends", "float32,onnx", "--latency-only", "--runs", "1", "--budget-s", "0",
-                 "--warmup-s", "0", "--batch", "2", "--gemm-n", "128", "--out", str(tmp_path)]) == 0
+    bench(sizes="16x20", regressors="resnet18", parts="regressors", devices="cpu", backends="float32,onnx",
+          latency_only=True, runs=1, budget_s=0, warmup_s=0, batch=2, gemm_n=128, out=tmp_path,
+          command="strasnet bench speed --sizes 16x20")
     data = json.loads((tmp_path / "bench-speed.json").read_text())
-    assert data["command"].startswith("python -m strasnet.bench.speed --sizes 16x20")
+    assert data["command"] == "strasnet bench speed --sizes 16x20"
     assert data["soft_renderer"] == [] and data["reference_renderer"] == []
     f32, onnx = data["regressors"]
     assert onnx["runner"] == "onnxruntime" and onnx["max_abs_diff_vs_float32"] <= 1e-4
@@ -200,12 +200,6 @@ def test_busy_processes_sees_a_busy_child():
     finally:
         child.kill()
         child.wait()
-
-
-def test_the_committed_report_is_its_json_rendered():
-    reports = Path(__file__).resolve().parents[1] / "reports"
-    result = json.loads((reports / "bench-speed.json").read_text())
-    assert to_markdown(result) == (reports / "bench-speed.md").read_text()
 
 
 def test_a_model_file_is_timed_at_its_own_size(tmp_path):

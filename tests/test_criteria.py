@@ -214,28 +214,28 @@ def test_pooling_is_the_mean_of_the_per_run_rho_and_legacy_runs_are_read(tmp_pat
     assert report["pooled"]["all"]["last_epoch"]["rho"]["iou_mean"] == pytest.approx(0.5)
     assert report["pooled"]["all"]["select"]["runs"] == 1 and report["pooled"]["bsup_ks"]["loss_a_rise"]["runs"] == 1
     paths = write_report(report, tmp_path / "reports")
-    data = json.loads(paths[0].read_text())  # strict JSON: non-finite values as strings
-    assert data["runs"][1]["criteria"]["loss_a_rise"][2] == "inf"
+    data = json.loads(paths[0].read_text())  # strict JSON: non-finite values as null
+    assert data["runs"][1]["criteria"]["loss_a_rise"][2] is None
     md = paths[1].read_text()
     assert "| `good` |" in md and "best by IoU (GT)" in md
 
 
 def test_a_named_study_is_written_beside_the_default_one(tmp_path):
     """--name writes reports/<name>.{json,md}, and the default name stays criteria-study."""
-    from strasnet.bench.criteria import main
+    from strasnet.bench.criteria import bench
 
     write_run(tmp_path / "runs" / "a", synthetic_rows([9.0, 5.0, 6.0, 7.0, 8.0]))
     out = tmp_path / "reports"
-    assert main(["--runs", str(tmp_path / "runs"), "--out", str(out)]) == 0
-    assert main(["--runs", str(tmp_path / "runs"), "--out", str(out), "--name", "criteria-study-long"]) == 0
+    bench([tmp_path / "runs"], out)
+    bench([tmp_path / "runs"], out, "criteria-study-long")
     assert sorted(p.name for p in out.iterdir()) == ["criteria-study-long.json", "criteria-study-long.md",
                                                      "criteria-study.json", "criteria-study.md"]
     named, default = (json.loads((out / f"{n}.json").read_text()) for n in ("criteria-study-long", "criteria-study"))
     assert named["command"] == "make bench-criteria NAME=criteria-study-long"
     assert default["command"] == "make bench-criteria" and named["runs"] == default["runs"]
-    with pytest.raises(SystemExit) as e:  # a name with folders in it is refused before any reading
-        main(["--runs", str(tmp_path / "runs"), "--out", str(out), "--name", "../elsewhere"])
-    assert e.value.code == 2 and len(list(out.iterdir())) == 4 and not (tmp_path / "elsewhere.json").exists()
+    with pytest.raises(UsageError, match="a file name without folders"):  # refused before any reading
+        bench([tmp_path / "runs"], out, "../elsewhere")
+    assert len(list(out.iterdir())) == 4 and not (tmp_path / "elsewhere.json").exists()
 
 
 # -- fits ----------------------------------------------------------------------------------------

@@ -22,6 +22,7 @@ import hydra
 import lightning as L
 import pytest
 import torch
+import yaml
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from hydra.errors import InstantiationException
@@ -243,3 +244,39 @@ def test_ddp_trains_the_bottleneck_on_two_cpu_processes(tmp_path):
     # rank 1 ran in the same run folder and left rank 0's saved config alone
     assert (run_dir / "train_ddp_process_1.log").is_file() and (run_dir / "train.log").is_file()
     assert OmegaConf.load(run_dir / ".hydra" / "config.yaml").trainer.devices == 2
+
+
+ABLATIONS = sorted((CONF_DIR / "experiment" / "ablation").glob("*.yaml"))
+
+
+def flat(node, prefix: str = "") -> dict:
+    """``{dotted.key: value}`` of a nested mapping, lists as values."""
+    out = {}
+    for key, value in node.items():
+        if isinstance(value, dict):
+            out |= flat(value, f"{prefix}{key}.")
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def test_the_ablations_are_the_contracts_set():
+    assert [p.stem for p in ABLATIONS] == sorted(["cold", "size_64x80", "noise_t", "hole_sampled", "augment",
+                                                  "alpha_a_2_5", "select_mse_ks"])
+
+
+@pytest.mark.parametrize("path", ABLATIONS, ids=lambda p: p.stem)
+def test_an_ablation_is_bench_cpu_but_for_the_keys_it_sets(path):
+    """Each ablation inherits bench_cpu alone, and composes to bench_cpu's config with exactly its
+    own keys changed, each to the value it sets."""
+    text = path.read_text()
+    assert text.startswith("# @package _global_\n")
+    own = yaml.safe_load(text)
+    assert own.pop("defaults") == ["/experiment/bench_cpu", "_self_"]
+    sets = flat(own)
+    base = flat(OmegaConf.to_container(compose_cfg(["stage=bottleneck", "experiment=bench_cpu"])))
+    ablation = flat(OmegaConf.to_container(compose_cfg(["stage=bottleneck", f"experiment=ablation/{path.stem}"])))
+    changed = {k for k in base.keys() | ablation.keys() if base.get(k, "absent") != ablation.get(k, "absent")}
+    assert changed == set(sets), path.stem
+    assert {k: ablation[k] for k in sets} == sets
+    assert isinstance(base["protocol.description"], str) and base["protocol.description"]  # what the report says

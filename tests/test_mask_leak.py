@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import torch
 
-from strasnet.bench.mask_leak import ORACLE, leak_of, main, measure, parse_expansion
+from strasnet.bench.mask_leak import ORACLE, bench, leak_of, measure, parse_expansion
 from strasnet.data.format.reader import read_dataset
-from strasnet.errors import UsageError
+from strasnet.errors import InputError, UsageError
 from strasnet.render.grid import expand_to_grid
 from strasnet.render.soft import SoftRenderer
 from strasnet.robot.config import default_robot
@@ -72,11 +72,11 @@ def test_report_with_the_datasets_masks(tmp_path, make_dataset):
     for wider in ("grid", "box", "sampled:n=2"):  # every expansion contains m_s
         assert s[wider]["mean"] <= s["none"]["mean"] + 1e-12 and s[wider]["area_mean"] >= s["none"]["area_mean"]
     assert set(s["none"]["per_instrument"]) == {"left", "right"}
-    assert main(["--data", str(root), "--expansions", "none", "grid", "--out", str(tmp_path / "rep")]) == 0
+    bench(root, expansions=["none", "grid"], out=tmp_path / "rep")
     md = (tmp_path / "rep" / "mask-leak.md").read_text()
     assert "| `grid` | grid 6 x 8 |" in md and "| `m(k)` |" in md
     assert json.loads((tmp_path / "rep" / "mask-leak.json").read_text())["summary"]["grid"]["frames"] == 4
-    assert main(["--data", str(root), "--expansions", "grid", "--out", str(tmp_path / "rep"), "--name", "leak-b"]) == 0
+    bench(root, expansions=["grid"], out=tmp_path / "rep", name="leak-b")
     assert json.loads((tmp_path / "rep" / "leak-b.json").read_text())["summary"]["grid"]["frames"] == 4
     assert (tmp_path / "rep" / "mask-leak.md").read_text() == md  # the first report is left alone
 
@@ -87,5 +87,5 @@ def test_truth_rendered_at_k_without_masks(tmp_path, make_dataset):
     assert set(report["truth_source"]) == {"k"}
     oracle = report["summary"][ORACLE]  # the truth itself: it leaks nothing
     assert oracle["max"] == 0.0 and oracle["frames_leaking"] == 0.0
-    with pytest.raises(SystemExit, match="bench-mask-leak: .*no 'nosuch' frame"):
-        main(["--data", str(root), "--split", "nosuch", "--out", str(tmp_path / "rep")])
+    with pytest.raises(InputError, match="no 'nosuch' frame"):
+        bench(root, split="nosuch", out=tmp_path / "rep")

@@ -147,4 +147,4 @@ def test_make_bench_uncertainty_passes_models_and_data():
     res = subprocess.run(["make", "-n", "bench-uncertainty", "MODELS=a.pt b.pt", "DATA=d", f"VENV={root / 'nowhere'}"],
                          cwd=root, capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
-    assert "-m strasnet.bench.uncertainty --models a.pt b.pt --data d --split test --out reports" in res.stdout
+    assert "strasnet bench uncertainty --models a.pt --models b.pt --data d --split test --out reports" in res.stdout

@@ -127,5 +127,5 @@ def smoke_bench(tmp_path_factory) -> Path:
     from strasnet.bench import accuracy
 
     work = tmp_path_factory.mktemp("smoke_bench")
-    accuracy.bench(seeds=[3], experiment="smoke", work=work, out=work / "rep")
+    accuracy.bench(seeds=[3], experiment="smoke", work=work, out=work / "rep", name="bench-accuracy")
     return work

@@ -26,6 +26,7 @@ regressor:
 
 # The whole protocol in about a minute (tests of strasnet.pipeline.protocol / bench.accuracy).
 protocol:
+  description: The whole protocol on 48 frames at the smoke size, for the tests.
   frames: 48
   physical: [data.train_size=64, data.val_size=16, data.test_size=16]
   inpaint: []

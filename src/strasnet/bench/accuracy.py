@@ -45,7 +45,7 @@ import torch
 
 from strasnet.bench.accuracy_report import write_report
 from strasnet.bench.accuracy_results import EXPERIMENT, build_report, carried_seeds, collect, report_name
-from strasnet.errors import UserError
+from strasnet.errors import UsageError, UserError
 from strasnet.pipeline.protocol import protocol_settings, run_protocol
 
 
@@ -85,6 +85,8 @@ def bench(seeds: Sequence[int] = (0, 1), experiment: str = EXPERIMENT, work: Pat
     report ``out/<name>.{json,md}`` (unless not ``report``); returns its two paths."""
     name = name or report_name(experiment)
     work = Path(work or Path("outputs") / name).resolve()
+    if report and not protocol_settings(experiment).get("description"):
+        raise UsageError(f"experiment={experiment} has no protocol.description (the report's words for its protocol)")
     seeds = list(seeds)
     if not report_only:
         t0 = time.perf_counter()

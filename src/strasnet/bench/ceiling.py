@@ -33,7 +33,7 @@ from strasnet.evaluation.tables import (LABELS, ORACLE, RAW, fmt, gain_share_mar
 from strasnet.inference.model_file import file_sha256
 from strasnet.pipeline.protocol import make_dataset
 from strasnet.result_files import write_pair
-from strasnet.train import run_stage
+from strasnet.hydra_app import run_stage
 
 NAME = "bench-ceiling"
 SHORT = f"{ORACLE}_short"  # the report's own oracle row, kept beside the longer one

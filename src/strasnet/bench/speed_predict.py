@@ -21,7 +21,7 @@ from strasnet.data.sequence import generate_sequence
 from strasnet.data.video import VideoWriter, read_video, video_info
 from strasnet.inference.model_file import load_model
 from strasnet.inference.predict import run_predict
-from strasnet.train import compose_config
+from strasnet.hydra_app import compose_config
 
 FULL = (570, 760)
 FPS = 25.0

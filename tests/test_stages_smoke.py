@@ -203,5 +203,5 @@ def test_oracle_target_needs_k_and_names_the_option():
     assert task.target_of(batch) is k_norm
     with pytest.raises(UsageError, match="needs ground-truth k"):
         task.target_of({**batch, "has_k": torch.tensor([True, False])})
-    plain = BaselineTask(robot, [32, 40], regressor=psi)
+    plain = BaselineTask(robot, [32, 40], regressor=psi, tolerance=0.0)
     assert plain.method == "bsup_ks" and plain.target_of(batch) is ks_norm

@@ -16,3 +16,4 @@ stage:
     lr: 5.0e-4         # the peak with lr_schedule=onecycle
     lr_schedule: constant   # constant | onecycle (warm-up to lr, then cosine down; per step)
     loss: bce  # bce | dice | bce+dice
+    dice_weight: 1.0   # the Dice term's weight in bce+dice

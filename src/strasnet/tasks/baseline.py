@@ -17,7 +17,10 @@ from typing import Sequence
 import torch
 
 from strasnet.errors import UsageError
+from strasnet.tasks.defaults import stage_defaults
 from strasnet.tasks.regression import RegressionTask
+
+D = stage_defaults("baseline")  # conf/stage/baseline.yaml: the hyper-parameters' one source
 
 TARGETS = {"ks": "ks_norm", "k": "k_norm"}  # stage.task.target -> the batch key L_a compares with
 
@@ -26,8 +29,27 @@ class BaselineTask(RegressionTask):
     stage = "baseline"
     psi_prefix = "psi."
 
-    def __init__(self, robot: dict, image_size: Sequence[int], tolerance: float = 0.0, target: str = "ks", **kwargs):
-        super().__init__(robot, image_size, tolerance=tolerance, **kwargs)
+    def __init__(
+        self,
+        robot: dict,
+        image_size: Sequence[int],
+        regressor: dict | None = None,
+        tolerance: float = D["tolerance"],
+        tolerance_unit: str = D["tolerance_unit"],
+        target: str = D["target"],
+        psi_init: str | None = D["psi_init"],
+        lr: float = D["lr"],
+        weight_decay: float = D["weight_decay"],
+        decoupled_weight_decay: bool = D["decoupled_weight_decay"],
+        lr_schedule: str = D["lr_schedule"],
+        grad_clip: float | None = D["grad_clip"],
+        select: str = D["select"],
+        criteria: dict | None = D["criteria"],
+    ):
+        super().__init__(robot, image_size, regressor=regressor, tolerance=tolerance, tolerance_unit=tolerance_unit,
+                         lr=lr, weight_decay=weight_decay, lr_schedule=lr_schedule, grad_clip=grad_clip,
+                         decoupled_weight_decay=decoupled_weight_decay, select=select, criteria=criteria,
+                         psi_init=psi_init)
         if target not in TARGETS:
             raise UsageError(f"stage.task.target: expected one of {sorted(TARGETS)}, got '{target}'")
         self.save_hyperparameters()

@@ -39,7 +39,10 @@ from strasnet.models.rho import build_rho
 from strasnet.tasks.background_cache import OFF, BackgroundCache
 from strasnet.tasks.checkpoint import stage_state, sub_state
 from strasnet.tasks.criteria import FrozenCopies
+from strasnet.tasks.defaults import stage_defaults
 from strasnet.tasks.regression import RegressionTask
+
+D = stage_defaults("bottleneck")  # conf/stage/bottleneck.yaml: the hyper-parameters' one source
 
 
 class BottleneckTask(RegressionTask):
@@ -50,28 +53,39 @@ class BottleneckTask(RegressionTask):
         self,
         robot: dict,
         image_size: Sequence[int],
+        regressor: dict | None = None,
+        tolerance: float = D["tolerance"],
+        tolerance_unit: str = D["tolerance_unit"],
+        physical: str = D["physical"],
+        physical_ckpt: str | None = D["physical_ckpt"],
         inpaint_ckpt: str | None = None,
-        expansion: str | None = None,
-        tolerance: float = 0.1,
-        physical: str = "analytic",
-        physical_ckpt: str | None = None,
-        rho_sharpness: float | None = None,
-        decoder_base: int = 16,
-        decoder_depth: int = 3,
-        lr: float = 5e-4,
-        lr_decoder: float = 1e-5,
-        alpha_a: float = 10.0,
-        alpha_r: float = 0.001,
-        perceptual_backbone: str = "efficientnet_lite0",
-        perceptual_weights: str | None = "imagenet",
-        pixel_weight: float = 0.0,
+        expansion: str | None = D["expansion"],
+        rho_sharpness: float | None = D["rho_sharpness"],
+        decoder_base: int = D["decoder_base"],
+        decoder_depth: int = D["decoder_depth"],
+        psi_init: str | None = D["psi_init"],
+        lr: float = D["lr"],
+        lr_decoder: float = D["lr_decoder"],
+        alpha_a: float = D["alpha_a"],
+        alpha_r: float = D["alpha_r"],
+        perceptual_backbone: str = D["perceptual_backbone"],
+        perceptual_weights: str | None = D["perceptual_weights"],
+        pixel_weight: float = D["pixel_weight"],
+        weight_decay: float = D["weight_decay"],
+        decoupled_weight_decay: bool = D["decoupled_weight_decay"],
+        lr_schedule: str = D["lr_schedule"],
+        grad_clip: float | None = D["grad_clip"],
+        select: str = D["select"],
+        criteria: dict | None = D["criteria"],
+        xb_cache: str = D["xb_cache"],
+        xb_cache_max_gb: float = D["xb_cache_max_gb"],
         backgroundizer: dict | None = None,
         physical_module: dict | None = None,
-        xb_cache: str = "uint8",
-        xb_cache_max_gb: float = 4.0,
-        **kwargs: Any,
     ):
-        super().__init__(robot, image_size, tolerance=tolerance, lr=lr, **kwargs)
+        super().__init__(robot, image_size, regressor=regressor, tolerance=tolerance, tolerance_unit=tolerance_unit,
+                         lr=lr, weight_decay=weight_decay, lr_schedule=lr_schedule, grad_clip=grad_clip,
+                         decoupled_weight_decay=decoupled_weight_decay, select=select, criteria=criteria,
+                         psi_init=psi_init)
         self.save_hyperparameters()
         if expansion:  # today's name; an unknown one fails before any fitting
             self.hparams.expansion = canonical_expansion(expansion)

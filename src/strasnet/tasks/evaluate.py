@@ -26,8 +26,10 @@ from strasnet.evaluation.tables import LABELS, gain_shares, results_markdown
 from strasnet.render.soft import SoftRenderer
 from strasnet.robot.config import robot_from_dict
 from strasnet.tasks.checkpoint import CheckpointError, describe, load_regressor, with_article
+from strasnet.tasks.defaults import stage_defaults
 
 METHOD_ORDER = ("raw_ks", "bsup_ks", "bsup_soft_ks", "ours", "oracle_k")
+D = stage_defaults("evaluate")  # conf/stage/evaluate.yaml: the hyper-parameters' one source
 
 
 class EvaluationTask(L.LightningModule):
@@ -35,8 +37,8 @@ class EvaluationTask(L.LightningModule):
         self,
         robot: dict,
         image_size: Sequence[int],
-        methods: dict[str, str] | None = None,
-        iou_renderer: str = "reference",
+        methods: dict[str, str | None] | None = D["methods"],
+        iou_renderer: str = D["iou_renderer"],
         dataset_name: str = "",
     ):
         super().__init__()

@@ -26,6 +26,9 @@ from strasnet.losses.soft_mse import tolerance_per_joint
 from strasnet.models.backgroundizer import Backgroundizer, expansion_options
 from strasnet.models.inpaint import PartialConvUNet
 from strasnet.tasks.base import BaseTask
+from strasnet.tasks.defaults import stage_defaults
+
+D = stage_defaults("inpaint")  # conf/stage/inpaint.yaml: the hyper-parameters' one source
 
 
 def telea_inpaint(image: torch.Tensor, hole: torch.Tensor, radius: int = 3) -> torch.Tensor:
@@ -57,22 +60,22 @@ class InpaintTask(BaseTask):
         self,
         robot: dict,
         image_size: Sequence[int],
-        base: int = 32,
-        depth: int = 4,
-        lr: float = 1e-3,
-        grid: Sequence[int] = (6, 8),
-        expansion: str = "grid",
-        uncertainty_samples: int = 16,
-        box_tolerance: float | Sequence[float] = 0.1,
-        box_tolerance_unit: str = "range",
-        box_levels: int = 2,
-        perceptual_backbone: str = "efficientnet_lite0",
-        perceptual_weights: str | None = "imagenet",
-        w_valid: float = 1.0,
-        w_hole: float = 6.0,
-        w_perceptual: float = 0.05,
-        w_style: float = 0.0,
-        w_tv: float = 0.1,
+        base: int = D["base"],
+        depth: int = D["depth"],
+        lr: float = D["lr"],
+        grid: Sequence[int] = D["grid"],
+        expansion: str = D["expansion"],
+        uncertainty_samples: int = D["uncertainty_samples"],
+        box_tolerance: float | Sequence[float] = D["box_tolerance"],
+        box_tolerance_unit: str = D["box_tolerance_unit"],
+        box_levels: int = D["box_levels"],
+        perceptual_backbone: str = D["perceptual_backbone"],
+        perceptual_weights: str | None = D["perceptual_weights"],
+        w_valid: float = D["w_valid"],
+        w_hole: float = D["w_hole"],
+        w_perceptual: float = D["w_perceptual"],
+        w_style: float = D["w_style"],
+        w_tv: float = D["w_tv"],
     ):
         super().__init__(robot, image_size)
         self.save_hyperparameters()

@@ -24,6 +24,9 @@ from strasnet.evaluation.metrics import MaskIoU
 from strasnet.evaluation.tables import md_table
 from strasnet.models.physical import PhysicalModule
 from strasnet.tasks.base import BaseTask
+from strasnet.tasks.defaults import stage_defaults
+
+D = stage_defaults("physical")  # conf/stage/physical.yaml: the hyper-parameters' one source
 
 
 def dice_loss(pred: torch.Tensor, target: torch.Tensor, eps: float = 1.0) -> torch.Tensor:
@@ -40,14 +43,14 @@ class PhysicalModuleTask(BaseTask):
         self,
         robot: dict,
         image_size: Sequence[int],
-        base_channels: int = 16,
-        max_channels: int = 128,
-        lr: float = 5e-4,
-        loss: str = "bce",
-        dice_weight: float = 1.0,
-        lr_schedule: str = "constant",
-        subpixel: int = 1,
-        per_instrument: bool = False,
+        base_channels: int = D["base_channels"],
+        max_channels: int = D["max_channels"],
+        lr: float = D["lr"],
+        loss: str = D["loss"],
+        dice_weight: float = D["dice_weight"],
+        lr_schedule: str = D["lr_schedule"],
+        subpixel: int = D["subpixel"],
+        per_instrument: bool = D["per_instrument"],
     ):
         super().__init__(robot, image_size)
         if loss not in ("bce", "dice", "bce+dice"):

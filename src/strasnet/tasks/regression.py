@@ -28,23 +28,26 @@ CRITERIA_KEY = "strasnet_criteria"  # the criteria's state across epochs, in a f
 
 
 class RegressionTask(BaseTask):
-    """A task whose product is psi; subclasses hold it (``self.psi``) and name their ``method``."""
+    """A task whose product is psi; subclasses hold it (``self.psi``) and name their ``method``.
+    Its hyper-parameters have no defaults here: each subclass's signature takes them from its
+    stage config (:mod:`strasnet.tasks.defaults`)."""
 
     def __init__(
         self,
         robot: dict,
         image_size: Sequence[int],
-        regressor: dict | None = None,
-        tolerance: float = 0.1,
-        tolerance_unit: str = "range",
-        lr: float = 5e-4,
-        weight_decay: float = 0.0,
-        lr_schedule: str = "cosine",
-        grad_clip: float | None = 1.0,
-        decoupled_weight_decay: bool = False,
-        select: str = "select",
-        criteria: dict | None = None,
-        psi_init: str | None = None,
+        *,
+        regressor: dict | None,
+        tolerance: float,
+        tolerance_unit: str,
+        lr: float,
+        weight_decay: float,
+        lr_schedule: str,
+        grad_clip: float | None,
+        decoupled_weight_decay: bool,
+        select: str,
+        criteria: dict | None,
+        psi_init: str | None,
     ):
         super().__init__(robot, image_size)
         if lr_schedule not in ("cosine", "constant"):

@@ -61,7 +61,7 @@ def graph() -> dict[str, set[str]]:
 
 def test_the_layers_cover_every_package():
     packages = {p.name for p in SRC.iterdir() if p.is_dir() and (p / "__init__.py").is_file()}
-    top = {p.stem for p in SRC.glob("*.py") if p.stem not in ("__init__", "paths", "errors")}
+    top = {p.stem for p in SRC.glob("*.py") if p.stem not in ("__init__", "paths", "errors", "result_files", "console")}
     assert packages | top <= set(LAYERS), sorted((packages | top) - set(LAYERS))
 
 

@@ -10,6 +10,14 @@ job:
 job_logging:
   root:
     level: INFO
+  # The console shows no known-harmless warning and no Lightning INFO line (strasnet --verbose
+  # does); the run's log file keeps them (src/strasnet/console.py).
+  filters:
+    quiet_console:
+      "()": strasnet.console.QuietConsole
+  handlers:
+    console:
+      filters: [quiet_console]
 # At the end of a multirun (on the launching machine, after every job returned): the summary of
 # a fit sweep (sweep.json / sweep.md / sweep.png) and of a cross-validation (cv.json / cv.md /
 # cv_iou.png). Each looks at what the jobs wrote and does nothing for other multiruns.

@@ -7,6 +7,8 @@ import os
 
 import typer
 
+from strasnet.console import VERBOSE_ENV, route_to_log
+
 app = typer.Typer(
     name="strasnet",
     help="Self-supervised 3-D pose regression of flexible surgical instruments "
@@ -33,6 +35,11 @@ def parse_size(size: str) -> tuple[int, int]:
 @app.callback()
 def _options(
     debug: bool = typer.Option(False, "--debug", help="Show the traceback of every error (or STRASNET_DEBUG=1)."),
+    verbose: bool = typer.Option(False, "--verbose", help="Show every warning and Lightning's lines on the console "
+                                 "too (or STRASNET_VERBOSE=1); a run's train.log has them either way."),
 ) -> None:
     if debug:
         os.environ["STRASNET_DEBUG"] = "1"
+    if verbose:
+        os.environ[VERBOSE_ENV] = "1"
+    route_to_log()

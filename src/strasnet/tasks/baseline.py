@@ -79,12 +79,12 @@ class BaselineTask(RegressionTask):
         else:  # skip the step
             opt.zero_grad(set_to_none=True)
             self.count_skipped_step()
-        self.log("train/loss_a", loss, prog_bar=True, on_step=True, on_epoch=True)
+        self.log("train/loss_a", loss, prog_bar=True, on_step=True, on_epoch=True, batch_size=batch["image"].shape[0])
 
     def validation_step(self, batch: dict, batch_idx: int) -> None:
         k_hat_norm = self.psi(batch["image"])
         loss_a = self.loss_a(k_hat_norm, self.target_of(batch))
-        self.log("val/loss_a", loss_a, sync_dist=True)
+        self.log("val/loss_a", loss_a, sync_dist=True, batch_size=k_hat_norm.shape[0])
         self.update_validation(batch, k_hat_norm, {"select": loss_a})
         if batch_idx == 0:
             r, k_hat = self.eval_renderer, self.robot.joints.denormalise(k_hat_norm)

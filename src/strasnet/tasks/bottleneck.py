@@ -175,11 +175,10 @@ class BottleneckTask(RegressionTask):
                 opt.step()
         else:  # skip both steps
             self.count_skipped_step()
-        self.log_dict(
-            {"train/loss_a": l_a, "train/loss_r": l_r, "train/loss_psi": loss_psi, "train/loss_phi": l_r},
-            on_step=True, on_epoch=True,
-        )
-        self.log("train/loss_r_phi", l_r, prog_bar=True)
+        # L_r of this forward: at psi's masks with phi before its step, what both steps minimise
+        n = batch["image"].shape[0]
+        self.log_dict({"train/loss_a": l_a, "train/loss_psi": loss_psi}, on_step=True, on_epoch=True, batch_size=n)
+        self.log("train/loss_r", l_r, prog_bar=True, on_step=True, on_epoch=True, batch_size=n)
 
     def step_losses(self, batch: dict) -> tuple[torch.Tensor, ...]:
         """``(L_a, L_r, loss_psi, loss_both)`` of a training batch.
@@ -206,7 +205,8 @@ class BottleneckTask(RegressionTask):
         l_r = self.loss_r(out.x_hat, x)
         # mean |x_hat - x| on the image (label-free): how well phi keeps colour and brightness
         pixel_l1 = (out.x_hat.float() - x.float()).abs().mean()
-        self.log_dict({"val/loss_a": l_a, "val/loss_r": l_r, "val/pixel_l1": pixel_l1}, sync_dist=True)
+        self.log_dict({"val/loss_a": l_a, "val/loss_r": l_r, "val/pixel_l1": pixel_l1}, sync_dist=True,
+                      batch_size=x.shape[0])
         select = self.hparams.alpha_a * l_a + self.hparams.alpha_r * l_r
         losses = {"select": select, "loss_r": l_r, **self.frozen_reconstruction(out, x, batch_idx)}
         fg = foreground(x, out.x_b, self.criteria_spec["fg_threshold"])  # (B, 1, H, W)

@@ -116,8 +116,9 @@ class InpaintTask(BaseTask):
 
     def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
         terms, _, _ = self._step(batch)
+        n = batch["image"].shape[0]
         for k, v in terms.items():
-            self.log(f"train/{k}", v, prog_bar=k == "loss", on_step=k == "loss", on_epoch=True)
+            self.log(f"train/{k}", v, prog_bar=k == "loss", on_step=k == "loss", on_epoch=True, batch_size=n)
         return terms["loss"]
 
     def _update(self, metrics: MetricCollection, composed: torch.Tensor, image: torch.Tensor, hole: torch.Tensor):
@@ -129,7 +130,7 @@ class InpaintTask(BaseTask):
 
     def validation_step(self, batch: dict, batch_idx: int) -> None:
         terms, out, hole = self._step(batch)
-        self.log("val/loss", terms["loss"], prog_bar=True, sync_dist=True)
+        self.log("val/loss", terms["loss"], prog_bar=True, sync_dist=True, batch_size=out.shape[0])
         composed = self.inpainter.compose(batch["image"], out, hole).clamp(0, 1)
         self._update(self.val_metrics, composed, batch["image"], hole)
         if batch_idx == 0:

@@ -85,13 +85,14 @@ class PhysicalModuleTask(BaseTask):
 
     def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
         loss = self._loss(self.net.logits(batch["k_norm"]), batch["masks"])
-        self.log("train/loss", loss, prog_bar=True, on_step=True, on_epoch=True)
+        self.log("train/loss", loss, prog_bar=True, on_step=True, on_epoch=True, batch_size=batch["k_norm"].shape[0])
         return loss
 
     def validation_step(self, batch: dict, batch_idx: int) -> None:
         logits = self.net.logits(batch["k_norm"])
         pred = torch.sigmoid(logits)
-        self.log("val/loss", self._loss(logits, batch["masks"]), prog_bar=True, sync_dist=True)
+        self.log("val/loss", self._loss(logits, batch["masks"]), prog_bar=True, sync_dist=True,
+                 batch_size=logits.shape[0])
         self.val_iou.update(pred, batch["masks"])
         if batch_idx == 0:
             self.log_image_grid("val/gt_vs_pred", [batch["masks"], pred])

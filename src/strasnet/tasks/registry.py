@@ -9,6 +9,7 @@ from typing import Any
 import lightning as L
 from omegaconf import DictConfig, OmegaConf
 
+from strasnet.console import route_lightning
 from strasnet.errors import UsageError
 from strasnet.tasks.base import BaseTask
 from strasnet.tasks.baseline import BaselineTask
@@ -22,6 +23,7 @@ TASKS: dict[str, type[BaseTask]] = {
     cls.__name__: cls for cls in (PhysicalModuleTask, InpaintTask, BaselineTask, BottleneckTask)
 }
 TASK_OF_STAGE = {cls.stage: name for name, cls in TASKS.items()}
+route_lightning()  # Lightning is imported: in the `strasnet` application, its lines go to the run's log
 
 
 def task_kwargs(cfg: DictConfig, datamodule: L.LightningDataModule) -> dict[str, Any]:

@@ -22,15 +22,13 @@ stage:
     # of the trunk's pretrained weights alone, e.g. ours from BSupSoftK_s (protocol.ours_init)
     psi_init: null
     lr: 5.0e-4                     # psi
-    # phi. The paper: 1e-5 over ~56k steps. CPU runs are ~100x shorter; on the demo data the
-    # label-free val/loss_r after 6 epochs was 32.7 with 1e-4 against 60.7 with 1e-5, and after
-    # the demo's 8 epochs 14.9 with 1e-3 against 34.5 with 1e-4 (x_hat keeps its colour: val
-    # mean |x_hat - x| 0.091 against 0.212; docs/networks.md "Colour of x_hat").
+    # phi. The paper's 1e-5 is for fits ~100x longer than the CPU ones (docs/networks.md,
+    # "Colour of x_hat").
     lr_decoder: 1.0e-3
     alpha_a: 10.0
-    # The paper set alpha_a, alpha_r "to balance the magnitude of the two losses" (10, 0.001 with
-    # VGG-16 features). With EfficientNet-Lite0 features L_r starts near 80 and L_a near 0.12 (demo
-    # data), so the same rule gives alpha_r = 10 * 0.12 / 80 = 0.015. The paper configs keep 0.001.
+    # The paper's rule, alpha_a and alpha_r "balance the magnitude of the two losses" (10, 0.001
+    # with VGG-16 features), with EfficientNet-Lite0's: L_r starts near 80 and L_a near 0.12 on
+    # the demo data, so alpha_r = 10 * 0.12 / 80. The paper configs keep 0.001.
     alpha_r: 0.015
     perceptual_backbone: efficientnet_lite0   # vgg16 for the paper's loss (needs its weights)
     perceptual_weights: imagenet

@@ -20,20 +20,19 @@ tolerance: 0.1
 # size, and the overrides of the two frozen stages' runs.
 protocol:
   frames: 900
-  # (train, val, test) in frames: as many training and validation frames as the 600-frame demo at
-  # 80 / 10 / 10 had, and 300 test frames instead of its 60, which told apart only 3 of ours' 16
-  # gaps to the baselines (the paired bootstrap of `results.md`); testing them costs seconds
+  # (train, val, test) in frames: 300 test frames, enough for the paired bootstrap of `results.md`
+  # to tell ours' gaps to the baselines apart; testing them costs seconds
   splits: [540, 60, 300]
-  # one-cycle to 3e-3 with bce+dice: test IoU 0.92 in 800 steps where the constant 5e-4 gave 0.86 in 384
+  # the learned rho: one-cycle to 3e-3 with bce+dice (docs/studies/learned-rho.md)
   physical: [data.train_size=4096, trainer.max_epochs=6, stage.task.lr_schedule=onecycle, stage.task.lr=3e-3, stage.task.loss=bce+dice]
   inpaint: []
   # overrides shared by every regressor (BSupK_s, BSupSoftK_s, ours, oracle_k), e.g.
   # [data/augment=photometric, regressor.head_dropout=0.2]; the final evaluation takes none of them
   regressors: []
   # overrides of ours' fit alone: what only the bottleneck has, e.g. [stage.task.expansion=sampled]
-  # ours from BSupSoftK_s's chosen psi, L_a weighed 1 in its fit, 8 epochs (the demo's own
-  # count) chosen by loss_r_frozen0: the benchmark's setting (conf/experiment/bench_cpu.yaml;
-  # docs/networks.md, "Ours from BSupSoftK_s")
+  # ours from BSupSoftK_s's chosen psi, L_a weighed 1 in its fit, 8 epochs chosen by
+  # loss_r_frozen0: the benchmark's setting (conf/experiment/bench_cpu.yaml;
+  # docs/studies/ours-warm-start.md)
   ours: [stage.task.alpha_a=1.0, trainer.max_epochs=8, stage.task.select=loss_r_frozen0]
   # the baseline whose chosen psi ours starts from (bsup_ks | bsup_soft_ks); null: the trunk's weights
   ours_init: bsup_soft_ks

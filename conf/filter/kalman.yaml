@@ -1,6 +1,6 @@
 # Constant-velocity Kalman filter per joint, with innovation gating. Values per joint kind:
 # t translation (mm), r rotation (deg), b bending (mm). docs/predict.md, "Temporal filters".
-# Defaults measured as conf/filter/one_euro.yaml's: MAE 0.53..0.60 of the raw one, lag 4..13 ms.
+# Defaults chosen as conf/filter/one_euro.yaml's (docs/studies/temporal-filters.md).
 name: kalman
 measurement_std: {t: 2.0, r: 5.0, b: 0.3}     # unit: used when a frame has no std of its own
 accel_noise: {t: 30.0, r: 90.0, b: 4.5}       # unit/s^1.5: velocity random walk, q = accel_noise^2

@@ -50,6 +50,9 @@ from strasnet.train import build_datamodule
 FITS = ("physical", "inpaint", "bsup_ks", "bsup_soft_ks", "ours", "oracle_k")  # the protocol's fits, in order
 
 console = Console(width=150)  # the results table is wide; never fold it
+# the fits of a protocol print their progress bars, not a model summary each (the console stays the
+# table's); a single `strasnet fit` keeps its summary
+QUIET_FIT = ["callbacks.rich_model_summary=null", "++trainer.enable_model_summary=false"]
 
 
 def protocol_settings(experiment: str) -> dict:
@@ -160,7 +163,7 @@ def run_protocol(
             return reused[key]
         t = time.perf_counter()
         console.rule(f"[bold]{entry} {key} (seed {seed})")
-        summary = run_stage(entry, [*common, *overrides], runs / key)
+        summary = run_stage(entry, [*common, *(QUIET_FIT if entry == "fit" else []), *overrides], runs / key)
         wall[key] = time.perf_counter() - t
         return summary
 

@@ -1,12 +1,10 @@
-# strasnet: the two README commands are `make demo` and `make test`; the benchmarks are
-# `strasnet bench ...` (docs/benchmarks.md), each target below one of them.
+# The README's two commands, `make demo` and `make test`; each bench-* target is a `strasnet bench ...` (docs/benchmarks.md).
 SHELL := /bin/bash
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STRASNET := $(VENV)/bin/strasnet
 STAMP := $(VENV)/.installed
 export PYVISTA_OFF_SCREEN := true
-
 .PHONY: install demo test test-slow clean bench-accuracy bench-ceiling bench-speed bench-train-step \
   bench-uncertainty bench-criteria bench-mask-leak
 
@@ -17,7 +15,6 @@ $(STAMP): pyproject.toml scripts/install-system-deps.sh
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[test]'
 	touch $(STAMP)
-
 demo: install
 	$(STRASNET) demo outputs/demo
 test: install

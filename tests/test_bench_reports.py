@@ -59,6 +59,16 @@ def test_the_accuracy_report_by_hand(accuracy_report, tmp_path):
     assert to_markdown(written) == md_path.read_text() == md
 
 
+def test_an_ablations_report_says_what_it_changes(accuracy_report):
+    plain = to_markdown(accuracy_report).split("## The protocol")[1]
+    assert "**Ablation**" not in plain
+    report = {**accuracy_report, "experiment": "ablation/cold",
+              "protocol": {**accuracy_report["protocol"], "ablation": "Ours from the trunk's weights."}}
+    section = to_markdown(report).split("## The protocol")[1]
+    assert section.index("**Ablation** (experiment `ablation/cold`): Ours from the trunk's weights.") \
+        < section.index(accuracy_report["protocol"]["description"].split()[0])
+
+
 def test_the_ceiling_report_reads_the_shares_against_the_longer_oracle(accuracy_report):
     """The longer oracle's left t of 0.5: ours' share (8 - 1.5) / (8 - 0.5) = 87 %, below the bar's 90 %."""
     longer = {m: dict(v) for m, v in accuracy_report["results"]["methods"]["oracle_k"].items()}

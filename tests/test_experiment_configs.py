@@ -280,3 +280,4 @@ def test_an_ablation_is_bench_cpu_but_for_the_keys_it_sets(path):
     assert changed == set(sets), path.stem
     assert {k: ablation[k] for k in sets} == sets
     assert isinstance(base["protocol.description"], str) and base["protocol.description"]  # what the report says
+    assert isinstance(sets["protocol.ablation"], str) and sets["protocol.ablation"]  # what its report says it changes

@@ -1,6 +1,7 @@
 # @package _global_
-# bench_cpu with ours' checkpoint chosen by mse_ks (val MSE of k_hat against k_s).
+# An ablation of bench_cpu (docs/benchmarks.md): protocol.ablation says what it changes.
 defaults: [/experiment/bench_cpu, _self_]
 
 protocol:
+  ablation: 'Ours'' checkpoint chosen by mse_ks (val MSE of k_hat against k_s).'
   ours: [stage.task.alpha_a=1.0, trainer.max_epochs=8, stage.task.select=mse_ks]

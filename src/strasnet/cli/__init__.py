@@ -42,10 +42,21 @@ def generate(
     sequence: bool = typer.Option(False, "--sequence", help="Clips of smooth motion in time order, with "
                                   "time / clip columns and OUT/clips/clip_NNN.mp4 (one day per clip)."),
     clips: int = typer.Option(2, "--clips", help="--sequence: number of clips."),
-    seconds: float = typer.Option(4.0, "--seconds", help="--sequence: length of each clip in s."),
-    fps: float = typer.Option(25.0, "--fps", help="--sequence: frames per second."),
-    noise_tau: float = typer.Option(0.0, "--noise-tau", help="--sequence: correlation time of the k_s noise "
-                                    "in s (Ornstein-Uhlenbeck; 0: independent per frame)."),
+    seconds: float = typer.Option(4.0, "--seconds", help="--sequence / --recording: length of each clip in s."),
+    fps: float = typer.Option(25.0, "--fps", help="--sequence / --recording: frames per second."),
+    noise_tau: float = typer.Option(0.0, "--noise-tau", help="--sequence / --recording: correlation time of the "
+                                    "k_s noise in s (Ornstein-Uhlenbeck; 0: independent per frame / log sample)."),
+    recording: bool = typer.Option(False, "--recording", help="One recording session as a robot writes it: "
+                                   "video.mp4, joints.csv (motor units, own clock, delayed), mapping.yaml, "
+                                   "backgrounds.mp4, masks/, recording.yaml and the truth (docs/recordings.md)."),
+    log_hz: float = typer.Option(200.0, "--log-hz", help="--recording: joint log samples per second."),
+    delay: float = typer.Option(0.12, "--delay", help="--recording: the offset S in s (the frame at log time t "
+                                "shows the joints logged at t + S)."),
+    video_start: float = typer.Option(1000.0, "--video-start", help="--recording: log-clock time of the first "
+                                      "frame in s."),
+    mask_every: int = typer.Option(10, "--mask-every", help="--recording: masks of every N-th frame."),
+    background_frames: Optional[int] = typer.Option(None, "--background-frames", help="--recording: frames of "
+                                                    "backgrounds.mp4 (default: the video's)."),
 ) -> None:
     """Generate a semi-synthetic dataset: sample k, render, blend onto backgrounds, add k_s noise."""
     from strasnet.data.generate import generate_dataset  # VTK and torch: only when generating
@@ -53,6 +64,12 @@ def generate(
 
     h, w = parse_size(size)
     rob = load_robot(robot) if robot else default_robot()
+    if recording:
+        _generate_recording(out, sequence, frames, days, seconds=seconds, fps=fps, log_hz=log_hz, delay=delay,
+                            video_start=video_start, size=(h, w), mask_every=mask_every, noise_tau=noise_tau,
+                            seed=seed, backgrounds=backgrounds, background_frames=background_frames,
+                            robot=rob if robot else None, overwrite=overwrite)
+        return
     if sequence:
         from strasnet.data.sequence import generate_sequence  # PyAV: only when asked for
 
@@ -71,6 +88,24 @@ def generate(
     if preview:
         write_preview(root, root / "preview.png")
     typer.echo(f"wrote {frames} frames to {root}")
+
+
+def _generate_recording(out: Path, sequence: bool, frames, days, **options) -> None:
+    """`generate --recording`: one session (strasnet.data.recording.synth), what was written printed."""
+    import yaml
+
+    from strasnet.data.recording.synth import TRUTH_META_FILE, generate_recording  # VTK, PyAV: when asked for
+
+    if sequence:
+        raise UsageError("--recording and --sequence: choose one")
+    if frames is not None or days is not None:
+        raise UsageError("--recording makes --seconds x --fps frames of one session: drop --frames / --days")
+    root = generate_recording(out, **options)
+    t = yaml.safe_load((root / TRUTH_META_FILE).read_text(encoding="utf-8"))
+    typer.echo(f"wrote a recording to {root}: video.mp4 ({t['frames']} frames at {t['fps']:g} frames/s from "
+               f"{t['video_start_s']:g} s), joints.csv ({t['log_samples']} samples at {t['log_hz']:g} Hz, "
+               f"delay {t['delay_s']:g} s), {t['masked_frames']} masked frames, backgrounds.mp4 "
+               f"({t['background_frames']} frames), recording.yaml, truth.csv / truth.yaml")
 
 
 @app.command("check-data")

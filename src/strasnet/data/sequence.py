@@ -61,17 +61,37 @@ _MIN_HZ = 0.05
 _FILL = 0.9  # share of the half-range a trajectory may use
 
 
-def smooth_trajectories(rng: np.random.Generator, robot: Robot, times: np.ndarray, max_hz: float = 0.4) -> np.ndarray:
-    """k (T, J) at ``times`` (T,) s: per joint ``centre + 0.9 * half_range * sum_i a_i sin(2 pi f_i t
-    + phi_i)`` with sum a_i = 1, f_i ~ U(0.05, max_hz) Hz; inside the joint ranges, physical units."""
+class SmoothTrajectory(NamedTuple):
+    """One draw of :func:`smooth_trajectories`' parameters; called with times (T,) s it gives k
+    (T, J) at those times, so one motion can be sampled on several time grids."""
+
+    lower: np.ndarray  # (J,)
+    upper: np.ndarray  # (J,)
+    freq: np.ndarray  # (C, J) Hz
+    phase: np.ndarray  # (C, J)
+    weight: np.ndarray  # (C, J), columns sum to 1
+
+    def __call__(self, times: np.ndarray) -> np.ndarray:
+        lo, hi, a = self.lower, self.upper, self.weight
+        times = np.asarray(times, float)
+        s = np.einsum("cj,tcj->tj", a, np.sin(2 * np.pi * self.freq[None] * times[:, None, None] + self.phase[None]))
+        return (hi + lo) / 2 + _FILL * (hi - lo) / 2 * s  # (T, J)
+
+
+def draw_trajectory(rng: np.random.Generator, robot: Robot, max_hz: float = 0.4) -> SmoothTrajectory:
+    """The parameters of one smooth trajectory per joint (see :func:`smooth_trajectories`)."""
     lo, hi = np.asarray(robot.joints.lower, float), np.asarray(robot.joints.upper, float)
     n = len(lo)
     f = rng.uniform(_MIN_HZ, max(max_hz, _MIN_HZ), size=(_COMPONENTS, n))  # (C, J) Hz
     phase = rng.uniform(0.0, 2 * np.pi, size=(_COMPONENTS, n))
     w = rng.uniform(0.2, 1.0, size=(_COMPONENTS, n))
-    a = w / w.sum(axis=0)  # (C, J), columns sum to 1: |s| <= 1
-    s = np.einsum("cj,tcj->tj", a, np.sin(2 * np.pi * f[None] * times[:, None, None] + phase[None]))
-    return (hi + lo) / 2 + _FILL * (hi - lo) / 2 * s  # (T, J)
+    return SmoothTrajectory(lo, hi, f, phase, w / w.sum(axis=0))  # |s| <= 1
+
+
+def smooth_trajectories(rng: np.random.Generator, robot: Robot, times: np.ndarray, max_hz: float = 0.4) -> np.ndarray:
+    """k (T, J) at ``times`` (T,) s: per joint ``centre + 0.9 * half_range * sum_i a_i sin(2 pi f_i t
+    + phi_i)`` with sum a_i = 1, f_i ~ U(0.05, max_hz) Hz; inside the joint ranges, physical units."""
+    return draw_trajectory(rng, robot, max_hz)(times)
 
 
 def correlated_noise(rng: np.random.Generator, frames: int, sigma: np.ndarray, dt: float, tau: float) -> np.ndarray:
@@ -90,6 +110,26 @@ def correlated_noise(rng: np.random.Generator, frames: int, sigma: np.ndarray, d
     for t in range(1, frames):
         e[t] = rho * e[t - 1] + c * w[t]
     return e * sigma
+
+
+class ClipBackground(NamedTuple):
+    """A clip's background: one image of the background source, a slow light change (gain
+    1 +- 3 %, one sinusoid of 0.1 .. 0.5 Hz) and fresh sensor noise (std 1.5 / 255) per frame."""
+
+    base: np.ndarray  # (H, W, 3) float32 0..255
+    light_hz: float
+    light_phase: float
+
+    @classmethod
+    def draw(cls, source, rng: np.random.Generator) -> "ClipBackground":
+        base = source.sample(rng).astype(np.float32)
+        return cls(base, rng.uniform(0.1, 0.5), rng.uniform(0, 2 * np.pi))
+
+    def frame(self, t: float, rng: np.random.Generator) -> np.ndarray:
+        """The background at ``t`` s from the clip's start, uint8 RGB (H, W, 3); ``rng`` draws its noise."""
+        gain = 1.0 + 0.03 * np.sin(2 * np.pi * self.light_hz * t + self.light_phase)
+        noisy = self.base * gain + rng.normal(0.0, 1.5, self.base.shape)
+        return np.clip(np.round(noisy), 0, 255).astype(np.uint8)
 
 
 def check_sequence_options(clips: int, seconds: float, fps: float, noise_tau: float) -> int:
@@ -161,15 +201,12 @@ def generate_sequence(
         task = bar.add_task("frames", total=total)
         for c, clip_seq in enumerate(image_seq.spawn(clips)):
             clip_rng = np.random.default_rng(clip_seq)
-            base = source.sample(clip_rng).astype(np.float32)  # (H, W, 3) 0..255
-            light_hz, light_phase = clip_rng.uniform(0.1, 0.5), clip_rng.uniform(0, 2 * np.pi)
+            scene = ClipBackground.draw(source, clip_rng)
             video_path = writer.file_path(f"{CLIPS_DIR}/clip_{c:03d}.mp4")
             with VideoWriter(video_path, fps, (height, width)) as video:
                 for i, frame_seq in enumerate(clip_seq.spawn(per_clip)):
                     rng = np.random.default_rng(frame_seq)
-                    gain = 1.0 + 0.03 * np.sin(2 * np.pi * light_hz * times[i] + light_phase)
-                    noisy = base * gain + rng.normal(0.0, 1.5, base.shape)
-                    background = np.clip(np.round(noisy), 0, 255).astype(np.uint8)
+                    background = scene.frame(times[i], rng)
                     image, masks = render_frame(renderer, k[c, i], background, rng, border)
                     g = c * per_clip + i
                     writer.add(image, ks[c, i], day=int(day[g]), split=split[g], k=k[c, i], masks=masks,

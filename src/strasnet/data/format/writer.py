@@ -55,6 +55,29 @@ def remove_stale_temporaries(root: Path) -> None:
             shutil.rmtree(tmp, ignore_errors=True)
 
 
+def move_into_place(tmp: Path, root: Path) -> None:
+    """Rename the finished folder ``tmp`` to ``root``; an existing ``root`` is kept aside until the
+    new one is in place, then removed (put back if the rename fails)."""
+    old = None
+    if root.exists():
+        if root.is_dir() and not any(root.iterdir()):
+            root.rmdir()
+        else:  # overwrite: keep the old one aside until the new one is in place
+            old = root.parent / f".{root.name}.old-{uuid.uuid4().hex[:8]}"
+            os.replace(root, old)
+    try:
+        os.replace(tmp, root)
+    except BaseException:
+        if old is not None:
+            os.replace(old, root)
+        raise
+    if old is not None:
+        if old.is_dir() and not old.is_symlink():
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            old.unlink()
+
+
 class DatasetWriter:
     """Writes a dataset atomically: into a hidden sibling folder, renamed to ``root`` on success.
 
@@ -298,21 +321,4 @@ class DatasetWriter:
 
     def _move_into_place(self) -> None:
         self._check_target()
-        old = None
-        if self.root.exists():
-            if self.root.is_dir() and not any(self.root.iterdir()):
-                self.root.rmdir()
-            else:  # overwrite=True: keep the old one aside until the new one is in place
-                old = self.root.parent / f".{self.root.name}.old-{uuid.uuid4().hex[:8]}"
-                os.replace(self.root, old)
-        try:
-            os.replace(self._tmp, self.root)
-        except BaseException:
-            if old is not None:
-                os.replace(old, self.root)
-            raise
-        if old is not None:
-            if old.is_dir() and not old.is_symlink():
-                shutil.rmtree(old, ignore_errors=True)
-            else:
-                old.unlink()
+        move_into_place(self._tmp, self.root)

@@ -19,7 +19,7 @@ from strasnet.data.recording import synth
 from strasnet.data.recording.synth import generate_recording
 from strasnet.errors import UsageError
 from strasnet.render.overlay import instrument_masks
-from strasnet.robot.config import default_robot
+from strasnet.robot.config import default_robot, robot_from_dict
 
 SIZE, SECONDS, FPS, LOG_HZ, DELAY, START, EVERY = (32, 40), 2.0, 25.0, 200.0, 0.12, 1000.0, 10
 FRAMES = int(SECONDS * FPS)
@@ -198,3 +198,18 @@ def test_a_failed_generation_leaves_nothing(tmp_path, monkeypatch):
     with pytest.raises(UsageError, match="not a folder"):
         generate_recording(file / "out", **ARGS)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file"]
+
+
+def test_another_robot_is_copied_beside_the_manifest_and_overwrite_replaces(tmp_path):
+    cfg = default_robot().to_dict() | {"name": "stras-copy"}
+    robot = robot_from_dict(cfg)
+    out = tmp_path / "r"
+    out.mkdir()
+    (out / "old.txt").write_text("old")
+    with pytest.raises(FileExistsError):
+        generate_recording(out, **(ARGS | dict(seconds=0.2, robot=robot)))
+    generate_recording(out, **(ARGS | dict(seconds=0.2, robot=robot, overwrite=True)))
+    assert not (out / "old.txt").exists()
+    assert yaml.safe_load((out / "recording.yaml").read_text())["robot"] == "robot.yaml"
+    assert robot_from_dict(yaml.safe_load((out / "robot.yaml").read_text())).to_dict() == cfg
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]

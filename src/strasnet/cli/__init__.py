@@ -178,6 +178,7 @@ def demo(
 
 # The inference commands register after these (the order of `strasnet --help`).
 from strasnet.cli import inference  # noqa: E402, F401 (registers export, predict, check-calibration)
+from strasnet.cli import recording  # noqa: E402, F401 (registers import)
 from strasnet.cli import bench  # noqa: E402, F401 (registers the `bench` sub-app)
 
 # OSErrors that describe the user's files and disks, not the code: one line, exit 1.

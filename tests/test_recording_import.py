@@ -224,5 +224,69 @@ def test_splits_subsampling_and_candidates_by_hand():
         0: "train", 1: "train", 2: "test", 3: "train", 4: "train", 5: "test", 6: "train", 7: "train", 8: "val", 9: "val"}  # 8 others: 2 val
     assert assign_splits([0, 1], set(), 0.9) == {0: "train", 1: "val"}  # a train frame is always left
     picked = spread([1000, 30, 1], 200)
-    assert [len(p) for p in picked] == [193, 6, 1] and picked[0][0] == 0 and picked[0][-1] == 999
+    assert [len(p) for p in picked] == [193, 5, 1] and picked[0][0] == 0 and picked[0][-1] == 999
     np.testing.assert_allclose(candidate_offsets(-0.5, 0.5, 0.01), np.linspace(-0.5, 0.5, 101), atol=1e-12)
+
+
+CORPUS = yaml.safe_load((Path(__file__).parent / "data" / "bad_inputs.yaml").read_text())["imports"]
+
+
+def bad_session(root: Path, case: dict) -> list[str]:
+    """The good session of the corpus with the case's edit; the arguments of `strasnet import`."""
+    s = rec.make_session(root, masks=(3,))
+    if "log_cell" in case or "log_drop" in case or "log_rows" in case or "log_shift" in case:
+        rows = list(csv.reader(s["joints"].open(newline="")))
+        if "log_cell" in case:
+            r, col, value = case["log_cell"]
+            rows[r][rows[0].index(col)] = value
+        if "log_drop" in case:
+            j = rows[0].index(case["log_drop"])
+            rows = [r[:j] + r[j + 1:] for r in rows]
+        if "log_rows" in case:
+            rows = rows[: case["log_rows"] + 1]
+        if "log_shift" in case:
+            rows = rows[:1] + [[str(int(r[0]) + int(case["log_shift"] * 1000))] + r[1:] for r in rows[1:]]
+        with s["joints"].open("w", newline="") as f:
+            csv.writer(f).writerows(rows)
+    if case.get("video") in ("empty", "corrupt"):
+        s["video"].write_bytes(b"" if case["video"] == "empty" else b"\x00\x00\x00\x18ftypmp42" + bytes(range(256)) * 8)
+    elif case.get("video") == "blank":
+        rec.write_video(s["video"], blank=True)
+    mapping = yaml.safe_load(s["mapping"].read_text())
+    if "mapping" in case:
+        key, sub, value = case["mapping"]
+        mapping[key][sub] = value
+    if "mapping_rename" in case:
+        old, new = case["mapping_rename"]
+        entry = mapping["joints"].pop(old)
+        if new is not None:
+            mapping["joints"][new] = entry
+    s["mapping"].write_text(yaml.safe_dump(mapping))
+    if "manifest" in case:
+        (root / "recording.yaml").write_text(yaml.safe_dump(case["manifest"]))
+        return ["--manifest", str(root / "recording.yaml")]
+    args = ["--recording", str(s["video"]), "--joints", str(s["joints"]), "--mapping", str(s["mapping"]),
+            "--masks", str(s["masks"]), "--video-start", "0.2"]
+    if "frame_times" in case:
+        (root / "frame_times.csv").write_text(case["frame_times"])
+        args += ["--frame-times", str(root / "frame_times.csv")]
+    args += case.get("args", [])
+    return args if "--find-offset" in args else args + ["--offset", "0.05"]
+
+
+@pytest.mark.parametrize("case", CORPUS, ids=[c["id"] for c in CORPUS])
+def test_a_bad_recording_is_one_line_naming_the_culprit_and_leaves_nothing(tmp_path, case):
+    if "requires" in case:
+        pytest.importorskip(case["requires"])
+    args = bad_session(tmp_path / "rec", case)
+    out = tmp_path / "out"
+    if case.get("out") == "busy":
+        out.mkdir()
+        (out / "keep.txt").write_text("mine")
+    code, text = strasnet("import", str(out), *args)
+    assert code == case["code"] and "Traceback" not in text, text[-3000:]
+    errors = [ln for ln in text.splitlines() if ln.startswith("error:")]
+    assert len(errors) == 1 and case["culprit"] in errors[0], text[-3000:]
+    assert sorted(p.name for p in tmp_path.iterdir()) == (["out", "rec"] if case.get("out") else ["rec"])
+    if case.get("out"):
+        assert [p.name for p in out.iterdir()] == ["keep.txt"]

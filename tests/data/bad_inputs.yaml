@@ -66,3 +66,38 @@ arguments:
   - {id: cv-one-day, args: [cv, experiment=smoke, data=invivo, "data.root={ds1}"], code: 1, culprit: "leave-one-day-out cross-validation needs 2 or more days"}
   - {id: report-missing, args: [report, "{out}"], code: 1, culprit: "{out}"}
   - {id: demo-bad-size, args: [demo, "{out}", --size, "0x5"], code: 2, culprit: "--size"}
+
+# imports: `strasnet import {out} --recording video.mp4 --joints joints.csv --mapping mapping.yaml
+# --masks masks --video-start 0.2 --offset 0.05` of a good hand-made session
+# (tests/helpers/recording.py: 12 frames, a log at 100 Hz with ms stamps in column `stamp` and
+# motor columns m0..m5) with one edit, exit `code`; OUT must not exist afterwards. Edits:
+# `log_cell: [row, column, value]` (row 1: the first after the header), `log_drop: column`,
+# `log_rows: N` (keep N rows), `log_shift: S` (seconds added to every stamp), `video: empty |
+# corrupt | blank` (blank: 12 grey frames), `mapping: [key, sub-key, value]`, `mapping_rename:
+# [joint, new name]`, `frame_times: TEXT` (passed with --frame-times), `manifest: MAPPING` (written
+# beside the session and given alone with --manifest), `args` (appended; --find-offset drops
+# --offset), `out: busy` (a non-empty OUT, left untouched), `requires: MODULE` (skipped unless it
+# imports).
+imports:
+  - {id: log-time-back, log_cell: [5, stamp, "10"], code: 1, culprit: "joints.csv row 5 column stamp: time 10 goes back from row 4's 30"}
+  - {id: log-time-duplicate, log_cell: [5, stamp, "30"], code: 1, culprit: "joints.csv row 5 column stamp: time 30 duplicates row 4's 30"}
+  - {id: log-nan, log_cell: [7, m2, "nan"], code: 1, culprit: "joints.csv row 7 column m2: nan is not a finite number"}
+  - {id: log-text, log_cell: [8, m4, "n/a"], code: 1, culprit: "joints.csv row 8 column m4: 'n/a' is not a number"}
+  - {id: log-empty-cell, log_cell: [9, m1, ""], code: 1, culprit: "joints.csv row 9 column m1: empty cell"}
+  - {id: log-far-outside, log_cell: [3, m0, "1e6"], code: 1, culprit: "joints.csv row 3 column m0: joint left_t"}
+  - {id: log-missing-joint-column, log_drop: m3, code: 1, culprit: "joints.csv: missing joint column(s) m3 (joint right_t)"}
+  - {id: log-missing-time-column, log_drop: stamp, code: 1, culprit: "joints.csv: no time column 'stamp'"}
+  - {id: log-one-row, log_rows: 1, code: 1, culprit: "joints.csv: holds 1 row(s)"}
+  - {id: log-no-overlap, log_shift: 100, code: 1, culprit: "joints.csv (log clock 100.000 .. 101.500 s) does not overlap"}
+  - {id: video-corrupt, video: corrupt, code: 1, culprit: "video.mp4: not a readable video"}
+  - {id: video-empty, video: empty, code: 1, culprit: "video.mp4: the file is empty (0 bytes)"}
+  - {id: mapping-unknown-joint, mapping_rename: [left_t, left_x], code: 1, culprit: "mapping.yaml: joints.left_x: the robot 'stras' has no joint 'left_x'"}
+  - {id: mapping-missing-joint, mapping_rename: [right_b, null], code: 1, culprit: "mapping.yaml: joints: missing robot joint(s) right_b"}
+  - {id: mapping-unknown-column, mapping: [joints, left_b, {column: m9}], code: 1, culprit: "joints.csv: missing joint column(s) m9 (joint left_b) (named by"}
+  - {id: mapping-bad-unit, mapping: [time, unit, min], code: 1, culprit: "mapping.yaml: time.unit 'min' is not one of s, ms, us, ns"}
+  - {id: frame-times-short, frame_times: "frame,time\n0,0.2\n1,0.3\n", code: 1, culprit: "frame_times.csv: lists 2 of the 12 frames"}
+  - {id: frame-times-beyond, frame_times: "frame,time\n0,0.2\n12,0.3\n", code: 1, culprit: "frame_times.csv row 2 column frame: frame 12 is not in"}
+  - {id: options-count, args: [--video-start, "0"], code: 2, culprit: "--video-start given 2 time(s) for 1 --recording(s)"}
+  - {id: manifest-unknown-key, manifest: {sessions: [{recording: video.mp4, joints: joints.csv, mapping: mapping.yaml, mask: masks}]}, code: 1, culprit: "recording.yaml: sessions[0]: unknown key 'mask'"}
+  - {id: out-not-empty, out: busy, code: 1, culprit: "exists and is not empty; pass --overwrite"}
+  - {id: offset-no-signal, video: blank, args: [--find-offset], requires: strasnet.data.recording.offset, code: 1, culprit: "--find-offset"}

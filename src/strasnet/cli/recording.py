@@ -88,6 +88,10 @@ def import_command(
                    f"{left['outside_log']} outside the log, {left['gap']} in gaps over --max-gap; "
                    f"offset {result.offset_s:g} s ({how})"
                    + (f"; masks of {s.masks_unused} left-out frame(s) unused" if s.masks_unused else ""))
+    bare = [str(k) for k, s in enumerate(result.sessions, start=1) if not s.splits["test"]]
+    if bare:
+        typer.echo(f"note: session(s) {', '.join(bare)} have no annotated frame, so their day has no test frame: "
+                   "check-data --kind invivo (leave-one-day-out) needs masks on every day")
     if result.offset_how == "found":
         typer.echo(f"delay search: score curve in {result.root / 'offset_search.csv'}")
     typer.echo(f"wrote {result.root}")

@@ -117,8 +117,13 @@ def import_recordings(out: str | Path, sessions: Sequence[Session], robot: Robot
     if not sessions:
         raise UsageError("give at least one recording session (--recording VIDEO --joints LOG.csv)")
     out = Path(out)
+    if backgrounds is not None and not Path(backgrounds).exists():
+        raise InputError(f"{backgrounds}: no such background clip or folder (--backgrounds)")
     meta = make_meta(name or out.name, robot, options.size, source={})
-    writer = DatasetWriter(out, meta, overwrite=options.overwrite)  # refuses a non-empty OUT now
+    try:
+        writer = DatasetWriter(out, meta, overwrite=options.overwrite)  # refuses a non-empty OUT now
+    except FileExistsError:
+        raise InputError(f"{out} exists and is not empty; pass --overwrite to replace it") from None
     prepared = [prepare(i, s, robot, options) for i, s in enumerate(sessions)]
     sizes = {p.source.size for p in prepared}
     if options.size is None and len(sizes) > 1:

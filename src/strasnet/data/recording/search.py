@@ -30,11 +30,11 @@ def candidate_offsets(lo: float, hi: float, step: float) -> np.ndarray:
 
 
 def spread(counts: Sequence[int], budget: int = MAX_FRAMES) -> list[np.ndarray]:
-    """Frame indices of each session: evenly spaced, about ``budget`` in all, at least one each."""
+    """Frame indices of each session: evenly spaced, at most ``budget`` in all (or one per session)."""
     total = sum(counts)
     out = []
     for c in counts:
-        k = min(c, max(1, int(round(budget * c / total))))
+        k = min(c, max(1, int(budget * c // total)))
         out.append(np.unique(np.round(np.linspace(0, c - 1, k)).astype(int)))
     return out
 

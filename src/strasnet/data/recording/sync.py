@@ -49,6 +49,8 @@ def _natural_key(path: Path):
 
 
 def _decode(path: Path) -> Iterator[av.VideoFrame]:
+    if path.stat().st_size == 0:
+        raise VideoError(f"{path}: the file is empty (0 bytes), not a video")
     try:
         container = av.open(str(path))
     except (av.error.FFmpegError, UnicodeDecodeError) as e:

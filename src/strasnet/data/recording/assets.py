@@ -57,7 +57,7 @@ def resize(image: np.ndarray, size: tuple[int, int], nearest: bool = False) -> n
     return cv2.resize(image, (w, h), interpolation=interp)
 
 
-def index_masks(folder: Path, robot: Robot, frames: int, size: tuple[int, int]) -> dict[int, list[Path]]:
+def index_masks(folder: Path, robot: Robot, frames: int) -> dict[int, list[Path]]:
     """Frame index -> its mask files (the robot's instrument order); every frame named has all."""
     if not folder.is_dir():
         raise InputError(f"{folder}: no such folder of masks")

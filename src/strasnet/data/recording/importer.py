@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
+import cv2
 import numpy as np
 
 from strasnet.data.format import BACKGROUNDS_DIR, DatasetWriter, encode_png, make_meta
@@ -93,7 +94,7 @@ def prepare(index: int, session: Session, robot: Robot, options: ImportOptions) 
     log = read_joint_log(session.joints, robot, mapping)
     source = open_recording(session.recording, options.fps)
     times = frame_times(source, session.frame_times, session.video_start, options.fps)
-    masks = index_masks(session.masks, robot, source.count, source.size) if session.masks is not None else {}
+    masks = index_masks(session.masks, robot, source.count) if session.masks is not None else {}
     span = options.offset_range if options.find_offset else (options.offset or 0.0,) * 2
     check_overlap(times, log, span, session.recording)
     return Prepared(index, session, log, source, times, masks)
@@ -168,8 +169,6 @@ def _write_session(writer: DatasetWriter, p: Prepared, robot: Robot, size: tuple
 
 
 def _write_backgrounds(writer: DatasetWriter, path: Path, size: tuple[int, int]) -> dict[str, Any]:
-    import cv2
-
     images, files = background_images(path)
     n = 0
     for n, rgb in enumerate(images, start=1):

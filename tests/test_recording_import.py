@@ -216,7 +216,9 @@ def test_find_offset_hands_every_session_to_the_search_and_uses_its_delay(tmp_pa
     assert src["offset"]["how"] == "found" and src["offset"]["s"] == pytest.approx(delay)
     assert src["offset"]["curve"] == "offset_search.csv" and (out / "offset_search.csv").is_file()
     rows = rows_of(out)
-    assert_truth(ks_of(rows), np.array([float(r["time"]) for r in rows]) + delay)
+    t = np.array([float(r["time"]) for r in rows])
+    np.testing.assert_allclose(t, np.r_[0.2 + np.arange(rec.N) / rec.FPS, 5.0 + np.arange(rec.N) / rec.FPS])
+    assert_truth(ks_of(rows), t + delay)  # folders of frames: index / --fps + --video-start
 
 
 def test_splits_subsampling_and_candidates_by_hand():

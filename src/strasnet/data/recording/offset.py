@@ -20,9 +20,10 @@ well the instruments projected from ``joints_at(t + S)`` agree with the frames' 
   laid at random over the frame, more where it follows the frame's edges (either polarity). A
   frame whose joints are NaN at t + S, or with less than ``MIN_OUTLINE_PX`` of outline in view,
   has no score at S.
-- **Curve**: each frame's scores minus their mean over its scored candidates (so that frames
-  entering or leaving the log's span do not step the curve), averaged over the frames scored at
-  S. A candidate scored on fewer than ``MIN_FRAME_SHARE`` of the best-covered candidate's frames
+- **Curve**: each frame's scores smoothed along the candidates by a Gaussian of ``SMOOTH_S``
+  (a noisy log gives every candidate its own noise draw), minus their mean over its scored
+  candidates (so that frames entering or leaving the log's span do not step the curve),
+  averaged over the frames scored at S. A candidate scored on fewer than ``MIN_FRAME_SHARE`` of the best-covered candidate's frames
   (or fewer than ``MIN_FRAMES``) gets NaN and is not chosen.
 - **Choice**: the highest finite point, refined by the parabola through it and its neighbours
   (moved at most half a step towards either neighbour).

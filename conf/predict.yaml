@@ -22,3 +22,17 @@ overlay:
   alpha: 0.35          # opacity of the predicted silhouette (k_s: half of it)
   distortion: false    # draw through the camera's lens model (real endoscope frames); the
                        # generator's images are rendered without it
+
+# A live source: a camera (/dev/videoN, camera:N), a stream URL (rtsp, udp, tcp, http, srt, ...)
+# or standard input (-) (src/strasnet/inference/live.py, docs/predict.md). A live run uses
+# batch 1 unless --batch is given: then psi takes what is queued, up to batch frames.
+live:
+  max_latency_s: null  # drop (and count) a frame older than this when psi would take it; null: none
+  duration_s: null     # stop after this many seconds of reading; null: at the stream's end
+  frames: null         # stop after this many frames read from the source
+  timeout_s: 10        # seconds to wait for a URL or camera to open and, after that, for its next data
+  queue: 32            # decoded frames held between the reader and psi
+  format: null         # FFmpeg's input format (its -f) where probing cannot tell: mpegts, h264, v4l2, ...
+  options:             # FFmpeg options of the input, strings (add one: +live.options.video_size=640x480)
+    probesize: "32"    # open on the first packets of the stream ...
+    analyzeduration: "0"  # ... instead of seconds of it

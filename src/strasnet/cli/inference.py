@@ -58,7 +58,11 @@ FILTERS = {"none": "none", "one-euro": "one_euro", "kalman": "kalman"}
 def predict(
     ctx: typer.Context,
     model: Path = typer.Argument(..., help="A model file (strasnet export, or <run>/model.pt of a fit)."),
-    source: Path = typer.Argument(..., metavar="INPUT", help="An image, a folder of images, a video or a dataset folder."),
+    source: str = typer.Argument(
+        ..., metavar="INPUT", help="An image, a folder of images, a video or a dataset folder; or a live source: "
+        "a camera (/dev/videoN, camera:N), a stream URL (rtsp://, udp://, tcp://, http(s)://, srt://, ...) or - "
+        "(a stream on standard input)."
+    ),
     out: Path = typer.Option(..., "--out", help="Folder for predictions.csv and predictions.json."),
     overlay: Optional[Path] = typer.Option(
         None, "--overlay", help="Also draw the predictions over every frame: a video (.mp4) or a folder of PNGs."
@@ -78,14 +82,34 @@ def predict(
     tta: Optional[bool] = typer.Option(
         None, "--tta/--no-tta", help="Photometric test-time augmentation: the std of 8 views (or of the ensemble's)."
     ),
+    max_latency: Optional[float] = typer.Option(
+        None, "--max-latency", help="Live: drop (and count) a frame older than S seconds when psi would take it "
+        "(default: drop none; the reader then waits, and the stream backs up upstream)."
+    ),
+    duration: Optional[float] = typer.Option(None, "--duration", help="Live: stop after S seconds of reading."),
+    frames: Optional[int] = typer.Option(None, "--frames", min=1, help="Live: stop after N frames read from the source."),
+    timeout: Optional[float] = typer.Option(
+        None, "--timeout", help="Live: seconds to wait for the source to open and for its next data (default 10)."
+    ),
 ) -> None:
     """Joints of every frame, physical units: `strasnet predict MODEL INPUT --out DIR [KEY=VALUE ...]`.
 
     Writes DIR/predictions.csv (raw, filtered, std, fit score per frame) and DIR/predictions.json
-    (provenance, frames per second of each part, errors against k / k_s on a dataset). Options of
+    (provenance, frames per second of each part, errors against k / k_s on a dataset). On a live
+    source (batch 1 unless --batch) each row is written as its frame finishes, with its latency,
+    until the stream ends, --duration / --frames, or Ctrl+C / SIGTERM. Options of
     conf/predict.yaml and the filter follow as KEY=VALUE, e.g. `filter.min_cutoff=0.5`."""
+    from strasnet.inference.live import is_live
     from strasnet.inference.predict import run_predict
     from strasnet.hydra_app import compose_config
+
+    live = is_live(source)
+    live_options = {"max_latency_s": max_latency, "duration_s": duration, "frames": frames, "timeout_s": timeout}
+    flags = dict(zip(live_options, ("--max-latency", "--duration", "--frames", "--timeout")))
+    given = [flags[k] for k, v in live_options.items() if v is not None]
+    if given and not live:
+        raise typer.BadParameter(f"{', '.join(given)} go with a live source (a camera, a stream URL or -), "
+                                 f"not {source}")
 
     if filter_name is not None and filter_name not in FILTERS:
         raise typer.BadParameter(f"--filter must be one of {', '.join(FILTERS)}, got '{filter_name}'")
@@ -93,13 +117,27 @@ def predict(
         raise typer.BadParameter(f"--split must be train, val or test, got '{split}'")
     if float32 and backend not in (None, "float32"):
         raise typer.BadParameter(f"--float32 and --backend {backend} contradict each other")
-    options = {"backend": "float32" if float32 else backend, "batch": batch, "fps": fps, "split": split, "tta": tta}
+    if live and batch is None:
+        batch = 1
+    options = {"backend": "float32" if float32 else backend, "batch": batch, "fps": fps, "split": split, "tta": tta,
+               **{f"live.{k}": v for k, v in live_options.items()}}
     overrides = [f"filter={FILTERS[filter_name]}"] if filter_name else []
     overrides += [f"{k}={str(v).lower() if isinstance(v, bool) else v}" for k, v in options.items() if v is not None]
     cfg = compose_config("predict", [*overrides, *ctx.args])
-    summary = run_predict([model, *ensemble], source, out, cfg, overlay=overlay, ks=ks)
+    if live:
+        from strasnet.inference.predict_live import run_live_predict
+
+        summary = run_live_predict([model, *ensemble], source, out, cfg, overlay=overlay, ks=ks)
+    else:
+        summary = run_predict([model, *ensemble], Path(source), out, cfg, overlay=overlay, ks=ks)
     for note in summary["notes"]:
         typer.echo(f"note: {note}")
+    if live:
+        lat = summary["latency_ms"]
+        typer.echo(f"{summary['frames']} frames predicted, {summary['frames_dropped']} dropped "
+                   f"({summary['end']}); latency median {lat['median']:.1f} ms, p99 {lat['p99']:.1f} ms; "
+                   f"wrote {out / 'predictions.csv'} and {out / 'predictions.json'}")
+        return
     speed = summary["speed"]
     typer.echo(f"{summary['frames']} frames, {speed['frames_per_s']} frames/s overall ({summary['backend']}); "
                f"wrote {out / 'predictions.csv'} and {out / 'predictions.json'}"

@@ -11,6 +11,10 @@ predictions.csv, one row per frame in input order, physical units in the header:
 
 On a dataset with ground truth the JSON's ``errors`` give, per joint, the mean absolute error of
 the raw and the filtered prediction against k, and against k_s, beside raw k_s against k.
+
+A file, folder or dataset's rows are kept until the end and written whole (:meth:`PredictionLog.write`);
+a live run's go straight to the file (:meth:`PredictionLog.stream_to`): the header with the first
+row, then each row flushed as it is added, with the live run's ``extra`` columns after fit_score.
 """
 
 from __future__ import annotations
@@ -37,9 +41,14 @@ def _cells(values) -> list[str]:
 
 
 class PredictionLog:
-    """Rows of predictions.csv, kept in memory until the end (a few hundred bytes a frame)."""
+    """Rows of predictions.csv, kept in memory until the end (a few hundred bytes a frame), or
+    streamed to the file as they come (:meth:`stream_to`)."""
 
-    def __init__(self, robot: Robot, has_std: bool):
+    def __init__(self, robot: Robot, has_std: bool, extra: tuple[str, ...] = ()):
+        self.extra = list(extra)
+        self.stream_path: Path | None = None
+        self._file = self._writer = None
+        self._streamed = 0
         self.names = list(robot.joints.names)
         self.units = list(robot.joints.units)
         self.has_std = has_std
@@ -51,7 +60,7 @@ class PredictionLog:
 
     @property
     def count(self) -> int:
-        return len(self.rows)
+        return self._streamed if self.stream_path is not None else len(self.rows)
 
     def columns(self, suffix: str) -> list[str]:
         mid = f"_{suffix}" if suffix else ""
@@ -60,20 +69,24 @@ class PredictionLog:
     def header(self) -> list[str]:
         head = ["frame", "name", "time_s", "clip", *self.columns(""), *self.columns("filtered"), *self.columns("std"),
                 "fit_score"]
+        head += self.extra
         if self.any_ks:
             head += [f"ks_{c}" for c in self.columns("")]
         return head
 
     def add(self, frame: Frame, raw: np.ndarray, filtered: np.ndarray, std: np.ndarray | None,
-            fit: float | None, ks: np.ndarray | None) -> None:
+            fit: float | None, ks: np.ndarray | None, extra: dict[str, str] | None = None) -> None:
         row: dict[str, Any] = {"frame": frame.index, "name": frame.name, "time_s": f"{frame.time_s:.6f}",
-                               "clip": frame.clip or "", "fit_score": fmt(fit, CELL, missing="")}
+                               "clip": frame.clip or "", "fit_score": fmt(fit, CELL, missing=""), **(extra or {})}
         row.update(zip(self.columns(""), _cells(raw)))
         row.update(zip(self.columns("filtered"), _cells(filtered)))
         row.update(zip(self.columns("std"), _cells(std) if std is not None else [""] * len(raw)))
         if ks is not None:
             self.any_ks = True
             row.update(zip([f"ks_{c}" for c in self.columns("")], _cells(ks)))
+        if self.stream_path is not None:
+            self._stream_row(row)
+            return
         self.rows.append(row)
         self.times.append(frame.time_s)
         self.clips.append(frame.clip)
@@ -124,6 +137,31 @@ class PredictionLog:
         mean = {n: {m: round(float(sum(wi * pc[n][m] for wi, pc in zip(w, per_clip.values()))), 4)
                     for m in ("mae_raw", "mae_filtered", "lag_s")} for n in self.names}
         return {"mean_over_clips": mean, "clips": len(per_clip), "units": dict(zip(self.names, self.units))}
+
+    def stream_to(self, path: Path) -> None:
+        """Write every row added from now on straight to ``path`` (no k_s columns): the file and
+        its folder appear with the first row, the header first, and each row is flushed to the
+        operating system as it is added, so a killed run keeps every finished row; an earlier run's
+        predictions.json beside it goes with the first row. Rows are not
+        kept in memory (no ``errors`` or ``filter_metrics``)."""
+        self.stream_path = Path(path)
+
+    def _stream_row(self, row: dict[str, Any]) -> None:
+        if self._file is None:
+            self.stream_path.parent.mkdir(parents=True, exist_ok=True)
+            self.stream_path.with_suffix(".json").unlink(missing_ok=True)  # an earlier run's summary
+            self._file = open(self.stream_path, "w", newline="", encoding="utf-8")
+            self._writer = csv.DictWriter(self._file, fieldnames=self.header(), restval="")
+            self._writer.writeheader()
+        self._writer.writerow(row)
+        self._file.flush()
+        self._streamed += 1
+
+    def close(self) -> None:
+        """Close a streamed file."""
+        if self._file is not None:
+            self._file.close()
+            self._file = None
 
     def write_csv(self, path: Path) -> Path:
         header = self.header()

@@ -8,6 +8,7 @@ and bad live inputs are one-line errors that leave nothing."""
 from __future__ import annotations
 
 import csv
+import io
 import json
 import os
 import signal
@@ -104,7 +105,7 @@ def _check_run(out: Path, sent: np.ndarray) -> tuple[list[dict[str, str]], dict]
 
 
 def test_stdin_rows_are_written_while_the_stream_runs(model, tmp_path):
-    out, log, n = tmp_path / "p", tmp_path / "sent.log", 60
+    out, log, n = tmp_path / "p", tmp_path / "sent.log", 50
     writer = subprocess.Popen(_writer("-", n, log, hold=5, until=out / "predictions.csv"), stdout=subprocess.PIPE,
                               env=ENV)
     pred = subprocess.Popen(_predict(model, "-", out), stdin=writer.stdout, stdout=subprocess.PIPE,
@@ -128,15 +129,15 @@ def test_stdin_rows_are_written_while_the_stream_runs(model, tmp_path):
 
 
 def test_udp_stream_ends_when_it_goes_quiet(model, tmp_path):
-    out, log, n, port = tmp_path / "p", tmp_path / "sent.log", 50, _free_udp_port()
-    pred = subprocess.Popen(_predict(model, f"udp://127.0.0.1:{port}", out, "--timeout", "1"),
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=ENV)
-    writer = subprocess.run(_writer(f"udp://127.0.0.1:{port}?pkt_size=1316", n, log, wait_udp=port), env=ENV,
-                            timeout=60)
-    text, _ = pred.communicate(timeout=60)
-    assert writer.returncode == 0 and pred.returncode == 0, text
+    """The command in this process reads UDP on 127.0.0.1; the writer starts once the port is bound."""
+    out, log, n, port = tmp_path / "p", tmp_path / "sent.log", 40, _free_udp_port()
+    writer = subprocess.Popen(_writer(f"udp://127.0.0.1:{port}?pkt_size=1316", n, log, wait_udp=port), env=ENV)
+    code, text = strasnet("predict", str(model), f"udp://127.0.0.1:{port}", "--out", str(out), "--float32",
+                          "--timeout", "0.5")
+    assert writer.wait(timeout=30) == 0 and code == 0, text
     rows, summary = _check_run(out, _sent(log))
-    assert len(rows) == n and summary["end"] == "nothing arrived for 1 s (--timeout)"
+    assert len(rows) == n and summary["end"] == "nothing arrived for 0.5 s (--timeout)"
+    assert summary["source"]["via"] == "stream" and summary["source"]["format"] == "mpegts"
     print(f"udp: latency_ms {summary['latency_ms']}")
 
 
@@ -212,10 +213,41 @@ def test_bad_live_inputs_are_one_line_and_leave_nothing(model, tmp_path, case):
     assert not out.exists()
 
 
-def test_text_on_stdin_is_one_line_and_leaves_nothing(model, tmp_path):
-    res = subprocess.run(_predict(model, "-", tmp_path / "p"), input="frame,time\n0,0.0\n", capture_output=True,
-                         text=True, env=ENV, timeout=60)
-    assert res.returncode == 1, res.stdout + res.stderr
-    assert "Traceback" not in res.stderr
-    assert res.stderr.strip().splitlines()[-1].startswith("error: -: standard input is not a video stream")
+def test_text_on_stdin_is_one_line_and_leaves_nothing(model, tmp_path, monkeypatch):
+    """A CSV piped in on file descriptor 0 (what `-` reads) instead of a video stream."""
+    read, write = os.pipe()
+    os.write(write, b"frame,time\n0,0.0\n1,0.04\n")
+    os.close(write)
+    saved = os.dup(0)
+    monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO()))  # not a terminal
+    try:
+        os.dup2(read, 0)
+        got, text = strasnet("predict", str(model), "-", "--out", str(tmp_path / "p"), "--float32")
+    finally:
+        os.dup2(saved, 0)
+        os.close(saved)
+        os.close(read)
+    assert got == 1 and "Traceback" not in text, text
+    assert text.strip().splitlines()[-1].startswith("error: -: standard input is not a video stream")
     assert not (tmp_path / "p").exists()
+
+
+def test_sigterm_ends_a_live_run_like_the_end_of_its_stream(model, tmp_path):
+    out, log = tmp_path / "p", tmp_path / "sent.log"
+    writer = subprocess.Popen(_writer("-", 250, log, hold=5, until=out / "predictions.csv"), stdout=subprocess.PIPE,
+                              stderr=subprocess.DEVNULL, env=ENV)
+    pred = subprocess.Popen(_predict(model, "-", out), stdin=writer.stdout, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, env=ENV)
+    writer.stdout.close()
+    csv_path, end = out / "predictions.csv", time.monotonic() + 60
+    while time.monotonic() < end and not (csv_path.exists() and len(_rows(csv_path)) >= 10):
+        time.sleep(0.05)
+    pred.send_signal(signal.SIGTERM)
+    text, _ = pred.communicate(timeout=30)
+    writer.kill()
+    writer.wait(timeout=10)
+    assert pred.returncode == 0, text
+    summary, rows = json.loads((out / "predictions.json").read_text()), _rows(csv_path)
+    assert summary["end"] == "stopped by SIGTERM" and summary["frames"] == len(rows) >= 10
+    assert summary["frames_received"] == len(rows) + summary["frames_dropped"] + summary["frames_left"]
+    assert summary["latency_ms"]["median"] == pytest.approx(np.median([float(r["latency_ms"]) for r in rows]), abs=1e-3)

@@ -76,7 +76,7 @@ def predict(
     filter_name: Optional[str] = typer.Option(None, "--filter", help="Temporal filter: none, one-euro (default), kalman."),
     backend: Optional[str] = typer.Option(None, "--backend", help="auto (default), float32, bf16, bf16-cl or onnx."),
     float32: bool = typer.Option(False, "--float32", help="Run psi in float32 (the same as --backend float32)."),
-    batch: Optional[int] = typer.Option(None, "--batch", min=1, help="Frames per psi call (default 16; 1: lowest latency)."),
+    batch: Optional[int] = typer.Option(None, "--batch", min=1, help="Frames per psi call (default 16, a live source 1: lowest latency; live: up to B queued frames)."),
     fps: Optional[float] = typer.Option(None, "--fps", help="Frame rate of image folders (default 25)."),
     split: Optional[str] = typer.Option(None, "--split", help="Only this split of a dataset folder."),
     tta: Optional[bool] = typer.Option(
@@ -108,8 +108,8 @@ def predict(
     flags = dict(zip(live_options, ("--max-latency", "--duration", "--frames", "--timeout")))
     given = [flags[k] for k, v in live_options.items() if v is not None]
     if given and not live:
-        raise typer.BadParameter(f"{', '.join(given)} go with a live source (a camera, a stream URL or -), "
-                                 f"not {source}")
+        raise typer.BadParameter(f"{', '.join(given)} {'go' if len(given) > 1 else 'goes'} with a live source "
+                                 f"(a camera, a stream URL or -), not {source}")
 
     if filter_name is not None and filter_name not in FILTERS:
         raise typer.BadParameter(f"--filter must be one of {', '.join(FILTERS)}, got '{filter_name}'")

@@ -195,20 +195,19 @@ class LiveSource:
             frames.append(item)
         return frames, late
 
-    def stop(self) -> int:
-        """Stop reading; returns the frames decoded but never taken (left in the queue)."""
+    def stop(self) -> None:
+        """Stop reading (the frames still queued are let go); waits a little for the reader."""
         self._stop.set()
-        left = self._drain()
+        self._drain()
         if self._thread.is_alive():
             self._thread.join(timeout=min(self.timeout_s, 2.0) + 0.5)
         elif not self._thread.ident:
             self.container.close()
-        return left + self._drain()
+        self._drain()
 
-    def _drain(self) -> int:
-        left = 0
+    def _drain(self) -> None:
         while True:
             try:
-                left += self.queue.get_nowait() is not _END
+                self.queue.get_nowait()
             except queue.Empty:
-                return left
+                return

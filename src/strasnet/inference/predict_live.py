@@ -129,7 +129,7 @@ def run_live_predict(models: list[str | Path], spec: str, out: str | Path, cfg: 
     except Interrupted as e:
         stopped = e.signum
     finally:
-        left = source.stop()
+        source.stop()
         log.close()
     wall = time.perf_counter() - start
     if stopped is not None:
@@ -145,6 +145,8 @@ def run_live_predict(models: list[str | Path], spec: str, out: str | Path, cfg: 
                          f"{late + source.dropped_queue_full} dropped)")
     if stopped is None and source.end and source.end.startswith(("the stream stopped", "reader failed")):
         notes.append(source.end)
+    dropped_total = late + source.dropped_queue_full
+    left = source.received - log.count - dropped_total  # decoded, neither predicted nor dropped: the run ended
     described = {**source.describe(), "frame_size": list(frame_size)}
     summary = {
         "models": predictor.models,
@@ -154,7 +156,7 @@ def run_live_predict(models: list[str | Path], spec: str, out: str | Path, cfg: 
         "input": described,
         "frames": log.count,
         "frames_received": source.received,
-        "frames_dropped": late + source.dropped_queue_full,
+        "frames_dropped": dropped_total,
         "dropped": {"late": late, "queue_full": source.dropped_queue_full, "max_latency_s": max_latency},
         "frames_left": left,
         "end": end,

@@ -13,7 +13,8 @@ them). The kinds:
   ``fps``; its ``clip`` column (when there) tells where a new clip starts.
 
 Problems are one-line :class:`~strasnet.errors.InputError` s naming the file: an unreadable image, an empty
-folder or video, a frame that is not 3-channel 8-bit.
+folder or video, a frame that is not 3-channel 8-bit. Live sources (a camera, a stream URL,
+standard input) are :mod:`strasnet.inference.live`'s.
 """
 
 from __future__ import annotations

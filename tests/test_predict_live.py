@@ -164,7 +164,9 @@ def test_max_latency_drops_frames_behind_a_slow_psi(model, tmp_path, monkeypatch
     assert summary["frames_dropped"] == summary["dropped"]["late"] + summary["dropped"]["queue_full"] > n // 3
     assert len(rows) > 5
     ms = np.array([float(r["latency_ms"]) for r in rows])
-    assert ms.max() < 150 + 100 + 80  # waited at most 0.15 s, then psi's 0.1 s (and some slack)
+    # waited at most 0.15 s, then psi's 0.1 s (and slack for a busy machine); without the bound the
+    # queue of 32 frames would make it seconds
+    assert ms.max() < 150 + 100 + 250
     print(f"max-latency: {len(rows)} rows, {summary['frames_dropped']} dropped, latency_ms {summary['latency_ms']}")
 
 

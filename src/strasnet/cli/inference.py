@@ -76,7 +76,10 @@ def predict(
     filter_name: Optional[str] = typer.Option(None, "--filter", help="Temporal filter: none, one-euro (default), kalman."),
     backend: Optional[str] = typer.Option(None, "--backend", help="auto (default), float32, bf16, bf16-cl or onnx."),
     float32: bool = typer.Option(False, "--float32", help="Run psi in float32 (the same as --backend float32)."),
-    batch: Optional[int] = typer.Option(None, "--batch", min=1, help="Frames per psi call (default 16, a live source 1: lowest latency; live: up to B queued frames)."),
+    batch: Optional[int] = typer.Option(
+        None, "--batch", min=1, help="Frames per psi call (default 16; 1: lowest latency, a live source's default; "
+        "live: up to B frames already queued)."
+    ),
     fps: Optional[float] = typer.Option(None, "--fps", help="Frame rate of image folders (default 25)."),
     split: Optional[str] = typer.Option(None, "--split", help="Only this split of a dataset folder."),
     tta: Optional[bool] = typer.Option(
@@ -87,7 +90,9 @@ def predict(
         "(default: drop none; the reader then waits, and the stream backs up upstream)."
     ),
     duration: Optional[float] = typer.Option(None, "--duration", help="Live: stop after S seconds of reading."),
-    frames: Optional[int] = typer.Option(None, "--frames", min=1, help="Live: stop after N frames read from the source."),
+    frames: Optional[int] = typer.Option(
+        None, "--frames", min=1, help="Live: stop after N frames read from the source."
+    ),
     timeout: Optional[float] = typer.Option(
         None, "--timeout", help="Live: seconds to wait for the source to open and for its next data (default 10)."
     ),

@@ -78,14 +78,16 @@ def _target(spec: str, fmt: str | None) -> tuple[Any, str | None, str]:
 class LiveSource:
     """Frames of a live source, read by a thread into a bounded queue (see the module's docstring)."""
 
-    def __init__(self, spec: str, timeout_s: float = 10.0, queue_size: int = 32, fmt: str | None = None,
+    def __init__(self, spec: str, timeout_s: float | None = 10.0, queue_size: int = 32, fmt: str | None = None,
                  options: dict[str, str] | None = None, frames: int | None = None, drop_when_full: bool = False):
-        self.spec, self.timeout_s, self.frames_limit = str(spec), float(timeout_s), frames
+        self.spec, self.frames_limit = str(spec), frames
+        self.timeout_s = float(timeout_s) if timeout_s else None  # None: wait for ever
         self.drop_when_full = drop_when_full
         target, fmt, self.via = _target(self.spec, fmt)
         opts = {str(k): str(v) for k, v in (options or {}).items()}
+        waits = (self.timeout_s, self.timeout_s) if self.timeout_s else None  # (open, each read)
         try:
-            self.container = av.open(target, format=fmt, options=opts, timeout=(self.timeout_s, self.timeout_s))
+            self.container = av.open(target, format=fmt, options=opts, timeout=waits)
         except av.error.ExitError:
             raise InputError(f"{self.spec}: nothing arrived within {self.timeout_s:g} s (--timeout)") from None
         except (av.error.FFmpegError, OSError, UnicodeDecodeError) as e:
@@ -96,7 +98,7 @@ class LiveSource:
             raise InputError(f"{self.spec}: holds no video stream")
         self.stream = self.container.streams.video[0]
         self.format = self.container.format.name
-        rate = self.stream.average_rate or self.stream.guessed_rate
+        rate = self.stream.average_rate  # None when the short probe did not measure it
         self.fps = float(rate) if rate else None
         self.queue: queue.Queue = queue.Queue(maxsize=max(1, int(queue_size)))
         self.received = 0  # frames decoded (the reader's count)
@@ -200,7 +202,7 @@ class LiveSource:
         self._stop.set()
         self._drain()
         if self._thread.is_alive():
-            self._thread.join(timeout=min(self.timeout_s, 2.0) + 0.5)
+            self._thread.join(timeout=min(self.timeout_s or 2.0, 2.0) + 0.5)
         elif not self._thread.ident:
             self.container.close()
         self._drain()

@@ -80,6 +80,7 @@ def run_live_predict(models: list[str | Path], spec: str, out: str | Path, cfg: 
     duration = _positive(lv.duration_s, "--duration")
     frames_limit = _positive(lv.frames, "--frames", int)
     timeout = _positive(lv.timeout_s, "--timeout")
+    queue_size = _positive(32 if lv.queue is None else lv.queue, "live.queue", int)
     predictor = Predictor(list(models), backend=cfg.backend, tta=cfg.tta, fit_score=cfg.fit_score, onnx=cfg.onnx,
                           batch=int(cfg.batch))
     robot, names = predictor.robot, list(predictor.robot.joints.names)
@@ -87,7 +88,7 @@ def run_live_predict(models: list[str | Path], spec: str, out: str | Path, cfg: 
     filt = make_filter(filt_cfg["name"], filt_cfg, len(names), kinds=robot.joints.kinds)
     log = PredictionLog(robot, has_std=predictor.has_std, extra=LIVE_COLUMNS)
     log.stream_to(out / "predictions.csv")
-    source = LiveSource(spec, timeout_s=timeout, queue_size=int(lv.queue), fmt=lv.format,
+    source = LiveSource(spec, timeout_s=timeout, queue_size=queue_size, fmt=lv.format,
                         options=OmegaConf.to_container(lv.options, resolve=True) if lv.options else None,
                         frames=frames_limit, drop_when_full=max_latency is not None)
     clock, latencies, late, notes, frame_size, stopped = Clock(), [], 0, [], None, None
@@ -161,7 +162,7 @@ def run_live_predict(models: list[str | Path], spec: str, out: str | Path, cfg: 
         "frames_left": left,
         "end": end,
         "latency_ms": latency_stats(latencies),
-        "limits": {"duration_s": duration, "frames": frames_limit, "timeout_s": timeout, "queue": int(lv.queue)},
+        "limits": {"duration_s": duration, "frames": frames_limit, "timeout_s": timeout, "queue": queue_size},
         "notes": notes,
         "backend": predictor.backend,
         "batch": int(cfg.batch),

@@ -20,6 +20,10 @@ well the instruments projected from ``joints_at(t + S)`` agree with the frames' 
   laid at random over the frame, more where it follows the frame's edges (either polarity). A
   frame whose joints are NaN at t + S, or with less than ``MIN_OUTLINE_PX`` of outline in view,
   has no score at S.
+- **The log's joints** at t + S are the mean of ``LOG_TAPS`` readings of ``joints_at`` spread
+  over ``LOG_WINDOW_S`` around it: a box filter that keeps the instruments' motion (slow against
+  the window) and averages out the measurement noise of the log's samples, which at the robot's
+  own noise level would otherwise bury the delay.
 - **Curve**: each frame's scores smoothed along the candidates by a Gaussian of ``SMOOTH_S``
   (a noisy log gives every candidate its own noise draw), minus their mean over its scored
   candidates (so that frames entering or leaving the log's span do not step the curve),
@@ -67,6 +71,10 @@ MIN_FRAME_SHARE = 0.5
 Z_MIN = 5.0  # prominence of the peak, in standard errors, for a delay to stand out
 CHUNK_FRAMES = 16
 SMOOTH_S = 0.02  # s: std of the Gaussian the frames' scores are smoothed by along the candidates
+# The log is read through a box filter of LOG_WINDOW_S (LOG_TAPS samples of joints_at): the
+# instruments move slowly against it, while the robot's per-sample measurement noise averages out
+LOG_WINDOW_S = 0.24
+LOG_TAPS = 25
 _EPS = 1e-9
 
 
@@ -194,6 +202,16 @@ def _check(frames, times, candidates) -> tuple[np.ndarray, np.ndarray, tuple[int
     return times, cand, (max(2, round(height * scale)), max(2, round(width * scale)))
 
 
+def _log_at(joints_at: Callable[[np.ndarray], np.ndarray], t: np.ndarray, n_joints: int) -> np.ndarray:
+    """The log's joints at times ``t`` (T,) through a box filter of ``LOG_WINDOW_S``: the mean of
+    ``LOG_TAPS`` evenly spaced readings around each time (NaN where any of them is)."""
+    taps = np.linspace(-LOG_WINDOW_S / 2, LOG_WINDOW_S / 2, LOG_TAPS) if LOG_TAPS > 1 else np.zeros(1)
+    k = np.asarray(joints_at((t[:, None] + taps[None, :]).ravel()), dtype=np.float64)
+    if k.shape != (len(t) * len(taps), n_joints):
+        raise ValueError(f"joints_at: expected shape ({len(t) * len(taps)}, {n_joints}), got {k.shape}")
+    return k.reshape(len(t), len(taps), n_joints).mean(axis=1)
+
+
 def frame_scores(frames: Sequence[np.ndarray], times: np.ndarray, joints_at: Callable[[np.ndarray], np.ndarray],
                  robot: Robot, candidates: np.ndarray) -> np.ndarray:
     """Scores (N, D) of every frame at every candidate delay (NaN where not scored)."""
@@ -208,9 +226,7 @@ def frame_scores(frames: Sequence[np.ndarray], times: np.ndarray, joints_at: Cal
         grad, scale = zip(*(_edges(frames[i], size) for i in idx))
         grad, scale = np.stack(grad), np.array(scale)
         t = (np.asarray(times, dtype=np.float64)[idx, None] + cand[None, :]).ravel()
-        k = np.asarray(joints_at(t), dtype=np.float64)
-        if k.shape != (len(t), robot.n_joints):
-            raise ValueError(f"joints_at: expected shape ({len(t)}, {robot.n_joints}), got {k.shape}")
+        k = _log_at(joints_at, t, robot.n_joints)
         rows = np.isfinite(k).all(-1)
         which = np.repeat(np.arange(len(idx)), len(cand))[rows]
         part = np.full(len(t), np.nan)

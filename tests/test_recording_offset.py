@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 import pytest
 
-from strasnet.data.recording.offset import OffsetSearch, find_offset, write_offset_curve
+from strasnet.data.recording.offset import LOG_WINDOW_S, OffsetSearch, find_offset, write_offset_curve
 from strasnet.data.sequence import correlated_noise, generate_sequence, smooth_trajectories
 from strasnet.errors import InputError
 from strasnet.robot.config import default_robot
@@ -99,7 +99,7 @@ def test_frames_outside_the_log_are_skipped(clip25):
 
     search = find_offset(frames, times, joints_at, ROBOT)
     assert abs(search.offset_s - d) < 0.02
-    covered = int((times + d <= end).sum())
+    covered = int((times + d + LOG_WINDOW_S / 2 <= end).sum())  # the log read through its box filter
     assert search.frames_used == covered < len(frames)
 
 

@@ -71,7 +71,21 @@ def _batches(source: FrameSource, size: int, clock: Clock) -> Iterator[list[Fram
         yield batch
 
 
-def _size_note(frame_size: tuple[int, int], model_size: tuple[int, int]) -> str | None:
+def infer_batch(predictor: Predictor, clock: Clock, rgbs: list) -> tuple:
+    """psi on a batch of RGB frames, timed by ``clock``'s parts: the joints (B, n) in physical units,
+    their std (or None) and the fit score (or None: a model file without the decoder part)."""
+    with clock.part("preprocess"):
+        x = image_batch(rgbs, predictor.image_size)
+    with clock.part("psi"):
+        k, std, k_norm = predictor.joints(x)
+    fit = None
+    if predictor.scorer is not None:
+        with clock.part("fit_score"):
+            fit = predictor.fit(x, k_norm)
+    return k, std, fit
+
+
+def size_note(frame_size: tuple[int, int], model_size: tuple[int, int]) -> str | None:
     if tuple(frame_size) == tuple(model_size):
         return None
     (fh, fw), (mh, mw) = frame_size, model_size
@@ -123,17 +137,10 @@ def run_predict(models: list[str | Path], input_path: str | Path, out: str | Pat
     try:
         with progress if not quiet else nullcontext():
             for batch in _batches(source, int(cfg.batch), clock):
-                with clock.part("preprocess"):
-                    if frame_size is None:
-                        frame_size = tuple(batch[0].rgb.shape[:2])
-                        notes += [n for n in [_size_note(frame_size, predictor.image_size)] if n]
-                    x = image_batch([f.rgb for f in batch], predictor.image_size)
-                with clock.part("psi"):
-                    k, std, k_norm = predictor.joints(x)
-                fit = None
-                if predictor.scorer is not None:
-                    with clock.part("fit_score"):
-                        fit = predictor.fit(x, k_norm)
+                if frame_size is None:
+                    frame_size = tuple(batch[0].rgb.shape[:2])
+                    notes += [n for n in [size_note(frame_size, predictor.image_size)] if n]
+                k, std, fit = infer_batch(predictor, clock, [f.rgb for f in batch])
                 for i, frame in enumerate(batch):
                     frame_ks = frame.ks if frame.ks is not None else (table.lookup(frame.index, frame.name) if table else None)
                     with clock.part("filter"):

@@ -28,11 +28,10 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 from rich.progress import Progress, TextColumn
 
-from strasnet.data.frames import image_batch
 from strasnet.errors import InputError, Interrupted, UsageError
 from strasnet.inference.filters import make_filter
 from strasnet.inference.live import LiveSource
-from strasnet.inference.predict import Clock, _size_note
+from strasnet.inference.predict import Clock, infer_batch, size_note
 from strasnet.inference.predict_output import PredictionLog
 from strasnet.inference.predictor import Predictor
 from strasnet.result_files import write_json
@@ -104,17 +103,10 @@ def run_live_predict(models: list[str | Path], spec: str, out: str | Path, cfg: 
                 late += dropped
                 if not batch:
                     break
-                with clock.part("preprocess"):
-                    if frame_size is None:
-                        frame_size = tuple(batch[0].frame.rgb.shape[:2])
-                        notes += [n for n in [_size_note(frame_size, predictor.image_size)] if n]
-                    x = image_batch([f.frame.rgb for f in batch], predictor.image_size)
-                with clock.part("psi"):
-                    k, std, k_norm = predictor.joints(x)
-                fit = None
-                if predictor.scorer is not None:
-                    with clock.part("fit_score"):
-                        fit = predictor.fit(x, k_norm)
+                if frame_size is None:
+                    frame_size = tuple(batch[0].frame.rgb.shape[:2])
+                    notes += [n for n in [size_note(frame_size, predictor.image_size)] if n]
+                k, std, fit = infer_batch(predictor, clock, [f.frame.rgb for f in batch])
                 for i, live in enumerate(batch):
                     with clock.part("filter"):
                         smooth = filt.update(live.frame.time_s, k[i], None if std is None else std[i])

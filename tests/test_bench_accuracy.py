@@ -225,7 +225,7 @@ def test_the_benchmark_sizes():
 
 def test_an_ablations_report_is_named_for_it_and_says_its_protocol(tmp_path):
     """An ablation's report is bench-accuracy-<experiment, / as ->, its command `make bench-accuracy
-    EXP=...`; the protocol section is the experiment's protocol.description."""
+    EXP=...`; the protocol section is the ablation's protocol.ablation, then bench_cpu's protocol.description."""
     experiment = "ablation/size_64x80"
     assert report_name(experiment) == "bench-accuracy-ablation-size_64x80" and report_name("bench_cpu") == "bench-accuracy"
     table = {"raw_ks": RAW, "bsup_ks": BASE, "bsup_soft_ks": BASE, "ours": BASE}
@@ -238,9 +238,11 @@ def test_an_ablations_report_is_named_for_it_and_says_its_protocol(tmp_path):
     name = report_name(experiment)
     assert sorted(p.name for p in out.iterdir()) == [f"{name}.json", f"{name}.md"]
     assert report["command"] == f"make bench-accuracy EXP={experiment}" and report["name"] == name
-    description = protocol_settings(experiment)["description"]
+    settings = protocol_settings(experiment)
+    description, ablation = settings["description"], settings["ablation"]
     md = (out / f"{name}.md").read_text()
-    assert report["protocol"]["description"] == description and f"## The protocol\n\n{description}" in md
+    assert report["protocol"]["description"] == description and report["protocol"]["ablation"] == ablation
+    assert f"## The protocol\n\n**Ablation** (experiment `{experiment}`): {ablation}\n\n{description}" in md
     assert f"`{name}-errors.png`" in md
     assert report["alongside"] == "nothing but an editor" and "meanwhile: nothing but an editor" in md
     # The paper's 20400 frames x 100 epochs at 570 x 760 against 80 % of 3000 frames x the regressors'

@@ -71,6 +71,21 @@ def _batches(source: FrameSource, size: int, clock: Clock) -> Iterator[list[Fram
         yield batch
 
 
+def model_fields(predictor: Predictor) -> dict[str, Any]:
+    """predictions.json's head: the model files, what the first one is, its provenance."""
+    return {"models": predictor.models,
+            "model": {k: predictor.content.get(k) for k in ("method", "tolerance", "image_size", "joints")},
+            "provenance": predictor.content.get("provenance", {})}
+
+
+def run_fields(predictor: Predictor, cfg: DictConfig, filt_cfg: Any) -> dict[str, Any]:
+    """predictions.json's description of how psi ran: backend, batch, std, fit score, filter."""
+    return {"backend": predictor.backend, "batch": int(cfg.batch), "uncertainty": predictor.uncertainty(),
+            "fit_score": ("L_r(x_hat, x) / L_r(x_b, x) under the predicted joints (beta fed them too): lower is "
+                          "a better fit") if predictor.scorer else None,
+            "filter": filt_cfg}
+
+
 def infer_batch(predictor: Predictor, clock: Clock, rgbs: list) -> tuple:
     """psi on a batch of RGB frames, timed by ``clock``'s parts: the joints (B, n) in physical units,
     their std (or None) and the fit score (or None: a model file without the decoder part)."""
@@ -162,18 +177,11 @@ def run_predict(models: list[str | Path], input_path: str | Path, out: str | Pat
         raise
     wall = time.perf_counter() - start
     summary = {
-        "models": predictor.models,
-        "model": {k_: predictor.content.get(k_) for k_ in ("method", "tolerance", "image_size", "joints")},
-        "provenance": predictor.content.get("provenance", {}),
+        **model_fields(predictor),
         "input": {**source.describe(), "frame_size": list(frame_size)},
         "frames": log.count,
         "notes": notes,
-        "backend": predictor.backend,
-        "batch": int(cfg.batch),
-        "uncertainty": predictor.uncertainty(),
-        "fit_score": ("L_r(x_hat, x) / L_r(x_b, x) under the predicted joints (beta fed them too): lower is a "
-                      "better fit") if predictor.scorer else None,
-        "filter": filt_cfg,
+        **run_fields(predictor, cfg, filt_cfg),
         "filter_metrics": log.filter_metrics(),
         "speed": clock.report(log.count, wall),
         "errors": log.errors(),

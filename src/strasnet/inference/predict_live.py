@@ -31,7 +31,7 @@ from rich.progress import Progress, TextColumn
 from strasnet.errors import InputError, Interrupted, UsageError
 from strasnet.inference.filters import make_filter
 from strasnet.inference.live import LiveSource
-from strasnet.inference.predict import Clock, infer_batch, size_note
+from strasnet.inference.predict import Clock, infer_batch, model_fields, run_fields, size_note
 from strasnet.inference.predict_output import PredictionLog
 from strasnet.inference.predictor import Predictor
 from strasnet.result_files import write_json
@@ -142,9 +142,7 @@ def run_live_predict(models: list[str | Path], spec: str, out: str | Path, cfg: 
     left = source.received - log.count - dropped_total  # decoded, neither predicted nor dropped: the run ended
     described = {**source.describe(), "frame_size": list(frame_size)}
     summary = {
-        "models": predictor.models,
-        "model": {k_: predictor.content.get(k_) for k_ in ("method", "tolerance", "image_size", "joints")},
-        "provenance": predictor.content.get("provenance", {}),
+        **model_fields(predictor),
         "source": described,
         "input": described,
         "frames": log.count,
@@ -156,12 +154,7 @@ def run_live_predict(models: list[str | Path], spec: str, out: str | Path, cfg: 
         "latency_ms": latency_stats(latencies),
         "limits": {"duration_s": duration, "frames": frames_limit, "timeout_s": timeout, "queue": queue_size},
         "notes": notes,
-        "backend": predictor.backend,
-        "batch": int(cfg.batch),
-        "uncertainty": predictor.uncertainty(),
-        "fit_score": ("L_r(x_hat, x) / L_r(x_b, x) under the predicted joints (beta fed them too): lower is a "
-                      "better fit") if predictor.scorer else None,
-        "filter": filt_cfg,
+        **run_fields(predictor, cfg, filt_cfg),
         "filter_metrics": None,
         "speed": clock.report(log.count, wall),
         "errors": None,

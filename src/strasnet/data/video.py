@@ -146,7 +146,7 @@ class VideoWriter:
                 atomic.__exit__(exc_type, exc, tb)  # rename on success, remove on error
 
 
-def _open(path: str | Path):
+def open_video(path: str | Path):
     """A PyAV container of ``path`` and its first video stream; :class:`VideoError` if neither."""
     path = Path(path)
     if not path.is_file():
@@ -165,7 +165,7 @@ def read_video(path: str | Path) -> Iterator[tuple[int, float, np.ndarray]]:
     """Every frame of ``path`` in order: (index from 0, time in s from the first frame, RGB uint8
     (H, W, 3)). Times come from the frames' timestamps (variable frame rates stay exact), or
     index / fps where a container has none. :class:`VideoError` for a file with no frame."""
-    container, stream = _open(path)
+    container, stream = open_video(path)
     stream.thread_type = "AUTO"
     fps = float(stream.average_rate or stream.guessed_rate or 25)
     start = None
@@ -189,7 +189,7 @@ def read_video(path: str | Path) -> Iterator[tuple[int, float, np.ndarray]]:
 def video_info(path: str | Path) -> tuple[int, float, tuple[int, int]]:
     """(frame count, frames per second, (height, width)) of ``path``. The count is the container's
     when it records one, else the number of video packets (demuxed, not decoded)."""
-    container, stream = _open(path)
+    container, stream = open_video(path)
     try:
         size = (int(stream.codec_context.height), int(stream.codec_context.width))
         fps = float(stream.average_rate or stream.guessed_rate or 0.0)

@@ -23,7 +23,7 @@ import numpy as np
 
 from strasnet.data.backgrounds.files import IMAGE_SUFFIXES
 from strasnet.data.recording.log import JointLog
-from strasnet.data.video import VideoError
+from strasnet.data.video import VideoError, open_video
 from strasnet.errors import InputError, UsageError
 
 OUTSIDE, GAP = "outside_log", "gap"  # why a frame is left out (the keys of the counts)
@@ -51,14 +51,8 @@ def _natural_key(path: Path):
 def _decode(path: Path) -> Iterator[av.VideoFrame]:
     if path.stat().st_size == 0:
         raise VideoError(f"{path}: the file is empty (0 bytes), not a video")
+    container, stream = open_video(path)
     try:
-        container = av.open(str(path))
-    except (av.error.FFmpegError, UnicodeDecodeError) as e:
-        raise VideoError(f"{path}: not a readable video ({' '.join(str(e).split())})") from None
-    try:
-        if not container.streams.video:
-            raise VideoError(f"{path}: holds no video stream")
-        stream = container.streams.video[0]
         stream.thread_type = "AUTO"
         n = 0
         try:

@@ -1,6 +1,7 @@
 """psi's runners (strasnet.inference.runtime): every backend gives float32's joints within its
-tolerance on a tiny regressor whose outputs really vary, ``auto`` keeps a backend it measured and
-that agrees, and the mistakes (unknown backend, wrong size, no onnxruntime) are one-line errors."""
+tolerance on a tiny regressor whose outputs really vary, ``auto`` keeps the fastest backend it
+measured among the exact ones that agree and the lossy ones the model file's accuracy check passed,
+and the mistakes (unknown backend, wrong size, no onnxruntime) are one-line errors."""
 
 from __future__ import annotations
 
@@ -83,22 +84,42 @@ def test_onnx_backend_agrees_with_float32(tmp_path):
 def test_auto_keeps_the_fastest_backend_that_agrees(monkeypatch):
     psi = tiny_psi("resnet18")
     monkeypatch.setattr(runtime, "native_bf16", lambda device="cpu": True)  # try the bf16 paths too
-    runner = make_runner(psi, SIZE, "auto", probe_runs=3)
+    accepted = {"bf16-cl": True, "bf16-model-cl": True}  # a model file whose check passed both
+    runner = make_runner(psi, SIZE, "auto", probe_runs=3, accepted=accepted)
     probe = runner.probe
     assert set(probe["measured"]) == {"float32", "float32-cl", "bf16-cl", "bf16-model-cl"}
     assert probe["chosen"] == runner.backend and runner.backend in runtime.BACKENDS and runner.backend != "auto"
+    assert probe["check"] == accepted and probe["measured"]["bf16-cl"]["by"] == "accuracy check"
     chosen = probe["measured"][runner.backend]
     assert chosen["accepted"] and chosen["max_abs_diff"] <= TOLERANCE[runner.backend]
-    accepted = [m["ms"] for m in probe["measured"].values() if m["accepted"]]
-    assert chosen["ms"] == min(accepted) and probe["measured"]["float32"]["max_abs_diff"] == 0.0
+    accepted_ms = [m["ms"] for m in probe["measured"].values() if m["accepted"]]
+    assert chosen["ms"] == min(accepted_ms) and probe["measured"]["float32"]["max_abs_diff"] == 0.0
     x = images(4, seed=4)
     with torch.no_grad():
         assert float((runner(x) - psi(x)).abs().max()) <= TOLERANCE[runner.backend]
 
 
+def test_auto_takes_a_lossy_backend_only_where_the_check_passed_it(monkeypatch):
+    psi = tiny_psi("resnet18")
+    monkeypatch.setattr(runtime, "native_bf16", lambda device="cpu": True)
+    # bf16 measured fastest whatever the clock says: only the check stands between it and auto
+    monkeypatch.setattr(runtime, "probe_ms", lambda runner, x, runs: 1.0 if runner.backend.startswith("bf16") else 9.0)
+    runner = make_runner(psi, SIZE, "auto")  # a model file without a check
+    assert runner.backend in ("float32", "float32-cl") and set(runner.probe["measured"]) == {"float32", "float32-cl"}
+    assert runner.probe["skipped"]["bf16-cl"] == runtime.NO_CHECK == runner.probe["skipped"]["bf16-model-cl"]
+    assert runner.probe["check"] == "none in the model file"
+    assert "strasnet check-backends MODEL DATA" in runtime.NO_CHECK
+    runner = make_runner(psi, SIZE, "auto", accepted={"bf16-cl": False, "bf16-model-cl": True})
+    assert runner.backend == "bf16-model-cl" and "bf16-cl" not in runner.probe["measured"]
+    assert "failed the model file's accuracy check" in runner.probe["skipped"]["bf16-cl"]
+    runner = make_runner(psi, SIZE, "auto", accepted={"onnx": True})  # a check that measured neither
+    assert runner.backend in ("float32", "float32-cl")
+    assert "--backends bf16-cl" in runner.probe["skipped"]["bf16-cl"]
+
+
 def test_a_tolerance_of_ones_own_rejects_bf16_in_auto(monkeypatch):
     monkeypatch.setattr(runtime, "native_bf16", lambda device="cpu": True)
-    runner = make_runner(tiny_psi("resnet18"), SIZE, "auto", tolerance=1e-6)
+    runner = make_runner(tiny_psi("resnet18"), SIZE, "auto", tolerance=1e-6, accepted={"bf16-cl": True})
     assert runner.backend in ("float32", "float32-cl")  # bf16 differs by more than 1e-6
     assert not runner.probe["measured"]["bf16-cl"]["accepted"]
     assert make_runner(tiny_psi("resnet18"), SIZE, "bf16", tolerance=0.2).tolerance == 0.2
@@ -109,6 +130,8 @@ def test_auto_without_native_bf16_leaves_bf16_out_and_says_why(monkeypatch):
     runner = make_runner(tiny_psi("resnet18"), SIZE, "auto")
     assert set(runner.probe["measured"]) == {"float32", "float32-cl"}
     assert "no native bf16" in runner.probe["skipped"]["bf16-cl"] and "onnx" in runner.probe["skipped"]
+    runner = make_runner(tiny_psi("resnet18"), SIZE, "auto", accepted={"bf16-cl": True})  # passed, but emulated
+    assert "no native bf16" in runner.probe["skipped"]["bf16-cl"] and "bf16-cl" not in runner.probe["measured"]
 
 
 def test_onnx_without_onnxruntime_is_a_clear_error(monkeypatch, tmp_path):

@@ -5,10 +5,13 @@ defaults:
   - filter: one_euro   # none | one_euro | kalman (conf/filter/)
   - _self_
 
-# How psi runs (src/strasnet/inference/runtime.py): auto is the fastest measured path that keeps
-# accuracy (bf16 with channels_last on a CPU with AVX-512 BF16 / AMX); float32 is the switch back.
-backend: auto          # auto | float32 | bf16 | bf16-cl | onnx
-onnx: null             # the ONNX file for backend=onnx (strasnet export ... --onnx)
+# How psi runs (src/strasnet/inference/runtime.py): auto is the fastest measured path among the
+# exact ones (float32, float32-cl; onnx given its file) and the lossy ones (bf16-cl, bf16-model-cl
+# on a CPU with AVX-512 BF16 / AMX; onnx-int8 carried in the model file) that the model file's
+# accuracy check passed (`strasnet check-backends MODEL DATA`; without a check: the exact ones
+# only); float32 is the switch back.
+backend: auto          # auto | float32 | float32-cl | bf16 | bf16-cl | bf16-model-cl | onnx | onnx-int8
+onnx: null             # the ONNX file for backend=onnx / onnx-int8 (strasnet export ... --onnx / --int8)
 batch: 16              # frames per psi call; 1 gives the lowest latency
 fps: null              # frame rate of image folders and untimed datasets (default 25)
 split: null            # a dataset's split to predict (train | val | test); null: every frame

@@ -7,10 +7,10 @@ multirun with sweepers, launchers and the multirun callbacks, `--cfg job`, `hydr
 ``sys.argv`` stays the real command line: Lightning's DDP launcher re-runs it for ranks > 0
 (`strasnet fit ... hydra.run.dir=<run> hydra.output_subdir=null`).
 
-The application and its shared options are in ``strasnet.cli.app``; `export`, `predict` and
-`check-calibration` in ``strasnet.cli.inference``. `fit`, `test`, `cv`, `report`, `demo` and the
-inference commands import their modules (torch, Lightning, matplotlib) when they run: at module
-level they would make `strasnet --help` take about 5 s instead of 0.3 s.
+The application and its shared options are in ``strasnet.cli.app``; `export`, `check-backends`,
+`predict` and `check-calibration` in ``strasnet.cli.inference``. `fit`, `test`, `cv`, `report`,
+`demo` and the inference commands import their modules (torch, Lightning, matplotlib) when they
+run: at module level they would make `strasnet --help` take about 5 s instead of 0.3 s.
 """
 
 from __future__ import annotations
@@ -212,7 +212,7 @@ def demo(
 
 
 # The inference commands register after these (the order of `strasnet --help`).
-from strasnet.cli import inference  # noqa: E402, F401 (registers export, predict, check-calibration)
+from strasnet.cli import inference  # noqa: E402, F401 (registers export, check-backends, predict, check-calibration)
 from strasnet.cli import recording  # noqa: E402, F401 (registers import)
 from strasnet.cli import bench  # noqa: E402, F401 (registers the `bench` sub-app)
 

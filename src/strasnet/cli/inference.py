@@ -1,4 +1,5 @@
-"""The inference commands of `strasnet`: `export` (the model file, ONNX), `predict` (joints of a
+"""The inference commands of `strasnet`: `export` (the model file, ONNX), `check-backends` (the
+accuracy check of the faster number formats, stored in the model file), `predict` (joints of a
 video, folder, image or dataset) and `check-calibration` (your robot and camera against your
 frames). Each is a thin wrapper; the work lives in :mod:`strasnet.inference`."""
 
@@ -49,6 +50,42 @@ def export(
 
         images = calibration_images(content, calibration)
         typer.echo(f"wrote {export_int8(psi, content, int8, images)} (int8, calibrated on {len(images)} frames)")
+
+
+@app.command("check-backends")
+def check_backends(
+    model: Path = typer.Argument(..., help="A model file; the check is written into it (backend_check)."),
+    data: Path = typer.Argument(..., help="A dataset folder with the true joints k (masks for the IoU)."),
+    split: str = typer.Option("test", "--split", help="The split to check on: train, val or test."),
+    backends: Optional[str] = typer.Option(
+        None, "--backends", help="Comma-separated (default: float32-cl, bf16, bf16-cl, bf16-model-cl, onnx, onnx-int8)."
+    ),
+    int8: Optional[Path] = typer.Option(
+        None, "--int8", help="The int8 ONNX to check and carry (default: the model file's, else one made here)."
+    ),
+    frames: Optional[int] = typer.Option(None, "--frames", min=1, help="Only the first N frames of the split."),
+    batch: int = typer.Option(8, "--batch", min=1, help="Frames per psi call."),
+) -> None:
+    """Whether each faster number format keeps the model's accuracy: MAE per joint and IoU per
+    instrument against float32's on a dataset split (strasnet.inference.acceptance.RULE).
+
+    The result travels in MODEL, and `predict --backend auto` then takes a bf16 or int8 path only
+    where it passed; the int8 ONNX that was checked is carried in MODEL too."""
+    import tempfile
+
+    from strasnet.inference.acceptance import check_backends as run_check, describe_check, writable_model, write_check
+
+    writable_model(model)  # before minutes of work: the check is stored in it
+    asked = [b.strip() for b in backends.split(",") if b.strip()] if backends is not None else None
+    with tempfile.TemporaryDirectory(prefix="strasnet-check-") as tmp:
+        made = Path(tmp) / "int8.onnx"
+        check = run_check(model, data, split=split, backends=asked, int8=int8, frames=frames, batch=batch,
+                          log=typer.echo, int8_out=made)
+        for line in describe_check(check):
+            typer.echo(line)
+        carried = int8 if int8 is not None else (made if made.is_file() else None)
+        write_check(model, check, int8=carried if "onnx-int8" in check["backends"] else None)
+    typer.echo(f"wrote the check into {model}" + (" (with its int8 ONNX)" if "onnx-int8" in check["backends"] else ""))
 
 
 FILTERS = {"none": "none", "one-euro": "one_euro", "kalman": "kalman"}

@@ -16,8 +16,16 @@ plain dictionary that ``torch.load(..., weights_only=True)`` reads with no other
   SHA-256 of the training dataset's frames.csv (when that file is still there);
 - ``decoder`` (only with ``--with-decoder``, a BottleneckTask's file): rho, beta, phi and the
   reconstruction loss's feature network, architecture and weights, for the fit score
-  (:mod:`strasnet.inference.decoder_part`). An optional key: files without it are the same
-  version 1 as before and every reader of version 1 reads files with it.
+  (:mod:`strasnet.inference.decoder_part`);
+- ``backend_check`` (written by ``strasnet check-backends MODEL DATA``): the accuracy check of the
+  faster number formats on a dataset split, as :func:`strasnet.inference.acceptance.check_backends`
+  returns it (plain dictionaries, lists, strings and numbers); ``predict --backend auto`` takes a
+  bf16 or int8 path only where it says passed;
+- ``int8_onnx`` (written with the check): the int8 ONNX psi that the check measured, its bytes as a
+  uint8 tensor, which ``--backend onnx-int8`` / ``auto`` run with no other file.
+
+The last three keys are optional: files without them are the same version 1, and every reader of
+version 1 reads files with them.
 """
 
 from __future__ import annotations

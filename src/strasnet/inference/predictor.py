@@ -5,8 +5,11 @@ one method, checked to share robot, joints and image size by
 :func:`strasnet.inference.uncertainty.load_members`), each run through the path of
 :mod:`strasnet.inference.runtime` chosen by ``backend``, optional photometric test-time
 augmentation (:class:`~strasnet.inference.uncertainty.PhotometricTTA`) and, when the first model
-file carries the decoder, the fit score (:class:`~strasnet.inference.fit_score.FitScorer`). For a
-batch of frames already at the model's size it gives:
+file carries the decoder, the fit score (:class:`~strasnet.inference.fit_score.FitScorer`).
+With ``backend="auto"`` each member runs on the fastest path its own model file allows: a lossy one
+(bf16, the int8 ONNX the file carries) only where the file's accuracy check
+(:mod:`strasnet.inference.acceptance`) passed it. For a batch of frames already at the model's
+size it gives:
 
 - ``k`` (B, n): the mean over members (and augmentations) in the robot's units;
 - ``std`` (B, n): their sample standard deviation, or None with one member and no augmentation;
@@ -22,6 +25,7 @@ import numpy as np
 import torch
 
 from strasnet.errors import UsageError, UserError
+from strasnet.inference.acceptance import accepted_backends
 from strasnet.inference.fit_score import FitScorer
 from strasnet.inference.runtime import make_runner
 from strasnet.inference.uncertainty import Ensemble, load_members
@@ -39,9 +43,12 @@ class Predictor:
         self.content: dict[str, Any] = first.content
         self.robot = first.robot
         self.image_size: tuple[int, int] = tuple(int(v) for v in self.content["image_size"])  # (H, W)
-        # ``auto`` measures its candidates at the batch size the loop will use
+        # ``auto`` measures its candidates at the batch size the loop will use, and takes a lossy one
+        # (bf16, int8) only where the member's own model file says its accuracy check passed it
         self.runners = [make_runner(m.psi, self.image_size, backend=backend, onnx_path=onnx if i == 0 else None,
-                                    probe_batch=batch) for i, m in enumerate(members)]
+                                    probe_batch=batch, accepted=accepted_backends(m.content) if
+                                    "backend_check" in m.content else None, int8_onnx=m.content.get("int8_onnx"))
+                        for i, m in enumerate(members)]
         self.ensemble = Ensemble(members, tta=bool(tta) or None, runners=self.runners) if len(members) > 1 or tta else None
         self.scorer = self._scorer(fit_score, first.path)
         self.models = [m.path for m in members]

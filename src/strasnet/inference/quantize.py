@@ -11,7 +11,10 @@ change. The file is read by ``--backend onnx-int8 onnx=psi_int8.onnx`` (``strasn
 
 from __future__ import annotations
 
+import ast
+import re
 import tempfile
+from dataclasses import dataclass
 from itertools import islice
 from pathlib import Path
 from typing import Any
@@ -53,33 +56,108 @@ def calibration_images(content: dict[str, Any], source: str | Path | None = None
     return image_batch(rgb, tuple(int(v) for v in content["image_size"])).numpy()
 
 
-def quantize_onnx(src: str | Path, out: str | Path, images: np.ndarray) -> Path:
+@dataclass(frozen=True)
+class Scheme:
+    """How psi is quantised: ONNX Runtime's ``format`` (``qoperator``: QLinearConv and friends;
+    ``qdq``: QuantizeLinear / DequantizeLinear pairs that its optimiser fuses), the activation
+    ranges' ``calibration`` (``minmax``; ``percentile``, at ``percentile``; ``entropy``), weights
+    ``per_channel``, ``reduce_range`` (7-bit weights), and the nodes kept in float32 (``keep_float``:
+    ``first_conv``, the trunk's stem; ``head_fc``, the heads' fully connected layers; ``heads``,
+    all of the heads)."""
+
+    format: str = "qoperator"
+    calibration: str = "minmax"
+    per_channel: bool = True
+    reduce_range: bool = False
+    keep_float: tuple[str, ...] = ()
+    percentile: float = 99.999
+
+
+SCHEME = Scheme()
+
+
+def _scopes(node: Any) -> list[str]:
+    """The module paths torch's exporter recorded for an ONNX node (``['', 'heads.left', 'heads.left.fc', ...]``)."""
+    value = next((p.value for p in node.metadata_props if p.key.endswith("name_scopes")), "[]")
+    try:
+        return [str(v) for v in ast.literal_eval(value)]
+    except (ValueError, SyntaxError):
+        return []
+
+
+def float_nodes(model: Any, keep: tuple[str, ...]) -> list[str]:
+    """The names of the nodes of the ONNX ``model`` that ``keep`` (see :class:`Scheme`) leaves in float32."""
+    unknown = set(keep) - {"first_conv", "head_fc", "heads"}
+    if unknown:
+        raise ValueError(f"int8 scheme: keep_float {sorted(unknown)} unknown; choose first_conv, head_fc, heads")
+    convs = [n.name for n in model.graph.node if n.op_type == "Conv"]
+    names = convs[:1] if "first_conv" in keep else []
+    for n in model.graph.node:
+        scopes = _scopes(n)
+        if "heads" in keep and any(v.startswith("heads.") for v in scopes):
+            names.append(n.name)
+        elif "head_fc" in keep and any(re.fullmatch(r"heads\.[^.]+\.fc", v) for v in scopes):
+            names.append(n.name)
+    return names
+
+
+def quantize_onnx(src: str | Path, out: str | Path, images: np.ndarray, scheme: Scheme = SCHEME) -> Path:
     """An int8 copy of the ONNX psi ``src`` at ``out``, its activation ranges measured on
-    ``images`` (N, 3, H, W) float32 in [0, 1]."""
+    ``images`` (N, 3, H, W) float32 in [0, 1], by ``scheme``. The ranges are gathered one frame at
+    a time (ONNX Runtime would otherwise hold every frame's every activation: tens of GB at 570 x 760)."""
     q = _quantization()
+    import onnx
+
     if images.ndim != 4 or len(images) == 0:
         raise ValueError(f"quantize_onnx: images must be (N, 3, H, W) with N >= 1, got {images.shape}")
 
     class Frames(q.CalibrationDataReader):
         def __init__(self) -> None:
-            self.i = 0
+            self.i, self.end = 0, len(images)
+
+        def __len__(self) -> int:
+            return len(images)
+
+        def set_range(self, start_index: int, end_index: int) -> None:
+            self.i, self.end = start_index, min(end_index, len(images))
 
         def get_next(self):
-            if self.i >= len(images):
+            if self.i >= self.end:
                 return None
             self.i += 1
             return {INPUT: images[self.i - 1:self.i]}
 
+    methods = {"minmax": q.CalibrationMethod.MinMax, "percentile": q.CalibrationMethod.Percentile,
+               "entropy": q.CalibrationMethod.Entropy}
+    formats = {"qoperator": q.QuantFormat.QOperator, "qdq": q.QuantFormat.QDQ}
     with tempfile.TemporaryDirectory(prefix="strasnet-int8-") as tmp:
         prepared = Path(tmp) / "prepared.onnx"
         q.shape_inference.quant_pre_process(str(src), str(prepared))
+        exclude = float_nodes(onnx.load(str(src)), scheme.keep_float)
+        options = {"CalibStridedMinMax": 1, "CalibPercentile": scheme.percentile}
         return write_atomically(out, lambda path: q.quantize_static(
-            str(prepared), str(path), Frames(), quant_format=q.QuantFormat.QOperator, per_channel=True,
-            weight_type=q.QuantType.QInt8, activation_type=q.QuantType.QUInt8))
+            str(prepared), str(path), Frames(), quant_format=formats[scheme.format], per_channel=scheme.per_channel,
+            reduce_range=scheme.reduce_range, weight_type=q.QuantType.QInt8, activation_type=q.QuantType.QUInt8,
+            calibrate_method=methods[scheme.calibration], nodes_to_exclude=exclude, extra_options=options))
 
 
-def export_int8(psi: Regressor, content: dict[str, Any], out: str | Path, images: np.ndarray) -> Path:
-    """psi (a model file's) as int8 ONNX at ``out``: exported in float32, then quantised."""
+def export_int8(psi: Regressor, content: dict[str, Any], out: str | Path, images: np.ndarray,
+                scheme: Scheme = SCHEME) -> Path:
+    """psi (a model file's) as int8 ONNX at ``out``: exported in float32, then quantised by ``scheme``."""
     with tempfile.TemporaryDirectory(prefix="strasnet-int8-") as tmp:
         fp32 = export_onnx(psi, content, Path(tmp) / "psi.onnx")
-        return quantize_onnx(fp32, out, images)
+        return quantize_onnx(fp32, out, images, scheme)
+
+
+def int8_model(psi: Regressor, content: dict[str, Any], out: str | Path,
+               data: str | Path | None = None) -> tuple[Path, str]:
+    """psi as int8 ONNX at ``out``, calibrated on the training split named in the model file's
+    provenance or, where that dataset is not here, on ``data``'s train split; returns the file and
+    what it was calibrated on, in words."""
+    try:
+        images, on = calibration_images(content), "the model's training split"
+    except UserError:
+        if data is None:
+            raise
+        images, on = calibration_images(content, data), f"{data}'s train split"
+    return export_int8(psi, content, out, images), f"calibrated on {len(images)} frames of {on}"

@@ -44,3 +44,41 @@ def test_int8_needs_its_file_and_calibration_goes_with_int8(tiny_runs, tmp_path)
                           str(tiny_runs["data"]))
     assert code == 2 and "--calibration goes with --int8" in text
     assert not (tmp_path / "m.pt").exists()
+
+
+def test_a_scheme_keeps_the_nodes_it_names_in_float32(tmp_path):
+    pytest.importorskip("onnxruntime")
+    pytest.importorskip("onnxscript")
+    import onnx
+
+    from strasnet.bench.speed_psi import pattern_images, settle
+    from strasnet.inference.onnx_export import export_onnx
+    from strasnet.inference.quantize import Scheme, float_nodes, quantize_onnx
+    from strasnet.models.regressor import build_regressor
+    from strasnet.robot.config import default_robot
+
+    torch.manual_seed(0)
+    spec = {"backbone": "resnet18", "cut": "layer1", "weights": None, "head_channels": 8, "head_hidden": [8, 8]}
+    x = pattern_images(8, (32, 40), 1)
+    psi = settle(build_regressor(spec, default_robot()), x)
+    fp32 = export_onnx(psi, {"image_size": [32, 40], "method": "ours", "tolerance": 0.0, "joints": {}}, tmp_path / "psi.onnx")
+    src = onnx.load(str(fp32))
+    convs = [n.name for n in src.graph.node if n.op_type == "Conv"]
+    heads = float_nodes(src, ("heads",))
+    head_convs = [n for n in convs if n in heads]
+    assert head_convs and len(float_nodes(src, ("head_fc",))) == 10  # 2 heads x (3 Gemm + 2 Relu)
+    assert float_nodes(src, ("first_conv",)) == convs[:1]
+    q = onnx.load(str(quantize_onnx(fp32, tmp_path / "q.onnx", x.numpy(), Scheme(keep_float=("first_conv", "heads")))))
+    ops = {n.name: n.op_type for n in q.graph.node}
+    assert ops[convs[0]] == "Conv" and all(ops[n] == "Conv" for n in head_convs)  # left in float32
+    assert sum(op == "QLinearConv" for op in ops.values()) == len(convs) - 1 - len(head_convs)
+    qdq = onnx.load(str(quantize_onnx(fp32, tmp_path / "qdq.onnx", x.numpy(), Scheme(format="qdq", calibration="entropy"))))
+    kinds = {n.op_type for n in qdq.graph.node}
+    assert "QuantizeLinear" in kinds and "DequantizeLinear" in kinds and "QLinearConv" not in kinds
+    for path in (tmp_path / "q.onnx", tmp_path / "qdq.onnx"):
+        runner = make_runner(psi, (32, 40), backend="onnx-int8", onnx_path=path)
+        with torch.no_grad():
+            diff = float((runner(x) - psi(x)).abs().max())
+        assert 0 < diff <= TOLERANCE["onnx-int8"], (path.name, diff)  # quantised, close on its own frames
+    with pytest.raises(ValueError, match="keep_float"):
+        float_nodes(src, ("stem",))

@@ -61,9 +61,13 @@ class Scheme:
     """How psi is quantised: ONNX Runtime's ``format`` (``qoperator``: QLinearConv and friends;
     ``qdq``: QuantizeLinear / DequantizeLinear pairs that its optimiser fuses), the activation
     ranges' ``calibration`` (``minmax``; ``percentile``, at ``percentile``; ``entropy``), weights
-    ``per_channel``, ``reduce_range`` (7-bit weights), and the nodes kept in float32 (``keep_float``:
+    ``per_channel``, ``reduce_range`` (7-bit weights), the nodes kept in float32 (``keep_float``:
     ``first_conv``, the trunk's stem; ``head_fc``, the heads' fully connected layers; ``heads``,
-    all of the heads)."""
+    all of the heads), and ``stride``, the calibration frames whose activations ONNX Runtime holds
+    at once before it merges their ranges into the running ones (None: all of them; every
+    activation of a frame is held, hundreds of MB at 570 x 760). Min-max ranges merge exactly;
+    entropy's histograms do not (measured on the tiny psi of tests/test_quantize.py: a frame at a
+    time moved joints by 0.54 of their range, all at once by 0.04), so entropy takes them all."""
 
     format: str = "qoperator"
     calibration: str = "minmax"
@@ -71,6 +75,11 @@ class Scheme:
     reduce_range: bool = False
     keep_float: tuple[str, ...] = ()
     percentile: float = 99.999
+    stride: int | None = 1
+
+    def __post_init__(self) -> None:
+        if self.calibration == "entropy" and self.stride is not None:
+            object.__setattr__(self, "stride", None)
 
 
 SCHEME = Scheme()
@@ -103,8 +112,8 @@ def float_nodes(model: Any, keep: tuple[str, ...]) -> list[str]:
 
 def quantize_onnx(src: str | Path, out: str | Path, images: np.ndarray, scheme: Scheme = SCHEME) -> Path:
     """An int8 copy of the ONNX psi ``src`` at ``out``, its activation ranges measured on
-    ``images`` (N, 3, H, W) float32 in [0, 1], by ``scheme``. The ranges are gathered one frame at
-    a time (ONNX Runtime would otherwise hold every frame's every activation: tens of GB at 570 x 760)."""
+    ``images`` (N, 3, H, W) float32 in [0, 1], by ``scheme`` (its ``stride`` frames at a time: ONNX
+    Runtime would otherwise hold every frame's every activation, tens of GB at 570 x 760)."""
     q = _quantization()
     import onnx
 
@@ -134,7 +143,10 @@ def quantize_onnx(src: str | Path, out: str | Path, images: np.ndarray, scheme: 
         prepared = Path(tmp) / "prepared.onnx"
         q.shape_inference.quant_pre_process(str(src), str(prepared))
         exclude = float_nodes(onnx.load(str(src)), scheme.keep_float)
-        options = {"CalibStridedMinMax": 1, "CalibPercentile": scheme.percentile}
+        options = {"CalibPercentile": scheme.percentile}
+        if scheme.stride is not None and scheme.stride < len(images):
+            options["CalibStridedMinMax"] = scheme.stride  # ONNX Runtime needs it to divide the frames
+            images = images[: len(images) - len(images) % scheme.stride]
         return write_atomically(out, lambda path: q.quantize_static(
             str(prepared), str(path), Frames(), quant_format=formats[scheme.format], per_channel=scheme.per_channel,
             reduce_range=scheme.reduce_range, weight_type=q.QuantType.QInt8, activation_type=q.QuantType.QUInt8,

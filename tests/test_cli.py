@@ -18,7 +18,7 @@ from strasnet.cli import app
 from strasnet.paths import CONF_DIR
 
 runner = CliRunner()
-SUBCOMMANDS = ["generate", "check-data", "fit", "test", "cv", "report", "demo", "export", "predict", "check-calibration", "import"]
+SUBCOMMANDS = ["generate", "check-data", "fit", "test", "cv", "report", "demo", "export", "check-backends", "predict", "check-calibration", "import"]
 STAGES = ["physical", "inpaint", "baseline", "bottleneck", "evaluate"]
 
 

@@ -14,6 +14,7 @@ fps: null              # frame rate of image folders and untimed datasets (defau
 split: null            # a dataset's split to predict (train | val | test); null: every frame
 tta: false             # photometric test-time augmentation (8 views a frame; fills the std columns)
 fit_score: auto        # auto: when the model file carries the decoder | on | off
+threads: null          # torch's intra-op threads for psi and the fit score; null: torch's own (every core)
 
 overlay:
   draw: filtered       # which prediction the overlay draws: filtered | raw

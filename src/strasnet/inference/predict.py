@@ -1,26 +1,33 @@
 """`strasnet predict MODEL INPUT --out DIR`: joints of every frame of a video, folder, image or dataset.
 
-The loop, one batch of frames at a time (``batch``; 1 for the lowest latency)::
+The loop is a pipeline of threads (:mod:`strasnet.inference.predict_pipeline`), each stage taking
+the previous one's output from a bounded queue, in input order::
 
-    decode -> preprocess (resize to the model's size, [0, 1] tensors) -> psi (:class:`Predictor`:
-    ensemble / augmentation, fit score) -> temporal filter (frame by frame, reset at a new clip
-    or a gap) -> drawing (overlay at the frame's own size) -> encoding (mp4 or PNGs)
+    decode (batches of ``batch`` frames; 1 for the lowest latency)
+      -> preprocess (resize to the model's size, [0, 1] tensors) + psi (:class:`Predictor`:
+         ensemble / augmentation) + fit score, a batch at a time
+      -> temporal filter and the CSV rows, frame by frame in order (reset at a new clip or a
+         gap), in the calling thread
+      -> drawing (the overlay at the frame's own size) -> encoding (mp4 or PNGs)
 
-Each part is timed; predictions.json gives the measured frames per second of each. Frames of
-another size than the model's are resized to it (cv2.INTER_AREA), and the overlay is drawn with
-the model's camera scaled to the frame (``Camera.resized``): the output says so. The outputs
-(predictions.csv, predictions.json, the overlay) are written whole or not at all.
+so decoding, drawing and encoding run while psi works on the next batch. torch uses ``threads``
+intra-op threads (null: its own setting, every core). Each part is timed in its own thread;
+predictions.json gives every part's busy seconds and frames per second, and the end-to-end rate
+over the wall time. Frames of another size than the model's are resized to it (cv2.INTER_AREA),
+and the overlay is drawn with the model's camera scaled to the frame (``Camera.resized``): the
+output says so. The first error in any stage (or Ctrl-C) stops them all and is raised here; the
+outputs (predictions.csv, predictions.json, the overlay) are written whole or not at all.
 """
 
 from __future__ import annotations
 
 import time
-from collections import defaultdict
 from collections.abc import Iterator
-from contextlib import contextmanager, nullcontext
+from contextlib import nullcontext
 from pathlib import Path
 from typing import Any
 
+import torch
 from omegaconf import DictConfig, OmegaConf
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
@@ -29,32 +36,32 @@ from strasnet.data.ks_table import read_ks_table
 from strasnet.errors import UserError
 from strasnet.inference.filters import make_filter
 from strasnet.inference.overlay_output import OverlayOutput
+from strasnet.inference import predict_pipeline
 from strasnet.inference.predict_output import PredictionLog
+from strasnet.inference.predict_pipeline import Pipeline
 from strasnet.inference.predictor import Predictor
 from strasnet.inference.sources import DEFAULT_FPS, Frame, FrameSource, open_source
 
 PARTS = ("decode", "preprocess", "psi", "fit_score", "filter", "drawing", "encoding")
 
 
-class Clock:
+QUEUE_BATCHES = 2  # decoded batches waiting for psi, and psi's results waiting for the filter
+QUEUE_FRAMES = 32  # frames waiting to be drawn, and drawn frames waiting to be encoded
+CONCURRENT = ("the parts run concurrently, in threads of their own (decode | preprocess + psi + fit_score | filter "
+              "| drawing | encoding): each part's seconds are its busy time in its thread, so they add up to more "
+              "than wall_s, and the end-to-end frames_per_s (frames / wall_s) is bounded by the slowest stage "
+              "and by the cores they share")
+
+
+class Clock(predict_pipeline.Clock):
     """Seconds spent in each part of the loop."""
 
-    def __init__(self) -> None:
-        self.seconds: dict[str, float] = defaultdict(float)
-
-    @contextmanager
-    def part(self, name: str) -> Iterator[None]:
-        t0 = time.perf_counter()
-        try:
-            yield
-        finally:
-            self.seconds[name] += time.perf_counter() - t0
-
-    def report(self, frames: int, wall_s: float) -> dict[str, Any]:
+    def report(self, frames: int, wall_s: float, concurrent: bool = False) -> dict[str, Any]:
         parts = {p: {"seconds": round(self.seconds[p], 4),
                      "frames_per_s": round(frames / self.seconds[p], 2) if self.seconds[p] > 0 else None}
                  for p in PARTS if p in self.seconds}
-        return {"parts": parts, "wall_s": round(wall_s, 6), "frames_per_s": round(frames / wall_s, 3) if wall_s else None}
+        out = {"parts": parts, "wall_s": round(wall_s, 6), "frames_per_s": round(frames / wall_s, 3) if wall_s else None}
+        return {**out, "concurrent": CONCURRENT} if concurrent else out
 
 
 def _batches(source: FrameSource, size: int, clock: Clock) -> Iterator[list[Frame]]:
@@ -120,6 +127,54 @@ def _progress() -> Progress:
                     TextColumn("{task.fields[fps]:.1f} frames/s"), TimeRemainingColumn(), transient=False)
 
 
+def _timed(clock: Clock, part: str, fn, *args):
+    with clock.part(part):
+        return fn(*args)
+
+
+def _loop(source: FrameSource, predictor: Predictor, cfg: DictConfig, filt, log: PredictionLog,
+          drawer: OverlayOutput | None, table, clock: Clock, advance) -> tuple[int, int] | None:
+    """The pipeline of the module's docstring over every frame of ``source``; ``advance(n)`` is
+    told of every n frames finished (written to the overlay when there is one). Returns the first
+    frame's size (None: no frame)."""
+    raw, frame_size, last_clip = cfg.overlay.draw == "raw", None, None
+
+    def infer(batch: list[Frame]):
+        return (batch, *infer_batch(predictor, clock, [f.rgb for f in batch]))
+
+    def encode(img) -> None:
+        _timed(clock, "encoding", drawer.write, img)
+        advance(1)
+
+    with Pipeline() as pipe:
+        decoded, inferred = pipe.queue(QUEUE_BATCHES), pipe.queue(QUEUE_BATCHES)
+        pipe.source("decode", _batches(source, int(cfg.batch), clock), decoded)
+        pipe.stage("psi", infer, decoded, inferred)
+        if drawer is not None:
+            to_draw, drawn = pipe.queue(QUEUE_FRAMES), pipe.queue(QUEUE_FRAMES)
+            pipe.stage("drawing", lambda item: _timed(clock, "drawing", drawer.draw, *item), to_draw, drawn)
+            pipe.stage("encoding", encode, drawn)
+        for batch, k, std, fit in pipe.items(inferred):
+            if frame_size is None:
+                frame_size = tuple(batch[0].rgb.shape[:2])
+            for i, frame in enumerate(batch):
+                frame_ks = frame.ks if frame.ks is not None else (table.lookup(frame.index, frame.name) if table else None)
+                with clock.part("filter"):
+                    if frame.clip != last_clip:
+                        filt.reset()
+                    last_clip = frame.clip
+                    smooth = filt.update(frame.time_s, k[i], None if std is None else std[i])
+                log.add(frame, k[i], smooth, None if std is None else std[i], None if fit is None else float(fit[i]),
+                        frame_ks)
+                if drawer is not None:
+                    pipe.put(to_draw, (frame.rgb, k[i] if raw else smooth, frame_ks))
+            if drawer is None:
+                advance(len(batch))
+        if drawer is not None:
+            pipe.end(to_draw)
+    return frame_size
+
+
 def run_predict(models: list[str | Path], input_path: str | Path, out: str | Path, cfg: DictConfig,
                 overlay: str | Path | None = None, ks: str | Path | None = None,
                 quiet: bool = False) -> dict[str, Any]:
@@ -130,7 +185,20 @@ def run_predict(models: list[str | Path], input_path: str | Path, out: str | Pat
         raise UserError(f"batch must be >= 1, got {cfg.batch}")
     if cfg.overlay.draw not in ("raw", "filtered"):
         raise UserError(f"overlay.draw must be raw or filtered, got {cfg.overlay.draw!r}")
+    threads = cfg.get("threads")
+    if threads is not None and int(threads) < 1:
+        raise UserError(f"threads must be >= 1 or null, got {threads}")
     source = open_source(input_path, fps=cfg.fps, split=cfg.split)
+    torch_threads = torch.get_num_threads()
+    try:
+        if threads is not None:
+            torch.set_num_threads(int(threads))
+        return _predict(models, source, out, cfg, overlay, ks, quiet)
+    finally:
+        torch.set_num_threads(torch_threads)
+
+
+def _predict(models, source: FrameSource, out: Path, cfg: DictConfig, overlay, ks, quiet: bool) -> dict[str, Any]:
     predictor = Predictor(list(models), backend=cfg.backend, tta=cfg.tta, fit_score=cfg.fit_score, onnx=cfg.onnx,
                           batch=int(cfg.batch))
     _check_robot(source, predictor)
@@ -146,30 +214,20 @@ def run_predict(models: list[str | Path], input_path: str | Path, out: str | Pat
     log = PredictionLog(robot, has_std=predictor.has_std)
     drawer = OverlayOutput(overlay, robot, cfg.overlay, fps=source.fps or DEFAULT_FPS) if overlay else None
     clock = Clock()
-    start, last_clip, frame_size = time.perf_counter(), None, None
+    start, done = time.perf_counter(), [0]
     progress = _progress()
     task = progress.add_task("predict", total=source.count, fps=0.0)
+
+    def advance(n: int) -> None:
+        done[0] += n
+        progress.update(task, advance=n, fps=done[0] / max(time.perf_counter() - start, 1e-9))
+
     try:
         with progress if not quiet else nullcontext():
-            for batch in _batches(source, int(cfg.batch), clock):
-                if frame_size is None:
-                    frame_size = tuple(batch[0].rgb.shape[:2])
-                    notes += [n for n in [size_note(frame_size, predictor.image_size)] if n]
-                k, std, fit = infer_batch(predictor, clock, [f.rgb for f in batch])
-                for i, frame in enumerate(batch):
-                    frame_ks = frame.ks if frame.ks is not None else (table.lookup(frame.index, frame.name) if table else None)
-                    with clock.part("filter"):
-                        if frame.clip != last_clip:
-                            filt.reset()
-                        last_clip = frame.clip
-                        smooth = filt.update(frame.time_s, k[i], None if std is None else std[i])
-                    log.add(frame, k[i], smooth, None if std is None else std[i],
-                            None if fit is None else float(fit[i]), frame_ks)
-                    if drawer is not None:
-                        drawer.add(frame.rgb, k[i] if cfg.overlay.draw == "raw" else smooth, frame_ks, clock)
-                progress.update(task, advance=len(batch), fps=log.count / max(time.perf_counter() - start, 1e-9))
+            frame_size = _loop(source, predictor, cfg, filt, log, drawer, table, clock, advance)
         if log.count == 0:
             raise UserError(f"{source.path}: no frames could be read")
+        notes += [n for n in [size_note(frame_size, predictor.image_size)] if n]
         written = drawer.close() if drawer is not None else None
     except BaseException:
         if drawer is not None:
@@ -183,7 +241,7 @@ def run_predict(models: list[str | Path], input_path: str | Path, out: str | Pat
         "notes": notes,
         **run_fields(predictor, cfg, filt_cfg),
         "filter_metrics": log.filter_metrics(),
-        "speed": clock.report(log.count, wall),
+        "speed": {**clock.report(log.count, wall, concurrent=True), "threads": {"torch": torch.get_num_threads()}},
         "errors": log.errors(),
         "outputs": {"csv": str(out / "predictions.csv"), "json": str(out / "predictions.json"),
                     "overlay": str(written) if written else None},

@@ -12,6 +12,7 @@ colour per call (e.g. predicted joints in one colour, measured k_s in another, s
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import lru_cache
 from typing import Sequence
 
@@ -115,6 +116,91 @@ def default_thickness(height: int, width: int) -> int:
     return max(1, round(min(height, width) / 285))
 
 
+@dataclass
+class InstrumentDrawing:
+    """Everything :func:`paint_instruments` draws for one k at one camera, without the frame.
+
+    box:      (rows, cols) slices of the silhouettes' bounding box, or None when no pixel is in
+    union:    (box rows, box cols) uint8: 1 at the pixels of any silhouette inside ``box``
+    contours: per instrument, ``cv2.findContours``' external contours of its mask (image pixels)
+    lines:    per instrument, the centre line's polylines in 1 / 2**SHIFT px (int32)
+    tips:     per instrument, the tip in 1 / 2**SHIFT px, or None when it is not seen
+    """
+
+    box: tuple[slice, slice] | None
+    union: np.ndarray | None
+    contours: list[tuple]
+    lines: list[list[np.ndarray]]
+    tips: list[tuple[int, int] | None]
+
+
+def _instrument_spans(outline: InstrumentOutline, height: int, width: int):
+    spans = [_spans(np.asarray(p, dtype=np.float64), height, width) for p in (outline.polygons, outline.caps) if len(p)]
+    spans = [s for s in spans if len(s[0])]
+    return tuple(np.concatenate(parts) for parts in zip(*spans)) if spans else None
+
+
+def instrument_drawing(k, robot: Robot, camera: Camera, distortion: bool = False) -> InstrumentDrawing:
+    """The geometry :func:`draw_instruments` draws for joints k (n,) at ``camera``: the masks of
+    :func:`masks_of_outlines` rasterised only inside their bounding box (2 px of margin, so that
+    ``cv2.findContours`` there finds the contours it finds on the whole frame), their union, the
+    contours, centre lines and tips. Depends on k, the camera and the lens model only: a drawing
+    made once serves every frame with the same k."""
+    h, w = camera.height, camera.width
+    outlines = instrument_outlines(k, robot, camera, distortion)
+    spans = [_instrument_spans(o, h, w) for o in outlines]
+    box, union, contours = None, None, [((), None) for _ in outlines]
+    if any(s is not None for s in spans):
+        rows = np.concatenate([s[0] for s in spans if s is not None])
+        firsts = np.concatenate([s[1] for s in spans if s is not None])
+        lasts = np.concatenate([s[2] for s in spans if s is not None])
+        r0, r1 = max(int(rows.min()) - 2, 0), min(int(rows.max()) + 3, h)
+        c0, c1 = max(int(firsts.min()) - 2, 0), min(int(lasts.max()) + 3, w)
+        masks = np.zeros((len(outlines), r1 - r0, c1 - c0), dtype=bool)
+        for m, s in zip(masks, spans):
+            if s is not None:  # the run-length fill of rasterise, inside the box
+                runs = np.zeros((r1 - r0, c1 - c0 + 1), dtype=np.int16)
+                np.add.at(runs, (s[0] - r0, s[1] - c0), 1)
+                np.add.at(runs, (s[0] - r0, s[2] + 1 - c0), -1)
+                m[:] = np.cumsum(runs, axis=1, dtype=np.int16)[:, : c1 - c0] > 0
+        if distortion:
+            masks &= _has_preimage(camera)[r0:r1, c0:c1]
+        any_union = masks.any(0)
+        if any_union.any():
+            rr, cc = np.flatnonzero(any_union.any(1)), np.flatnonzero(any_union.any(0))
+            box = (slice(r0 + rr[0], r0 + rr[-1] + 1), slice(c0 + cc[0], c0 + cc[-1] + 1))
+            union = np.ascontiguousarray(any_union[rr[0]: rr[-1] + 1, cc[0]: cc[-1] + 1]).view(np.uint8)
+        contours = [cv2.findContours(m.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE, offset=(c0, r0))
+                    for m in masks]
+    lines = [[np.round(p * (1 << SHIFT)).astype(np.int32) for p in o.centreline if np.abs(p).max() < _LIMIT]
+             for o in outlines]
+    tips = [tuple(int(v) for v in np.round(o.tip * (1 << SHIFT))) if o.tip is not None and np.abs(o.tip).max() < _LIMIT
+            else None for o in outlines]
+    return InstrumentDrawing(box, union, [c[0] for c in contours], lines, tips)
+
+
+def paint_instruments(out: np.ndarray, drawing: InstrumentDrawing, color: tuple[int, int, int], alpha: float,
+                      thickness: int, silhouette: bool = True, outline: bool = True, centreline: bool = True,
+                      tip: bool = True) -> np.ndarray:
+    """Draw ``drawing`` on ``out`` (H, W, 3) uint8 RGB in place (see :func:`draw_instruments`)."""
+    color = tuple(int(c) for c in color)
+    if silhouette and alpha > 0 and drawing.box is not None:
+        sub = out[drawing.box]
+        paint = np.empty_like(sub)
+        paint[:] = color
+        cv2.copyTo(cv2.addWeighted(sub, 1 - alpha, paint, alpha, 0.0), drawing.union, sub)  # into sub, a view
+    if outline:
+        for contours in (c for c in drawing.contours if len(c)):
+            cv2.drawContours(out, contours, -1, color, thickness, lineType=cv2.LINE_AA)
+    for lines, c in zip(drawing.lines, drawing.tips):
+        if centreline and lines:
+            cv2.polylines(out, lines, False, color, thickness, lineType=cv2.LINE_AA, shift=SHIFT)
+        if tip and c is not None:
+            cv2.circle(out, c, (2 * thickness + 2) << SHIFT, (0, 0, 0), -1, lineType=cv2.LINE_AA, shift=SHIFT)
+            cv2.circle(out, c, (2 * thickness + 1) << SHIFT, color, -1, lineType=cv2.LINE_AA, shift=SHIFT)
+    return out
+
+
 def draw_instruments(
     image: np.ndarray,
     k,
@@ -143,33 +229,23 @@ def draw_instruments(
     h, w = image.shape[:2]
     camera = _check_camera(camera, robot, h, w)
     th = default_thickness(h, w) if thickness is None else int(thickness)
-    color = tuple(int(c) for c in color)
-    outlines = instrument_outlines(k, robot, camera, distortion)
-    out = image.copy()
-    if silhouette or outline:
-        masks = masks_of_outlines(outlines, camera, distortion)
-        union = masks.any(0)
-        if silhouette and alpha > 0 and union.any():
-            rows, cols = np.flatnonzero(union.any(1)), np.flatnonzero(union.any(0))
-            box = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))  # the silhouettes' bounding box
-            sub = out[box]
-            paint = np.empty_like(sub)
-            paint[:] = color
-            np.copyto(sub, cv2.addWeighted(sub, 1 - alpha, paint, alpha, 0.0), where=union[box][..., None])
-        if outline:
-            for m in masks:
-                contours, _ = cv2.findContours(m.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-                cv2.drawContours(out, contours, -1, color, th, lineType=cv2.LINE_AA)
-    for o in outlines:
-        if centreline:
-            lines = [np.round(p * (1 << SHIFT)).astype(np.int32) for p in o.centreline if np.abs(p).max() < _LIMIT]
-            if lines:
-                cv2.polylines(out, lines, False, color, th, lineType=cv2.LINE_AA, shift=SHIFT)
-        if tip and o.tip is not None and np.abs(o.tip).max() < _LIMIT:
-            c = tuple(int(v) for v in np.round(o.tip * (1 << SHIFT)))
-            cv2.circle(out, c, (2 * th + 2) << SHIFT, (0, 0, 0), -1, lineType=cv2.LINE_AA, shift=SHIFT)
-            cv2.circle(out, c, (2 * th + 1) << SHIFT, color, -1, lineType=cv2.LINE_AA, shift=SHIFT)
-    return out
+    return paint_instruments(image.copy(), instrument_drawing(k, robot, camera, distortion), color, alpha, th,
+                             silhouette, outline, centreline, tip)
+
+
+@lru_cache(maxsize=32)
+def _legend_layout(h: int, w: int, texts: tuple[str, ...], corner: str):
+    scale = max(0.3, min(h, w) / 950)
+    font, th = cv2.FONT_HERSHEY_SIMPLEX, max(1, round(scale * 1.5))
+    sizes = [cv2.getTextSize(text, font, scale, th)[0] for text in texts]
+    line = max([s[1] for s in sizes] + [1]) + max(4, round(10 * scale))
+    swatch, pad = line // 2 + 2, max(3, round(8 * scale))
+    box_w = pad * 3 + swatch + max([s[0] for s in sizes] + [0])
+    box_h = pad * 2 + line * len(texts)
+    x0 = pad if "left" in corner else w - box_w - pad
+    y0 = pad if "top" in corner else h - box_h - pad
+    x1, y1 = min(w, x0 + box_w), min(h, y0 + box_h)
+    return scale, font, th, sizes, line, swatch, pad, max(0, x0), max(0, y0), x1, y1
 
 
 def draw_legend(
@@ -177,22 +253,15 @@ def draw_legend(
     entries: Sequence[tuple[str, tuple[int, int, int]]] = (("predicted", PREDICTED_COLOR),
                                                            ("measured k_s", MEASURED_COLOR)),
     corner: str = "top-left",
+    inplace: bool = False,
 ) -> np.ndarray:
-    """A copy of ``image`` with a small key: a colour swatch and a label per entry, on a dark box
-    in ``corner`` (``top-left``, ``top-right``, ``bottom-left``, ``bottom-right``)."""
-    out = np.asarray(image).copy()
+    """``image`` (a copy, or itself with ``inplace``) with a small key: a colour swatch and a label
+    per entry, on a dark box in ``corner`` (``top-left``, ``top-right``, ``bottom-left``,
+    ``bottom-right``). The layout is computed once per size, labels and corner."""
+    out = np.asarray(image) if inplace else np.asarray(image).copy()
     h, w = out.shape[:2]
-    scale = max(0.3, min(h, w) / 950)
-    font, th = cv2.FONT_HERSHEY_SIMPLEX, max(1, round(scale * 1.5))
-    sizes = [cv2.getTextSize(text, font, scale, th)[0] for text, _ in entries]
-    line = max([s[1] for s in sizes] + [1]) + max(4, round(10 * scale))
-    swatch, pad = line // 2 + 2, max(3, round(8 * scale))
-    box_w = pad * 3 + swatch + max([s[0] for s in sizes] + [0])
-    box_h = pad * 2 + line * len(entries)
-    x0 = pad if "left" in corner else w - box_w - pad
-    y0 = pad if "top" in corner else h - box_h - pad
-    x1, y1 = min(w, x0 + box_w), min(h, y0 + box_h)
-    x0, y0 = max(0, x0), max(0, y0)
+    scale, font, th, sizes, line, swatch, pad, x0, y0, x1, y1 = _legend_layout(h, w, tuple(t for t, _ in entries),
+                                                                              corner)
     out[y0:y1, x0:x1] = (out[y0:y1, x0:x1].astype(np.float32) * 0.35).astype(np.uint8)
     for j, (text, color) in enumerate(entries):
         cy = y0 + pad + j * line + line // 2

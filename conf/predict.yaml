@@ -14,6 +14,8 @@ fps: null              # frame rate of image folders and untimed datasets (defau
 split: null            # a dataset's split to predict (train | val | test); null: every frame
 tta: false             # photometric test-time augmentation (8 views a frame; fills the std columns)
 fit_score: auto        # auto: when the model file carries the decoder | on | off
+fit_precision: auto    # the fit score's numbers: auto (bf16 on a CPU with native bf16 unless backend is
+                       # float32) | bf16 | float32 (src/strasnet/inference/fit_score.py)
 threads: null          # torch's intra-op threads for psi and the fit score; null: torch's own (every core)
 
 overlay:
@@ -23,6 +25,8 @@ overlay:
   alpha: 0.35          # opacity of the predicted silhouette (k_s: half of it)
   distortion: false    # draw through the camera's lens model (real endoscope frames); the
                        # generator's images are rendered without it
+  preset: veryfast     # x264's preset of a video overlay (crf 18): at 570 x 760 veryfast took half of
+                       # fast's CPU time a frame, at 0.4 dB lower PSNR and a file no larger
 
 # A live source: a camera (/dev/videoN, camera:N), a stream URL (rtsp, udp, tcp, http, srt, ...)
 # or standard input (-) (src/strasnet/inference/live.py, docs/predict.md). A live run uses

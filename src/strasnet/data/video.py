@@ -207,11 +207,19 @@ def video_info(path: str | Path) -> tuple[int, float, tuple[int, int]]:
 
 def check_video(path: str | Path, frames: int, size: tuple[int, int]) -> None:
     """Decode all of ``path`` and raise :class:`VideoError` unless it holds exactly ``frames``
-    frames, each of ``size`` (height, width): the check that a written video plays."""
+    frames, each of ``size`` (height, width): the check that a written video plays. Frames are
+    decoded but not converted to RGB (the check needs their size only)."""
+    container, stream = open_video(path)
+    stream.thread_type = "AUTO"
     count = 0
-    for index, _, rgb in read_video(path):
-        if rgb.shape[:2] != tuple(size):
-            raise VideoError(f"{path}: frame {index} is {rgb.shape[0]}x{rgb.shape[1]}, expected {size[0]}x{size[1]}")
-        count += 1
+    try:
+        for frame in container.decode(stream):
+            if (frame.height, frame.width) != tuple(size):
+                raise VideoError(f"{path}: frame {count} is {frame.height}x{frame.width}, expected {size[0]}x{size[1]}")
+            count += 1
+    except av.error.FFmpegError as e:
+        raise VideoError(f"{path}: frame {count + 1} cannot be decoded ({' '.join(str(e).split())})") from None
+    finally:
+        container.close()
     if count != frames:
         raise VideoError(f"{path}: decodes to {count} frames, expected {frames}")

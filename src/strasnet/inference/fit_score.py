@@ -22,20 +22,51 @@ instruments where the frame has background), but less sharply than with k_s, who
 the real instruments; a score computed with k_s and one without are not comparable.
 
 Scores are deterministic: beta's ``sampled`` expansion draws its k_s noise from a fixed seed.
+
+Numbers (``precision``): ``float32`` is the training's arithmetic; ``bf16`` runs the
+convolutions of beta's inpainter, phi and Gamma under bfloat16 autocast with the networks in
+channels_last (the renderer and the loss's differences stay float32), several times faster on a
+CPU with native bf16 (AVX-512 BF16 / AMX). :func:`fit_precision` chooses: ``auto`` is bf16 where
+the CPU has native bf16 and psi does not run in float32, else float32. bf16's scores stay within
+:data:`BF16_BOUND` of float32's (relative; tests/test_fit_score_precision.py measures it on a
+trained bottleneck). Without k_s, the one render of the predicted joints serves both beta's
+hole (expansions ``grid`` / ``none``) and rho's masks (the analytic rho at beta's size).
 """
 
 from __future__ import annotations
 
+from contextlib import nullcontext
 from typing import Any
 
 import torch
 from torch import nn
 
+from strasnet.errors import UsageError
 from strasnet.inference.decoder_part import build_decoder
+from strasnet.inference.runtime import native_bf16
 from strasnet.losses.perceptual import PerceptualLoss
+from strasnet.models.rho import AnalyticRho
 from strasnet.robot.config import Robot, robot_from_dict
 
 SEED = 0  # of beta's k_s draws (expansion 'sampled')
+PRECISIONS = ("auto", "float32", "bf16")
+# Largest |score_bf16 - score_float32| / score_float32 of a frame that bf16 is held to. Measured: at
+# most 0.022 (95th percentile 0.013, rank correlation with float32's scores 0.9996) on 64 test
+# frames of the demo's trained bottleneck at 64 x 80 (beta 32 / 4, phi 16 / 3, EfficientNet-Lite0
+# Gamma: the CPU benchmark's decoder), 0.0013 on the tests' tiny fit; far below the spread of the
+# scores themselves (0.3 to 1.0 on those frames), which rank frames by their error with a rank
+# correlation of about 0.35 (docs/predict.md).
+BF16_BOUND = 0.05
+
+
+def fit_precision(precision: str, backend: str = "auto", device: str | torch.device = "cpu") -> str:
+    """``float32`` or ``bf16`` for the fit score: ``auto`` is bf16 on a device with native bf16
+    unless psi's ``backend`` is float32 (``--float32`` makes everything float32)."""
+    if precision not in PRECISIONS:
+        raise UsageError(f"fit_precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
+    if precision != "auto":
+        return precision
+    return "bf16" if backend != "float32" and native_bf16(device) else "float32"
 
 
 class FitScorer(nn.Module):
@@ -43,18 +74,41 @@ class FitScorer(nn.Module):
     its predicted joints. Built from a model file's content with :meth:`from_model`, or from
     the parts (any rho, beta, phi and loss with the bottleneck's interfaces)."""
 
-    def __init__(self, robot: Robot, rho: nn.Module, beta: nn.Module, phi: nn.Module, loss: PerceptualLoss):
+    def __init__(self, robot: Robot, rho: nn.Module, beta: nn.Module, phi: nn.Module, loss: PerceptualLoss,
+                 precision: str = "float32"):
         super().__init__()
         self.robot = robot
         self.rho, self.beta, self.phi, self.loss = rho, beta, phi, loss
         self.eval().requires_grad_(False)
+        self.set_precision(precision)
 
     @classmethod
-    def from_model(cls, content: dict[str, Any], where: str = "") -> "FitScorer":
+    def from_model(cls, content: dict[str, Any], where: str = "", precision: str = "float32") -> "FitScorer":
         """From a model file's content (``load_model(path)[2]``) that carries the decoder part;
         otherwise a one-line error saying how to write one."""
         robot = robot_from_dict(content["robot"])
-        return cls(robot, *build_decoder(content, robot, where))
+        return cls(robot, *build_decoder(content, robot, where), precision=precision)
+
+    def set_precision(self, precision: str) -> "FitScorer":
+        """``float32`` or ``bf16`` (module docstring); the networks' memory format follows."""
+        if precision not in ("float32", "bf16"):
+            raise UsageError(f"FitScorer: precision must be float32 or bf16, got {precision!r}")
+        self.precision = precision
+        fmt = torch.channels_last if precision == "bf16" else torch.contiguous_format
+        for net in (self.beta.inpainter, self.phi, self.loss):
+            net.to(memory_format=fmt)
+        return self
+
+    def _numbers(self, x: torch.Tensor):
+        return torch.autocast(x.device.type, dtype=torch.bfloat16) if self.precision == "bf16" else nullcontext()
+
+    def _shared_render(self) -> bool:
+        """Whether rho's masks and beta's hole come from one render of the same joints."""
+        rho, beta = self.rho, self.beta
+        if not isinstance(rho, AnalyticRho) or beta.expansion not in ("grid", "none"):
+            return False
+        a, b = rho.renderer, beta.renderer
+        return (a.height, a.width, a.distortion, a.camera) == (b.height, b.width, b.distortion, b.camera)
 
     def train(self, mode: bool = True) -> "FitScorer":
         return super().train(False)  # frozen: BatchNorm statistics are the fit's
@@ -74,19 +128,27 @@ class FitScorer(nn.Module):
         if k_hat_norm.shape != (x.shape[0], n):
             raise ValueError(f"FitScorer: k_hat_norm must be ({x.shape[0]}, {n}), got {tuple(k_hat_norm.shape)}")
         k_hat_norm = k_hat_norm.to(x)
-        ks = self.denormalise(k_hat_norm) if ks is None else ks.to(x)
-        with torch.random.fork_rng(devices=[x.device] if x.is_cuda else []):
-            torch.manual_seed(SEED)
-            x_b, _ = self.beta(x, ks)  # (B, 3, H, W)
-        m_hat = self.rho(k_hat_norm)  # (B, I, H, W)
-        x_hat = self.phi(m_hat, x_b)  # (B, 3, H, W)
+        with self._numbers(x):
+            if ks is None and self._shared_render():  # beta is fed k_hat: one render for both
+                renderer = self.rho.renderer
+                sd = renderer.signed_distance(self.rho.joints.denormalise(k_hat_norm))  # (B, I, H, W) px
+                m_hat = torch.sigmoid(-renderer.sharpness * sd)  # = rho(k_hat_norm)
+                x_b = self.beta.inpainter.inpaint(x, self.beta.hole_of_masks(sd < 0)).float()  # = beta(x, k_hat)
+            else:
+                ks = self.denormalise(k_hat_norm) if ks is None else ks.to(x)
+                with torch.random.fork_rng(devices=[x.device] if x.is_cuda else []):
+                    torch.manual_seed(SEED)
+                    x_b = self.beta(x, ks)[0].float()  # (B, 3, H, W)
+                m_hat = self.rho(k_hat_norm)  # (B, I, H, W)
+            x_hat = self.phi(m_hat, x_b).float()  # (B, 3, H, W)
         return x_b, m_hat, x_hat
 
     @torch.no_grad()
     def score(self, x: torch.Tensor, k_hat_norm: torch.Tensor, ks: torch.Tensor | None = None) -> torch.Tensor:
         """(B,) L_r of each frame's reconstruction; lower = better fit."""
         _, _, x_hat = self.reconstruct(x, k_hat_norm, ks)
-        return self.loss.per_frame(x_hat, x)
+        with self._numbers(x):
+            return self.loss.per_frame(x_hat, x)
 
     @torch.no_grad()
     def relative(self, x: torch.Tensor, k_hat_norm: torch.Tensor, ks: torch.Tensor | None = None) -> torch.Tensor:
@@ -98,5 +160,10 @@ class FitScorer(nn.Module):
         demo's held-out frames it ranked frames by their true error with Spearman 0.35 against
         -0.14 for L_r itself (docs/predict.md)."""
         x_b, _, x_hat = self.reconstruct(x, k_hat_norm, ks)
-        return self.loss.per_frame(x_hat, x) / self.loss.per_frame(x_b, x).clamp_min(1e-12)
+        loss = self.loss
+        with self._numbers(x):
+            fx = loss.features(x)  # once for both losses
+            fit = loss.per_frame_of_features(loss.features(x_hat), fx, x_hat, x)
+            background = loss.per_frame_of_features(loss.features(x_b), fx, x_b, x)
+        return fit / background.clamp_min(1e-12)
 

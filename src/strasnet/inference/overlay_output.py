@@ -30,6 +30,7 @@ from strasnet.render.overlay import InstrumentDrawing, default_thickness, draw_l
 from strasnet.robot.config import Robot
 
 GEOMETRY_CACHE = 8  # joint vectors whose drawing geometry is kept
+PRESET = "veryfast"  # x264's preset of a video overlay (conf/predict.yaml overlay.preset)
 
 
 class OverlayOutput:
@@ -92,7 +93,7 @@ class OverlayOutput:
         """Append a drawn frame to the video (opened with the first) or the PNG folder."""
         if self.video:
             if self.writer is None:
-                self.writer = VideoWriter(self.target, self.fps, size=img.shape[:2])
+                self.writer = VideoWriter(self.target, self.fps, size=img.shape[:2], preset=self.cfg.get("preset", PRESET))
                 self.writer.__enter__()
             self.writer.write(img)
         else:

@@ -35,6 +35,7 @@ from strasnet.data.frames import image_batch
 from strasnet.data.ks_table import read_ks_table
 from strasnet.errors import UserError
 from strasnet.inference.filters import make_filter
+from strasnet.inference.fit_score import fit_precision
 from strasnet.inference.overlay_output import OverlayOutput
 from strasnet.inference import predict_pipeline
 from strasnet.inference.predict_output import PredictionLog
@@ -90,6 +91,7 @@ def run_fields(predictor: Predictor, cfg: DictConfig, filt_cfg: Any) -> dict[str
     return {"backend": predictor.backend, "batch": int(cfg.batch), "uncertainty": predictor.uncertainty(),
             "fit_score": ("L_r(x_hat, x) / L_r(x_b, x) under the predicted joints (beta fed them too): lower is "
                           "a better fit") if predictor.scorer else None,
+            "fit_score_precision": predictor.scorer.precision if predictor.scorer else None,
             "filter": filt_cfg}
 
 
@@ -200,7 +202,7 @@ def run_predict(models: list[str | Path], input_path: str | Path, out: str | Pat
 
 def _predict(models, source: FrameSource, out: Path, cfg: DictConfig, overlay, ks, quiet: bool) -> dict[str, Any]:
     predictor = Predictor(list(models), backend=cfg.backend, tta=cfg.tta, fit_score=cfg.fit_score, onnx=cfg.onnx,
-                          batch=int(cfg.batch))
+                          batch=int(cfg.batch), fit_precision=fit_precision(cfg.get("fit_precision", "auto"), cfg.backend))
     _check_robot(source, predictor)
     robot, names = predictor.robot, list(predictor.robot.joints.names)
     table = read_ks_table(ks, robot) if ks is not None else None

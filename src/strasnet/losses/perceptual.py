@@ -256,14 +256,21 @@ class PerceptualLoss(nn.Module):
         is ``self(pred, target)`` (every frame has the same number of feature values)."""
         if pred.shape != target.shape:
             raise ValueError(f"PerceptualLoss: pred {tuple(pred.shape)} and target {tuple(target.shape)} differ")
-        fa, fb = self.features(pred), self.features(target)
+        return self.per_frame_of_features(self.features(pred), self.features(target), pred, target)
+
+    def per_frame_of_features(self, fa: Sequence[torch.Tensor], fb: Sequence[torch.Tensor], pred: torch.Tensor,
+                              target: torch.Tensor) -> torch.Tensor:
+        """:meth:`per_frame` from the features of ``pred`` and ``target`` (``self.features``), so a
+        target's features can serve several predictions. The differences are taken in float32
+        (features computed under bf16 autocast are cast first)."""
         l1 = self.extractor is None and self.pixel == "l1"
-        total = pred.new_zeros(pred.shape[0])
+        total = pred.new_zeros(pred.shape[0], dtype=torch.float32)
         for w, a, b in zip(self.layer_weights, fa, fb):
-            d = (a - b).abs() if l1 else (a - b).square()  # (B, C_l, H_l, W_l)
+            diff = a.float() - b.float()  # (B, C_l, H_l, W_l)
+            d = diff.abs() if l1 else diff.square()
             total = total + w * d.flatten(1).mean(1)
         if self.pixel_weight:
-            total = total + self.pixel_weight * (pred - target).abs().flatten(1).mean(1)
+            total = total + self.pixel_weight * (pred.float() - target.float()).abs().flatten(1).mean(1)
         return total
 
     def forward(self, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:

@@ -125,8 +125,8 @@ class Backgroundizer(nn.Module):
         """The expanded hole of every frame, rendered: (B, n) -> (B, 1, H, W) float."""
         kind = self.expansion.removesuffix("+grid")
         if kind in ("grid", "none"):
-            union = self._render(ks).amax(1, keepdim=True)  # (B, 1, H, W)
-        elif kind in ("sampled", "both"):
+            return self.hole_of_masks(self._render(ks))
+        if kind in ("sampled", "both"):
             sigma = self.sigma.to(ks)
             if generator is None:
                 union = uncertainty_union_mask(ks, self._render, sigma, self.uncertainty_samples)
@@ -137,6 +137,15 @@ class Backgroundizer(nn.Module):
             union = offset_union_mask(ks, self._render, self.box.to(ks))
         grid = self.expansion in ("grid", "both", "box+grid")
         return expand_to_grid(union, *self.grid) if grid else union
+
+    def hole_of_masks(self, masks: torch.Tensor) -> torch.Tensor:
+        """The hole of expansions ``grid`` and ``none`` from the binary masks (B, I, H, W) of k_s
+        (``renderer.hard(k_s)``, or masks already rendered at k_s): (B, 1, H, W) float."""
+        if self.expansion not in ("grid", "none"):
+            raise ValueError(f"Backgroundizer.hole_of_masks: expansion {self.expansion!r} cuts its hole from more "
+                             "renders than the masks of k_s")
+        union = masks.float().amax(1, keepdim=True)  # (B, 1, H, W)
+        return expand_to_grid(union, *self.grid) if self.expansion == "grid" else union
 
     def forward(self, image: torch.Tensor, ks: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """image (B, 3, H, W) in [0, 1], k_s (B, n) -> x_b (B, 3, H, W), hole (B, 1, H, W)."""

@@ -1,5 +1,8 @@
 """The speed benchmark on one tiny configuration: every part runs, the report is well formed, the
-GFLOP count matches one made by hand from the layers' shapes, the goals are judged as stated."""
+GFLOP count matches one made by hand from the layers' shapes, the GEMM rates are their operations
+over their time; the goals count only backends whose accuracy check passed (fake checks of the
+check's documented shape), the overlay goal's target follows native bf16, the trained models'
+fit composes."""
 
 from __future__ import annotations
 
@@ -14,11 +17,12 @@ import torch
 from torch import nn
 
 from strasnet.bench.machine import busy_processes
-from strasnet.bench.speed import bench, parse_size, run_benchmark
-from strasnet.bench.speed_goals import bench_loop, check_goals
+from strasnet.bench.speed import run_benchmark
+from strasnet.bench.speed_command import bench, parse_size
+from strasnet.bench.speed_goals import OVERLAY_LOOP, bench_loop, check_goals
 from strasnet.bench.speed_parts import regressor_spec
 from strasnet.bench.speed_psi import build_psi, gemm_rates, gflop_per_frame
-from strasnet.bench.speed_report import goal_lines, to_markdown, write_reports
+from strasnet.bench.speed_report import to_markdown, write_reports
 from strasnet.bench.timing import time_calls
 from strasnet.robot.config import default_robot
 
@@ -51,10 +55,10 @@ def test_report_structure(result, tmp_path):
         ("efficientnet_lite0", "bf16-channels_last", 16, 20),
     ]
     gemm = result["gemm"]["cpu"]
-    for key in ("float32", "bf16"):
+    for key in ("float32", "bf16", "int8")[: len(gemm)]:
         assert gemm[key]["n"] == 128 and gemm[key]["gflop_per_s"] == pytest.approx(2 * 128**3 / gemm[key]["ms"] / 1e6)
     for r in result["regressors"]:
-        assert r["device"] == "cpu" and r["batch"] == 2
+        assert r["device"] == "cpu" and r["batch"] == 2 and r["weights"] == "random" and r["check"] is None
         _positive(r, ("parameters_M", "latency_ms", "latency_min_ms", "latency_runs", "frames_per_s",
                       "batch_ms", "batch_runs", "throughput_images_per_s", "gflop_per_frame"))
         assert r["latency_min_ms"] <= r["latency_ms"] and "load_1min" in r and r["batch_skipped"] is None
@@ -70,7 +74,7 @@ def test_report_structure(result, tmp_path):
     assert result["regressors"][2]["cut"] == "block4"  # from conf/regressor/efficientnet_lite0.yaml
     (loop,) = result["loops"]
     assert loop["frames"] == 5 and 1e3 / 2 * 0.5 < loop["frames_per_s"] <= 1e3 / 2  # sleeps 2 ms a frame
-    predict_goal = next(g for g in result["goals"] if "predict" in g["goal"])
+    predict_goal = next(g for g in result["goals"] if g["goal"].startswith("whole predict loop"))
     assert predict_goal["met"] is True and predict_goal["frames_per_s"] == loop["frames_per_s"]
     (soft,) = result["soft_renderer"]
     assert soft["batch"] == 2
@@ -83,8 +87,8 @@ def test_report_structure(result, tmp_path):
     md = md_path.read_text()
     assert md == to_markdown(result)
     assert "| resnet18 (resnet18 / layer2) |" in md and "efficientnet_lite0 / block4" in md
-    assert m["cpu"] in md and "16 x 20" in md and "## Goals (issue 11)" in md and "## Whole loops" in md
-    assert "GEMM 128 x 128, measured in this run" in md
+    assert m["cpu"] in md and "16 x 20" in md and "## Goals" in md and "## Whole loops" in md
+    assert "GEMM 128 x 128, measured in this run" in md and "int8 dot products (VNNI): " in md
 
 
 def test_time_calls_measures_what_it_calls():
@@ -112,14 +116,15 @@ def test_main_writes_both_files(tmp_path, capsys):
     pytest.importorskip("onnxruntime")
     pytest.importorskip("onnxscript")
     bench(sizes="16x20", regressors="resnet18", parts="regressors", devices="cpu", backends="float32,onnx",
-          latency_only=True, runs=1, budget_s=0, warmup_s=0, batch=2, gemm_n=128, out=tmp_path,
-          command="strasnet bench speed --sizes 16x20")
+          no_train=True, latency_only=True, runs=1, budget_s=0, warmup_s=0, batch=2, gemm_n=128, out=tmp_path,
+          work=tmp_path / "work", command="strasnet bench speed --sizes 16x20")
     data = json.loads((tmp_path / "bench-speed.json").read_text())
     assert data["command"] == "strasnet bench speed --sizes 16x20"
     assert data["soft_renderer"] == [] and data["reference_renderer"] == []
     f32, onnx = data["regressors"]
     assert onnx["runner"] == "onnxruntime" and onnx["max_abs_diff_vs_float32"] <= 1e-4
     assert f32["batch_ms"] is None and f32["batch_skipped"] == "latency only"
+    assert data["trained"]["models"] == {} and data["checks"] == [] and data["total_s"] >= data["wall_s"]
     out = capsys.readouterr().out
     assert "| resnet18 (resnet18 / layer2) |" in out and "Throughput left out ('-'): batch 1 only." in out
 
@@ -152,35 +157,26 @@ def test_gflop_per_frame_is_the_layers_multiply_adds(name):
 
 
 def test_gemm_rate_is_its_flops_over_its_time():
+    pytest.importorskip("onnxruntime")
     rates = gemm_rates(n=64, runs=3, budget_s=0.1, warmup_s=0.0)
-    assert set(rates) == {"float32", "bf16"}
+    assert set(rates) == {"float32", "bf16", "int8"}
     for r in rates.values():
         assert r["n"] == 64 and r["gflop_per_s"] == pytest.approx(2 * 64**3 / r["ms"] / 1e6) and r["runs"] >= 1
+    assert set(gemm_rates(n=32, formats=("float32",), runs=1, budget_s=0.0, warmup_s=0.0)) == {"float32"}
 
 
-def _row(name, fps, backend="float32-cl", diff=0.0, tol=1e-4, size=(570, 760), device="cpu", gflop=60.0):
-    return {"name": name, "device": device, "height": size[0], "width": size[1], "frames_per_s": fps,
-            "backend": backend, "max_abs_diff_vs_float32": diff, "tolerance": tol, "gflop_per_frame": gflop}
+def test_int8_gemm_computes_the_integer_product():
+    """The int8 rate times a real uint8 x int8 product: its result is numpy's, in int32."""
+    pytest.importorskip("onnxruntime")
+    import numpy as np
 
+    from strasnet.bench.speed_psi import int8_matmul
 
-def test_goals_take_the_fastest_backend():
-    result = {"gemm": {"cpu": {"float32": {"gflop_per_s": 300.0}, "bf16": {"gflop_per_s": 1500.0}}},
-              "regressors": [_row("resnet50", 4.0, "float32"), _row("resnet50", 16.0, "bf16-cl", 0.01, 0.05),
-                             _row("resnet50", 99.0, size=(64, 80)),  # another size
-                             _row("efficientnet_lite0", 20.0, gflop=15.0)],
-              "loops": [_row("predict", 120.0, size=(64, 80)), _row("predict", 9.0)]}
-    r50, lite0, loop, cuda = check_goals(result)
-    assert (r50["met"], r50["frames_per_s"], r50["backend"]) == (True, 16.0, "bf16-cl")
-    assert (r50["max_abs_diff_vs_float32"], r50["agrees"]) == (0.01, True)
-    assert r50["ceiling_frames_per_s"] == pytest.approx(1500.0 / 60.0)
-    assert (lite0["met"], lite0["frames_per_s"], lite0["ceiling_frames_per_s"]) == (False, 20.0, 100.0)
-    assert (loop["met"], loop["frames_per_s"]) == (True, 120.0)  # at the model's size, not 570 x 760
-    assert cuda["met"] is None and cuda["frames_per_s"] is None  # nothing measured on CUDA
-    result["regressors"].append(_row("resnet50", 40.0, "broken", 0.5, 0.05))  # fastest, but disagrees
-    r50 = check_goals(result)[0]
-    assert (r50["backend"], r50["met"], r50["agrees"]) == ("bf16-cl", True, True)  # not met by a changed answer
-    assert r50["faster_disagreeing"] == {"backend": "broken", "frames_per_s": 40.0, "max_abs_diff_vs_float32": 0.5}
-    assert "broken: 40.0 frames / s" in "\n".join(goal_lines(result | {"goals": check_goals(result)}))
+    (y,) = int8_matmul(8)()
+    rng = np.random.default_rng(0)
+    b = rng.integers(-128, 128, size=(8, 8), dtype=np.int8)  # the same draws, in the same order
+    a = rng.integers(0, 256, size=(8, 8), dtype=np.uint8)
+    assert y.dtype == np.int32 and (y == a.astype(np.int32) @ b.astype(np.int32)).all()
 
 
 def test_bench_loop_times_the_whole_call():
@@ -225,14 +221,260 @@ def test_predict_loops_time_the_loop_of_a_model_file(tiny_runs, tmp_path):
     result = run_benchmark(regressors=[], parts=[], devices=["cpu"], loops=loops, **TINY)
     rows = {(r["name"], r["height"]): r for r in result["loops"]}
     assert set(rows) == {("predict", 32), ("predict batch 1", 32), ("predict float32", 32), ("predict + overlay", 32),
-                         ("predict + fit score", 32), ("predict", 570), ("predict + overlay", 570)}
+                         ("predict + fit score", 32), ("predict", 570), ("predict + overlay", 570), (OVERLAY_LOOP, 570)}
     for r in rows.values():
         assert r["frames_per_s"] == pytest.approx(r["frames"] / r["seconds"], rel=1e-2) and r["startup_s"] >= 0
-        assert {"decode", "psi", "filter"} <= set(r["parts_frames_per_s"])
+        assert {"decode", "psi", "filter"} <= set(r["parts_frames_per_s"]) and r["model_size"] == [32, 40]
     assert "fit_score" in rows[("predict + fit score", 32)]["parts_frames_per_s"]
     assert "fit_score" not in rows[("predict", 32)]["parts_frames_per_s"]
     assert "drawing" in rows[("predict + overlay", 570)]["parts_frames_per_s"]
+    assert {"drawing", "fit_score"} <= set(rows[(OVERLAY_LOOP, 570)]["parts_frames_per_s"])
     assert rows[("predict float32", 32)]["backend"] == "float32"
     goal = next(g for g in result["goals"] if "predict loop" in g["goal"])
     assert goal["frames_per_s"] == max(r["frames_per_s"] for (n, h), r in rows.items() if n == "predict" and h == 32)
+    overlay = next(g for g in result["goals"] if g["goal"].startswith("predict with overlay"))
+    assert overlay["met"] is None  # a 32 x 40 model: not the overlay goal's 128 x 160
     assert "Whole loops" in to_markdown(result)
+
+
+# --------------------------------------------------------------------------- goals and accuracy checks
+JOINTS = {"left_t": "mm", "left_r": "deg", "right_t": "mm"}
+RULE = {"mae_rel": 0.02, "noise_frac": 0.05, "iou_abs": 0.005, "text": "the test rule"}
+
+
+def backend_check(passed: bool, scale: float = 0.5) -> dict:
+    """One backend's part of a check (acceptance.check_backends' shape): every joint's allowance 0.1,
+    its |d MAE| ``scale`` x 0.1 (x 3 on right_t when failed)."""
+    d_mae = {j: scale * 0.1 * (-1) ** i for i, j in enumerate(JOINTS)}
+    if not passed:
+        d_mae["right_t"] = 0.3
+    return {"name": "runner", "mae": {j: 1.0 for j in JOINTS}, "iou": {"left": 0.8, "right": 0.7},
+            "d_mae": d_mae, "allowed_d_mae": {j: 0.1 for j in JOINTS}, "d_iou": {"left": 0.001, "right": -0.003},
+            "per_frame": {"max_abs_d": {"left_t": 0.4, "left_r": 2.0, "right_t": 0.6},
+                          "p95_abs_d": {"left_t": 0.2, "left_r": 1.0, "right_t": 0.1},
+                          "mean_abs_d": {j: 0.05 for j in JOINTS}},
+            "passed": passed, "failures": [] if passed else ["right_t: |d MAE| 0.3 > 0.1"], "seconds": 1.0}
+
+
+def fake_check(passed: dict[str, bool], calls: list | None = None):
+    """A stand-in for acceptance.check_backends: ``passed[backend]`` (default True) for each backend asked."""
+    def check(model, data, split="test", backends=None, int8=None, frames=None, device="cpu", log=None):
+        if calls is not None:
+            calls.append({"model": model, "data": data, "split": split, "backends": list(backends), "int8": int8,
+                          "device": device})
+        return {"rule": RULE, "data": str(data), "split": split, "frames": 4,
+                "reference": {"backend": "float32", "mae": {j: 1.0 for j in JOINTS}, "iou": {"left": 0.8}, "seconds": 1.0},
+                "backends": {b: backend_check(passed.get(b, True)) for b in backends}, "skipped": {}}
+    return check
+
+
+def checked(passed: bool | None) -> dict | None:
+    from strasnet.bench.speed_check import numbers
+
+    if passed is None:
+        return {"passed": None, "why": "left out"}
+    entry = {"check": fake_check({"x": passed})("m.pt", "d", backends=["x"]), "left_out": {}}
+    return numbers(entry, "x", JOINTS)
+
+
+def _row(name, fps, backend="float32-cl", check=None, size=(570, 760), device="cpu", gflop=60.0, fmt_=None):
+    from strasnet.bench.speed_psi import FORMAT
+
+    return {"name": name, "device": device, "height": size[0], "width": size[1], "frames_per_s": fps, "backend": backend,
+            "format": fmt_ or FORMAT.get(backend, "float32"), "gflop_per_frame": gflop, "check": check,
+            "weights": "trained"}
+
+
+GEMM = {"cpu": {f: {"n": 2048, "gflop_per_s": v} for f, v in (("float32", 300.0), ("bf16", 600.0), ("int8", 1200.0))}}
+
+
+def _goal(goals, start):
+    return next(g for g in goals if g["goal"].startswith(start))
+
+
+def test_numbers_of_a_check_are_its_fractions_and_units():
+    n = checked(False)
+    # right_t: |0.3| / 0.1; the d IoU of the largest magnitude; per unit, the largest joint's value
+    assert n["passed"] is False and n["mae_joint"] == "right_t" and n["mae_fraction"] == pytest.approx(3.0)
+    assert n["d_iou"] == -0.003 and n["max_abs_d"] == {"mm": 0.6, "deg": 2.0} and n["p95_abs_d"] == {"mm": 0.2, "deg": 1.0}
+    assert checked(True)["mae_fraction"] == pytest.approx(0.5) and checked(True)["passed"] is True
+    from strasnet.bench.speed_check import numbers
+
+    assert numbers(None, "float32", JOINTS) == {"passed": True, "reference": True}  # the reference, always
+    assert numbers({"check": None, "left_out": {"bf16": "no native bf16"}}, "bf16", JOINTS) == {
+        "passed": None, "why": "no native bf16"}
+
+
+def test_a_faster_backend_that_failed_its_check_does_not_meet_a_goal():
+    rows = [_row("resnet50", 6.0, "float32", {"passed": True, "reference": True}),
+            _row("resnet50", 11.0, "bf16-cl", checked(True)),
+            _row("resnet50", 20.0, "onnx-int8", checked(False)),  # fast enough, but changes the answer
+            _row("resnet50", 16.0, "bf16-model-cl", checked(None)),  # fast enough, not checked
+            _row("resnet50", 99.0, "onnx-int8", checked(True), size=(64, 80))]  # another size
+    goal = _goal(check_goals({"gemm": GEMM, "regressors": rows, "loops": [], "machine": {}}), "psi ResNet-50")
+    assert (goal["met"], goal["frames_per_s"], goal["backend"]) == (False, 11.0, "bf16-cl")
+    assert goal["check"]["passed"] and goal["check"]["mae_fraction"] == pytest.approx(0.5)
+    assert [(f["backend"], f["frames_per_s"]) for f in goal["faster_failed"]] == [("onnx-int8", 20.0)]
+    assert [(f["backend"], f["why"]) for f in goal["faster_unchecked"]] == [("bf16-model-cl", "left out")]
+    # ceilings at 60 GFLOP a frame: float32 5, bf16 10, int8 20; int8 not accepted, so bf16's is the one
+    assert goal["ceilings"] == {"float32": 5.0, "bf16": 10.0, "int8": 20.0}
+    assert (goal["ceiling_format"], goal["ceiling_frames_per_s"], goal["above_ceiling"]) == ("bf16", 10.0, True)
+    # the same int8 row with a passed check: it is the goal's, met, and its format's ceiling accepted
+    rows[2] = _row("resnet50", 20.0, "onnx-int8", checked(True))
+    goal = _goal(check_goals({"gemm": GEMM, "regressors": rows, "loops": [], "machine": {}}), "psi ResNet-50")
+    assert (goal["met"], goal["backend"], goal["faster_failed"], goal["ceiling_format"]) == (True, "onnx-int8", [], "int8")
+    assert goal["above_ceiling"] is False
+
+
+def test_without_a_passed_check_only_float32_counts():
+    rows = [_row("efficientnet_lite0", 9.0, "float32", {"passed": True, "reference": True}),
+            _row("efficientnet_lite0", 30.0, "onnx", None)]  # random weights: no check
+    goal = _goal(check_goals({"gemm": GEMM, "regressors": rows, "loops": [], "machine": {}}), "psi EfficientNet")
+    assert (goal["backend"], goal["frames_per_s"], goal["met"]) == ("float32", 9.0, False)
+    assert goal["faster_unchecked"][0]["backend"] == "onnx"
+    goal = _goal(check_goals({"gemm": GEMM, "regressors": rows[1:], "loops": [], "machine": {}}), "psi EfficientNet")
+    assert (goal["backend"], goal["met"]) == (None, False)  # measured, nothing counts: not met
+
+
+@pytest.mark.parametrize("bf16, target", [(True, 50.0), (False, 25.0)])
+def test_the_overlay_goal_follows_native_bf16(bf16, target):
+    loop = {"name": OVERLAY_LOOP, "device": "cpu", "height": 570, "width": 760, "model_size": [128, 160],
+            "frames_per_s": 30.0, "backend": "bf16-cl"}
+    other = dict(loop, model_size=[64, 80], frames_per_s=90.0)  # another model size: not this goal's
+    goals = check_goals({"gemm": {}, "regressors": [], "loops": [loop, other], "machine": {"native_bf16": bf16}})
+    goal = _goal(goals, "predict with overlay and fit score, 570 x 760 video, model at 128 x 160")
+    assert goal["target_frames_per_s"] == target and goal["frames_per_s"] == 30.0 and goal["met"] is (30.0 >= target)
+    assert ("this one: with" if bf16 else "this one: without") in goal["target_rule"]
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="checks the report of a machine without CUDA")
+def test_cuda_rows_are_not_measured_without_cuda(result):
+    cuda = [g for g in result["goals"] if g["device"] == "cuda"]
+    assert cuda and all(g["met"] is None and g["frames_per_s"] is None for g in cuda)
+    md = to_markdown(result)
+    assert all(f"| {g['goal']} | 300 | - | - |" in md and "not measured" in md for g in cuda)
+    # a CUDA goal counts bf16 rows alone (half precision), once they are measured and checked
+    rows = [_row("resnet50", 400.0, "float32", {"passed": True, "reference": True}, device="cuda"),
+            _row("resnet50", 350.0, "bf16-cl", checked(True), device="cuda")]
+    goal = _goal(check_goals({"gemm": {}, "regressors": rows, "loops": [], "machine": {}}), "psi ResNet-50 / layer2, 570 x 760, batch 1, half")
+    assert (goal["backend"], goal["met"]) == ("bf16-cl", True)
+
+
+def test_the_report_shows_the_checks_and_the_cpu(tmp_path):
+    rows = [_row("resnet50", 6.0, "float32", {"passed": True, "reference": True}),
+            _row("resnet50", 11.0, "bf16-cl", checked(True)), _row("resnet50", 20.0, "onnx-int8", checked(False))]
+    for r in rows:
+        r.update(backbone="resnet50", cut="layer2", parameters_M=1.0, runner=r["backend"], latency_ms=1e3 / r["frames_per_s"],
+                 latency_runs=3, gflop_per_s=1.0, fraction_of_bf16_gemm=0.1, fraction_of_float32_gemm=0.2, batch=2,
+                 batch_ms=None, batch_runs=0, batch_skipped="latency only", throughput_images_per_s=None,
+                 max_abs_diff_vs_float32=0.01, load_1min=1.0)
+    check = {"name": "resnet50", "model": "r50.pt", "data": "data", "device": "cpu", "backends": ["bf16-cl", "onnx-int8"],
+             "left_out": {"float32": "the check's reference"}, "int8_onnx": "x.onnx", "int8_s": 30.0, "seconds": 60.0,
+             "error": None, "check": fake_check({"onnx-int8": False})("r50.pt", "data", backends=["bf16-cl", "onnx-int8"])}
+    result = {"command": "c", "date": "d", "wall_s": 1.0, "total_s": 2.0, "paper_ms_per_image": 30.0,
+              "machine": {"cpu": "Test CPU 9000", "cpu_count": 2, "torch_threads": 2, "cpu_bf16": ["avx512_bf16"],
+                          "native_bf16": True, "cpu_int8": ["avx512_vnni"], "torch": "t", "cuda": None, "python": "p",
+                          "platform": "x", "devices": {"cpu": "Test CPU 9000"}, "load_average": None,
+                          "load_average_end": None, "busy_processes": None},
+              "settings": {"warmup_s": 0, "runs": 1, "budget_s": 0, "max_call_s": 0}, "gemm": GEMM,
+              "checks": [check], "regressors": rows, "loops": [], "soft_renderer": [], "reference_renderer": []}
+    result["goals"] = check_goals(result)
+    md = to_markdown(result)
+    assert "- CPU: Test CPU 9000, 2 cores seen, torch threads 2; native bf16: avx512_bf16; int8 dot products (VNNI): avx512_vnni" in md
+    assert "float32 300 GFLOP/s, bf16 600 GFLOP/s, int8 1200 GOP/s" in md
+    # the goal's row: bf16-cl with its check's numbers, int8 named as faster and failed, the ceilings
+    assert ("| psi ResNet-50 / layer2, 570 x 760, batch 1 (CPU) | 15 | 11.0 | bf16-cl | 0.50 (left_t) | -0.0030 | "
+            "0.6 mm, 2 deg | 0.2 mm, 1 deg | float32 5.0, **bf16 10.0**, int8 20.0 (target above every accepted "
+            "format's ceiling) | **not met** | onnx-int8 20.0 f/s (largest abs d MAE / allowance 3.00, d IoU -0.0030) |") in md
+    assert "The rule: the test rule." in md and "## Accuracy checks of the backends" in md
+    assert "| onnx-int8 | **failed** | 3.00 (right_t) | -0.0030 | right_t: \\|d MAE\\| 0.3 > 0.1 | 1 |" in md
+    assert "| bf16-cl | passed | 0.50 (left_t) |" in md
+
+
+def test_run_check_calibrates_int8_and_hands_the_file_to_the_check(tmp_path, make_dataset, monkeypatch):
+    pytest.importorskip("onnxruntime")
+    pytest.importorskip("onnxscript")
+    from strasnet.bench import speed_check
+    from strasnet.bench.speed_pending import Pending
+    from strasnet.inference.model_file import export_model
+
+    monkeypatch.setattr(speed_check, "CALIBRATION_FRAMES", 2)
+    model = export_model(Path(__file__).parent / "data" / "checkpoints_v0" / "bsup_ks.ckpt", tmp_path / "m.pt")
+    data = make_dataset(tmp_path / "data")  # 32 x 40, the model's size
+    calls: list = []
+    entry = speed_check.run_check("tiny", model, data, ["float32", "bf16-cl", "onnx-int8"], "cpu", tmp_path / "int8",
+                                  check=fake_check({}, calls), log=lambda _m: None)
+    (call,) = calls
+    assert call["int8"] == entry["int8_onnx"] and Path(entry["int8_onnx"]).is_file() and call["split"] == "test"
+    assert entry["left_out"]["float32"] == "the check's reference" and "float32" not in call["backends"]
+    assert ("bf16-cl" in call["backends"]) is speed_check.native_bf16("cpu")  # emulated bf16 is left out
+    assert entry["check"]["backends"]["onnx-int8"]["passed"] and entry["error"] is None
+
+    def pending(*_a, **_k):
+        raise Pending("strasnet.inference.acceptance is not here")
+
+    entry = speed_check.run_check("tiny", model, data, ["float32", "float32-cl"], "cpu", tmp_path, check=pending,
+                                  log=lambda _m: None)
+    assert entry["check"] is None and "not here" in entry["error"]
+    assert speed_check.numbers(entry, "float32-cl", JOINTS) == {"passed": None, "why": entry["error"]}
+
+
+def test_a_trained_model_is_timed_with_its_check(tmp_path, make_dataset):
+    """``trained``: the model's rows at its size carry its check; random weights at the other sizes."""
+    from strasnet.inference.model_file import export_model
+
+    conf = tmp_path / "conf"
+    (conf / "regressor").mkdir(parents=True)
+    (conf / "regressor" / "tiny.yaml").write_text("backbone: resnet18\ncut: layer1\nhead_channels: 8\nhead_hidden: [16, 8]\n")
+    model = export_model(Path(__file__).parent / "data" / "checkpoints_v0" / "bsup_ks.ckpt", tmp_path / "m.pt")
+    calls: list = []
+    result = run_benchmark(regressors=["tiny"], parts=["regressors"], devices=["cpu"], conf_dir=conf,
+                           trained={"tiny": model}, check_data=make_dataset(tmp_path / "data"),
+                           check=fake_check({"bf16-cl": False}, calls), work=tmp_path / "int8",
+                           **(TINY | {"sizes": [(16, 20), (32, 40)]}))
+    rows = {(r["height"], r["backend"]): r for r in result["regressors"]}
+    assert {(h, r["weights"]) for (h, _), r in rows.items()} == {(16, "random"), (32, "trained")}
+    assert rows[32, "float32"]["check"] == {"passed": True, "reference": True}
+    bf16 = rows[32, "bf16-cl"]["check"]
+    assert bf16["passed"] is False if calls and "bf16-cl" in calls[0]["backends"] else bf16["passed"] is None
+    assert rows[16, "bf16-cl"]["check"] is None and result["checks"][0]["model"] == str(model)
+    with pytest.raises(Exception, match="not conf/regressor/resnet18.yaml"):
+        run_benchmark(regressors=["resnet18"], parts=["regressors"], devices=["cpu"], trained={"resnet18": model},
+                      check_data=tmp_path / "data", check=fake_check({}), **TINY)
+
+
+# --------------------------------------------------------------------------- the trained models
+@pytest.mark.parametrize("name, backbone, cut", [("resnet50", "resnet50", "layer2"),
+                                                 ("efficientnet_lite0", "efficientnet_lite0", "block4")])
+def test_the_trained_models_fit_composes(tmp_path, name, backbone, cut):
+    """The benchmark's fit is oracle_k (psi on the true k, tolerance 0) at 570 x 760, on the CPU."""
+    from strasnet.bench.speed_trained import fit_overrides
+    from strasnet.hydra_app import compose_stage
+
+    cfg = compose_stage("fit", fit_overrides(name, tmp_path / "data"), tmp_path / "run")
+    assert cfg.stage.name == "baseline" and cfg.stage.task.target == "k" and cfg.tolerance == 0
+    assert (cfg.regressor.backbone, cfg.regressor.cut) == (backbone, cut)
+    assert list(cfg.data.image_size) == [570, 760] and cfg.data.batch_size == 4 and cfg.data.root == str(tmp_path / "data")
+    assert cfg.trainer.max_epochs == 2 and cfg.trainer.accelerator == "cpu"
+
+
+def test_a_finished_fit_is_reused_only_with_the_same_overrides(tmp_path):
+    import yaml
+
+    from strasnet.bench.speed_trained import finished_fit, parse_trained
+
+    run = tmp_path / "fit"
+    (run / ".hydra").mkdir(parents=True)
+    (run / "model.pt").write_bytes(b"x")
+    (run / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(["a=1", "b=2"]))
+    (run / "fit.json").write_text(json.dumps({"status": "finished", "model_file": str(run / "model.pt")}))
+    assert finished_fit(run, ["a=1", "b=2"])["model_file"] == str(run / "model.pt")
+    assert finished_fit(run, ["a=1", "b=3"]) is None
+    (run / "model.pt").unlink()
+    assert finished_fit(run, ["a=1", "b=2"]) is None  # the model file is gone
+    model = tmp_path / "r50.pt"
+    model.write_bytes(b"x")
+    assert parse_trained(f"resnet50={model}", ["resnet50", "efficientnet_lite0"]) == {"resnet50": model}
+    for bad, match in ((f"resnet51={model}", "not among"), ("resnet50", "NAME=MODEL_FILE"), ("resnet50=nope.pt", "no such")):
+        with pytest.raises(Exception, match=match):
+            parse_trained(bad, ["resnet50"])

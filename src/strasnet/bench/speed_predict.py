@@ -1,13 +1,15 @@
 """The whole `strasnet predict` loop in `make bench-speed`: decode -> resize -> psi -> filter ->
-(drawing, encoding), on generated clips, as rows of the report's "Whole loops" table.
+(fit score, drawing, encoding), on generated clips, as rows of the report's "Whole loops" table.
 
 :func:`predict_loops` makes, for a model file, one clip at the model's own size and one at
 570 x 760 (``strasnet generate --sequence``: the sequence's mp4, decoded by PyAV as a user's video
 would be), and returns the loops to time (``bench_loop`` arguments): the default settings
 (``auto`` backend, batch 16, One-Euro filter, no overlay; the row named ``predict`` at the model's
 size is the one held against the 100 frames/s goal), batch 1, float32, with the fit score (when
-the model file carries the decoder) and with the overlay video. Each row also carries the loop's
-own per-part frames per second (predictions.json's ``speed``).
+the model file carries the decoder) and with the overlay video; at 570 x 760 the default, the
+overlay, and the overlay with the fit score (``predict + overlay + fit score``: the overlay goal's
+row when the model is at 128 x 160). Each row also carries the loop's own per-part frames per
+second (predictions.json's ``speed``) and the model's size.
 """
 
 from __future__ import annotations
@@ -17,13 +19,13 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from strasnet.bench.speed_goals import FULL, OVERLAY_LOOP
 from strasnet.data.sequence import generate_sequence
 from strasnet.data.video import VideoWriter, read_video, video_info
 from strasnet.inference.model_file import load_model
 from strasnet.inference.predict import run_predict
 from strasnet.hydra_app import compose_config
 
-FULL = (570, 760)
 FPS = 25.0
 
 
@@ -78,12 +80,14 @@ def predict_loops(model: str | Path, work: str | Path | None = None, frames_smal
                     ("predict float32", ["fit_score=off", "backend=float32"], False),
                     ("predict + overlay", ["fit_score=off"], True)]
         if has_decoder:
-            variants.append(("predict + fit score", ["fit_score=on"], False))
-        if frame_size == FULL:
-            variants = [v for v in variants if v[0] in ("predict", "predict + overlay")]
+            variants += [("predict + fit score", ["fit_score=on"], False), (OVERLAY_LOOP, ["fit_score=on"], True)]
+        keep = ("predict", "predict + overlay", OVERLAY_LOOP) if frame_size == FULL else \
+            ("predict", "predict batch 1", "predict float32", "predict + overlay", "predict + fit score")
+        variants = [v for v in variants if v[0] in keep]
         for name, overrides, overlay in variants:
             last: dict[str, Any] = {}
             tag = f"{name.replace(' ', '_').replace('+', '')}_{frame_size[0]}x{frame_size[1]}"
             loops.append({"name": name, "run": _runner(model, inputs, work / tag, overrides, overlay, last),
-                          "frames": frames, "size": frame_size, "warmup_frames": 2, "detail": last})
+                          "frames": frames, "size": frame_size, "model_size": size, "warmup_frames": 2,
+                          "detail": last})
     return loops

@@ -1,5 +1,7 @@
-"""The speed benchmark's report: ``bench-speed.md`` (the machine and its GEMM rates, the goals,
-then one table per part that was run) beside ``bench-speed.json`` (the result dict as it is)."""
+"""The speed benchmark's report: ``bench-speed.md`` (the machine and its GEMM rates, the trained
+models, the goals, the accuracy checks, then one table per part that was run) beside
+``bench-speed.json`` (the result dict as it is). The goals', checks' and trained models' sections
+are :mod:`strasnet.bench.speed_report_goals`."""
 
 from __future__ import annotations
 
@@ -7,6 +9,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+from strasnet.bench.speed_report_goals import check_lines, goal_lines, trained_lines
 from strasnet.evaluation.tables import fmt, md_table
 from strasnet.result_files import write_pair
 
@@ -26,21 +29,22 @@ def machine_lines(result: dict[str, Any]) -> list[str]:
     m, s = result["machine"], result["settings"]
     load, load_end = m["load_average"], m["load_average_end"]
     lines = [
-        "# Inference speed of psi and the renderers",
+        "# Inference speed of psi, predict and the renderers",
         "",
         f"Written by `{result['command'] or 'strasnet.bench.speed.run_benchmark'}` on {result['date']} "
-        f"(`make bench-speed`; {fmt(result['wall_s'], '.0f')} s).",
+        f"(`make bench-speed`; {fmt(result.get('total_s', result['wall_s']), '.0f')} s in all, "
+        f"{fmt(result['wall_s'], '.0f')} s of checks and timing).",
         "",
-        f"- CPU: {m['cpu']}, {m['cpu_count']} cores seen, torch threads {m['torch_threads']}",
+        f"- CPU: {m['cpu']}, {m['cpu_count']} cores seen, torch threads {m['torch_threads']}; native bf16: "
+        + (", ".join(m["cpu_bf16"]) or "none (no avx512_bf16 / amx_bf16 in /proc/cpuinfo: torch emulates bf16 on it)")
+        + "; int8 dot products (VNNI): " + (", ".join(m.get("cpu_int8") or []) or "none"),
         f"- torch {m['torch']} (built for CUDA {m['cuda'] or 'none'}), Python {m['python']}, {m['platform']}",
         "- devices: " + "; ".join(f"{d}: {name}" for d, name in m["devices"].items()),
     ]
-    flags = m["cpu_bf16"]
-    lines.append("- native bf16 on the CPU: " + (", ".join(flags) if flags else
-                 "none (no avx512_bf16 / amx_bf16 in /proc/cpuinfo: torch emulates bf16 on it)"))
     for device, rates in result["gemm"].items():
         lines.append(f"- {device} GEMM {rates['float32']['n']} x {rates['float32']['n']}, measured in this run: "
-                     + ", ".join(f"{k} {v['gflop_per_s']:.0f} GFLOP/s" for k, v in rates.items()))
+                     + ", ".join(f"{k} {v['gflop_per_s']:.0f} {'GOP' if k == 'int8' else 'GFLOP'}/s" for k, v in rates.items())
+                     + (" (int8: ONNX Runtime's MatMulInteger, uint8 x int8)" if "int8" in rates else ""))
     if "opengl" in m:
         lines.append(f"- OpenGL (reference renderer): {m['opengl']}")
     if load:
@@ -64,49 +68,20 @@ def machine_lines(result: dict[str, Any]) -> list[str]:
     return lines
 
 
-def goal_lines(result: dict[str, Any]) -> list[str]:
-    """The goals of issue 11: the best agreeing backend's frames/s against each target."""
-    head = ["goal", "target frames / s", "best frames / s", "backend", "max abs d vs float32",
-            "ceiling at the best GEMM rate", "met", "faster, but its joints differ"]
-    verdict = {True: "met", False: "**not met**", None: "not measured"}
-
-    def faster(g):
-        f = g.get("faster_disagreeing")
-        return "-" if not f else (f"{f['backend']}: {f['frames_per_s']:.1f} frames / s, max abs d "
-                                  f"{fmt(f['max_abs_diff_vs_float32'], '.1e')}")
-
-    rows = ([g["goal"], fmt(g["target_frames_per_s"], ".0f"), fmt(g["frames_per_s"], ".1f"), g["backend"] or "-",
-             fmt(g["max_abs_diff_vs_float32"], ".1e"), fmt(g["ceiling_frames_per_s"], ".1f"), verdict[g["met"]], faster(g)]
-            for g in result["goals"])
-    return [
-        "## Goals (issue 11)",
-        "",
-        "The fastest backend measured whose joints agree with float32 (within its tolerance: "
-        "`strasnet.inference.runtime.TOLERANCE`), with its largest difference; a faster one that does not "
-        "agree is named in the last column (its difference is measured on psi settled from random weights, "
-        "a pessimistic figure: the `model` rows below give it for a trained psi). The ceiling is the "
-        "frames / s psi's GFLOP per frame allow at this machine's best GEMM rate measured above "
-        "(float32 or bf16): a goal above its ceiling cannot be met on this machine in those number formats "
-        "(int8 rows beat it: VNNI's int8 arithmetic is not in that GEMM).",
-        "",
-        *md_table(head, rows),
-        "",
-    ]
-
-
 def regressor_lines(result: dict[str, Any]) -> list[str]:
     """The table of psi: per regressor, device, size and backend, latency and throughput, GFLOP,
     fraction of the GEMM rates, and the joints' largest difference to float32."""
     batch = result["regressors"][0]["batch"]
-    head = ["regressor", "parameters", "device", "size", "backend", "GFLOP / frame", "latency ms (batch 1)",
+    head = ["regressor", "parameters", "device", "size", "backend", "weights", "GFLOP / frame", "latency ms (batch 1)",
             "frames / s", "GFLOP/s", "of bf16 GEMM", "of float32 GEMM", f"images / s (batch {batch})",
-            "max abs d vs float32", "load"]
+            "max abs d vs float32", "accuracy check", "load"]
     rows = ([f"{r['name']} ({r['backbone']} / {r['cut'] or 'default'})", f"{fmt(r['parameters_M'])} M", r["device"],
-             _size(r), r["runner"], fmt(r["gflop_per_frame"]), f"{fmt(r['latency_ms'], '.1f')} (n={r['latency_runs']})",
+             _size(r), r["runner"], r.get("weights", "random"), fmt(r["gflop_per_frame"]),
+             f"{fmt(r['latency_ms'], '.1f')} (n={r['latency_runs']})",
              fmt(r["frames_per_s"], ".1f"), fmt(r["gflop_per_s"], ".0f"), f"{fmt(100 * r['fraction_of_bf16_gemm'], '.0f')} %",
              f"{fmt(100 * r['fraction_of_float32_gemm'], '.0f')} %",
              f"{fmt(r['throughput_images_per_s'], '.1f')} (n={r['batch_runs']})" if r["batch_ms"] else "-",
-             fmt(r["max_abs_diff_vs_float32"], ".1e"), _load(r)]
+             fmt(r["max_abs_diff_vs_float32"], ".1e"), _verdict(r.get("check")), _load(r)]
             for r in result["regressors"])
     skipped = [r for r in result["regressors"] if r["batch_skipped"]]
     note = []
@@ -118,11 +93,13 @@ def regressor_lines(result: dict[str, Any]) -> list[str]:
         "## Regressor psi (eval, `torch.inference_mode`)",
         "",
         f"The paper: about {result['paper_ms_per_image']:.0f} ms per image at 570 x 760 on one V100 "
-        "(ResNet-50 cut after layer2 and two heads). Random weights (the time does not depend on them); "
+        "(ResNet-50 cut after layer2 and two heads). `weights`: trained (the model checked for accuracy, "
+        "its int8 row on the checked int8 file) or random (the time does not depend on them); "
         "GFLOP from `torch.utils.flop_counter.FlopCounterMode` (2 per multiply-add); GFLOP/s and the "
         "fractions at batch 1; `max abs d`: the normalised joints' largest difference to float32 on "
-        "one pattern image, psi settled to behave like a trained one (`bench.speed_psi.settle`; a "
-        "pessimistic figure: `--models` gives it for trained weights).",
+        "one image (random weights: psi settled to behave like a trained one, `bench.speed_psi.settle`), "
+        "an indication only; `accuracy check`: the trained model's check of that backend, which is what "
+        "decides whether it counts for a goal.",
         "",
         *md_table(head, rows),
         "",
@@ -130,23 +107,34 @@ def regressor_lines(result: dict[str, Any]) -> list[str]:
     ]
 
 
+def _verdict(check: dict[str, Any] | None) -> str:
+    if not check:
+        return "-"
+    if check.get("reference"):
+        return "reference"
+    return {True: "passed", False: "**failed**", None: "not checked"}[check.get("passed")]
+
+
 def loop_lines(result: dict[str, Any]) -> list[str]:
     """The table of whole loops (e.g. ``strasnet predict``), with each part's own frames / s."""
     parts = list(dict.fromkeys(p for r in result["loops"] for p in (r.get("parts_frames_per_s") or {})))
-    head = ["loop", "backend", "device", "input size", "frames", "seconds", "frames / s", *(f"{p} f/s" for p in parts),
-            "start-up s", "load"]
+    head = ["loop", "backend", "device", "input size", "model size", "frames", "seconds", "frames / s",
+            *(f"{p} f/s" for p in parts), "start-up s", "load"]
 
     def part(r, p):
         return fmt((r.get("parts_frames_per_s") or {}).get(p), ".0f")
 
-    rows = ([r["name"], r["backend"] or "-", r["device"], _size(r), r["frames"], fmt(r["seconds"]),
+    rows = ([r["name"], r["backend"] or "-", r["device"], _size(r),
+             " x ".join(map(str, r["model_size"])) if r.get("model_size") else "-", r["frames"], fmt(r["seconds"]),
              fmt(r["frames_per_s"], ".1f"), *(part(r, p) for p in parts), fmt(r.get("startup_s")), _load(r)]
             for r in result["loops"])
-    note = ("`strasnet predict` on generated clips (mp4, decoded with PyAV), model file "
-            "`--predict-model`; the default settings unless the name says otherwise (batch 16, backend "
-            "auto, One-Euro filter, no overlay, no fit score); frames / s of the loop over the frames, after "
-            "the start-up (loading the model file, measuring the backends); a part's f/s is frames over the "
-            "seconds spent in it.") if any(r["name"].startswith("predict") for r in result["loops"]) else ""
+    note = ("`strasnet predict` on generated clips (mp4, decoded with PyAV), model file: "
+            f"{result.get('loop_model') or '`--predict-model`'}; the default settings unless the name says otherwise "
+            "(batch 16, backend auto, One-Euro filter, no overlay, no fit score); frames / s of the loop over the "
+            "frames end to end, after the start-up (loading the model file, choosing the backend); a part's f/s is "
+            "frames over the seconds spent in it (predictions.json's `speed`): parts that overlap can each be "
+            "faster than the whole, parts in sequence add up.") if any(r["name"].startswith("predict")
+                                                                       for r in result["loops"]) else ""
     return ["## Whole loops", "", *([note, ""] if note else []), *md_table(head, rows), ""]
 
 
@@ -174,9 +162,11 @@ def reference_lines(result: dict[str, Any]) -> list[str]:
 
 def to_markdown(result: dict[str, Any]) -> str:
     """The report: the machine, then one table per part (only those that were run)."""
-    lines = machine_lines(result)
+    lines = machine_lines(result) + trained_lines(result)
     if result["goals"]:
         lines += goal_lines(result)
+    if result.get("checks"):
+        lines += check_lines(result)
     if result["regressors"]:
         lines += regressor_lines(result)
     if result["loops"]:

@@ -140,7 +140,7 @@ def run(sizes=SIZES, rounds: int = 5, budget_s: float = 300.0, parts: bool = Tru
     machine = {"cpu": cpu_model(), "cpu_bf16": cpu_bf16_flags(), "torch_threads": torch.get_num_threads(),
                "versions": versions(("torch", "lightning")), "load_average": load_averages(),
                "busy_processes": busy_processes()}
-    gemm = gemm_rates("cpu", n=gemm_n, runs=5, budget_s=2.0, warmup_s=0.2)
+    gemm = gemm_rates("cpu", n=gemm_n, formats=("float32", "bf16"), runs=5, budget_s=2.0, warmup_s=0.2)
     steps, part_rows, cache_bytes = [], [], {}
     for size in sizes:
         log(f"{size[0]} x {size[1]}: building")

@@ -99,30 +99,49 @@ def speed(
                                    help="Names of conf/regressor/*.yaml, comma-separated (resnet18 too)."),
     backends: Optional[str] = typer.Option(None, "--backends", help="psi's backends, comma-separated (default "
                                            "float32,float32-cl,bf16,bf16-cl,onnx,onnx-int8; bf16-model-cl too)."),
-    models: Optional[str] = typer.Option(None, "--models", help="Model files (strasnet export), comma-separated, "
-                                         "timed at their own size: bf16's cost on trained weights."),
-    predict_model: Optional[str] = typer.Option(None, "--predict-model", help="A model file whose whole "
-                                                "`strasnet predict` loop is timed on generated clips."),
+    trained: Optional[str] = typer.Option(None, "--trained", metavar="NAME=MODEL,...", help="Trained model files "
+                                          "(strasnet export) of regressors, e.g. resnet50=a.pt,efficientnet_lite0=b.pt: "
+                                          "timed at their size and checked for accuracy instead of the ones the "
+                                          "benchmark fits (oracle_k at 570x760, cached under --work)."),
+    check_data: Optional[Path] = typer.Option(None, "--check-data", help="A dataset with true joints and masks at "
+                                              "the trained models' size whose test split the accuracy check reads "
+                                              "(default: the benchmark's generated one)."),
+    no_train: bool = typer.Option(False, "--no-train", help="No trained models, no accuracy check: random weights "
+                                  "everywhere, only float32 counts for a psi goal."),
+    train_frames: int = typer.Option(300, "--train-frames", min=20, help="Frames of the generated dataset."),
+    train_epochs: int = typer.Option(2, "--train-epochs", min=1, help="Epochs of each trained model's fit."),
+    check_frames: Optional[int] = typer.Option(None, "--check-frames", min=1, help="Test frames the check reads "
+                                               "(default: the whole test split)."),
+    work: Path = typer.Option(Path("outputs/bench-speed"), "--work", help="Trained models, their dataset, int8 "
+                              "files and the loops' model."),
+    models: Optional[str] = typer.Option(None, "--models", help="More model files (strasnet export), comma-separated, "
+                                         "timed at their own size (not checked)."),
+    predict_model: Optional[str] = typer.Option(None, "--predict-model", help="The model file whose whole "
+                                                "`strasnet predict` loop is timed on generated clips (default: the "
+                                                "CPU benchmark's model at 128x160 with its decoder)."),
     devices: Optional[str] = typer.Option(None, "--devices", help="cpu,cuda (default: cpu, and cuda when available)."),
-    parts: Optional[str] = typer.Option(None, "--parts", help="regressors,soft,reference (default all)."),
+    parts: Optional[str] = typer.Option(None, "--parts", help="regressors,loops,soft,reference (default all)."),
     batch: int = typer.Option(16, "--batch", min=1, help="Throughput and soft-renderer batch."),
     latency_only: bool = typer.Option(False, "--latency-only", help="psi at batch 1 only (no throughput calls)."),
     max_call_s: float = typer.Option(10.0, "--max-call-s", help="Leave out a throughput call expected to take longer."),
-    quick: bool = typer.Option(False, "--quick", help="The goals' rows only: 570x760, float32-cl / bf16-cl / onnx, "
-                               "batch 1, 1 s each."),
+    quick: bool = typer.Option(False, "--quick", help="The goals' rows only: 570x760, float32 / float32-cl / bf16-cl / "
+                               "onnx / onnx-int8, batch 1, 1 s each, and the predict loops."),
     runs: int = typer.Option(20, "--runs", min=1, help="Most timed calls per measurement."),
     budget_s: Optional[float] = typer.Option(None, "--budget-s", min=0, help="Seconds of timed calls per measurement "
                                              "(default 2)."),
     warmup_s: float = typer.Option(0.5, "--warmup-s", min=0, help="Seconds of warm-up calls, at least one."),
-    gemm_n: int = typer.Option(2048, "--gemm-n", min=1, help="Size of the GEMM whose float32 / bf16 rates are reported."),
+    gemm_n: int = typer.Option(2048, "--gemm-n", min=1, help="Size of the GEMM whose float32 / bf16 / int8 rates are "
+                               "reported."),
     threads: Optional[int] = typer.Option(None, "--threads", min=1, help="Torch CPU threads (default: torch's)."),
     out: Path = typer.Option(Path("reports"), "--out", help="Folder of bench-speed.json / .md."),
 ) -> None:
-    """Inference speed of psi (per backend) and of the two renderers, on the CPU and CUDA when present."""
-    from strasnet.bench.speed import bench
+    """Inference speed of psi (per backend, each checked for accuracy on a trained model), of predict and of the
+    two renderers, on the CPU and CUDA when present, against the speed goals."""
+    from strasnet.bench.speed_command import bench
 
-    bench(sizes, regressors, backends, models, predict_model, devices, parts, batch, latency_only, max_call_s, quick,
-          runs, budget_s, warmup_s, gemm_n, threads, out, command=said(ctx))
+    bench(sizes, regressors, backends, models, predict_model, trained, check_data, no_train, train_frames, train_epochs,
+          check_frames, work, devices, parts, batch, latency_only, max_call_s, quick, runs, budget_s, warmup_s, gemm_n,
+          threads, out, command=said(ctx))
 
 
 @bench_app.command("train-step")

@@ -21,7 +21,8 @@ from strasnet.bench.speed import run_benchmark
 from strasnet.bench.speed_command import bench, parse_size
 from strasnet.bench.speed_goals import OVERLAY_LOOP, bench_loop, check_goals
 from strasnet.bench.speed_parts import regressor_spec
-from strasnet.bench.speed_psi import build_psi, gemm_rates, gflop_per_frame
+from strasnet.bench.speed_gemm import gemm_rates
+from strasnet.bench.speed_psi import build_psi, gflop_per_frame
 from strasnet.bench.speed_report import to_markdown, write_reports
 from strasnet.bench.timing import time_calls
 from strasnet.robot.config import default_robot
@@ -157,12 +158,27 @@ def test_gflop_per_frame_is_the_layers_multiply_adds(name):
 
 
 def test_gemm_rate_is_its_flops_over_its_time():
+    """Each format's rate is its fastest implementation's 2 n^3 operations over its fastest call."""
     pytest.importorskip("onnxruntime")
     rates = gemm_rates(n=64, runs=3, budget_s=0.1, warmup_s=0.0)
     assert set(rates) == {"float32", "bf16", "int8"}
     for r in rates.values():
         assert r["n"] == 64 and r["gflop_per_s"] == pytest.approx(2 * 64**3 / r["ms"] / 1e6) and r["runs"] >= 1
+        assert r["gflop_per_s"] == max(r["candidates"].values()) == r["candidates"][r["via"]]
+    assert {"torch matmul", "oneDNN 1x1 convolution, channels_last", "ONNX Runtime MatMul"} == set(rates["float32"]["candidates"])
+    assert set(rates["int8"]["candidates"]) == {"ONNX Runtime MatMulInteger (uint8 x int8)"}
     assert set(gemm_rates(n=32, formats=("float32",), runs=1, budget_s=0.0, warmup_s=0.0)) == {"float32"}
+
+
+def test_every_gemm_candidate_computes_the_product():
+    """The 1 x 1 convolution and ONNX Runtime's MatMul time the n x n product they stand for."""
+    pytest.importorskip("onnxruntime")
+    from strasnet.bench.speed_gemm import candidates
+
+    for name, call in candidates("float32", "cpu", 16).items():
+        out = call()
+        out = out[0] if isinstance(out, list) else out.detach().numpy()
+        assert out.size == 16 * 16, name  # n outputs for each of n rows / pixels
 
 
 def test_int8_gemm_computes_the_integer_product():
@@ -170,7 +186,7 @@ def test_int8_gemm_computes_the_integer_product():
     pytest.importorskip("onnxruntime")
     import numpy as np
 
-    from strasnet.bench.speed_psi import int8_matmul
+    from strasnet.bench.speed_gemm import int8_matmul
 
     (y,) = int8_matmul(8)()
     rng = np.random.default_rng(0)

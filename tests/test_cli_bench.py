@@ -74,8 +74,9 @@ def test_the_commands_defaults_are_the_benchmarks_own():
     from strasnet.bench.criteria_report import NAME as CRITERIA
     from strasnet.bench.mask_leak import DEFAULT_EXPANSIONS
     from strasnet.bench.mask_leak_report import NAME as LEAK
-    from strasnet.bench.speed import REGRESSORS
-    from strasnet.bench.speed_psi import GEMM_N
+    from strasnet.bench.speed import REGRESSORS, WORK
+    from strasnet.bench.speed_gemm import GEMM_N
+    from strasnet.bench.speed_trained import EPOCHS, FRAMES
     from strasnet.bench.speed_train import SIZES
     from strasnet.cli import bench
     from strasnet.pipeline.protocol import FITS
@@ -86,5 +87,7 @@ def test_the_commands_defaults_are_the_benchmarks_own():
     assert defaults["ceiling"]["name"] == CEILING and defaults["criteria"]["name"] == CRITERIA
     assert defaults["mask-leak"]["name"] == LEAK and tuple(defaults["mask-leak"]["expansions"]) == DEFAULT_EXPANSIONS
     assert defaults["speed"]["regressors"] == ",".join(REGRESSORS) and defaults["speed"]["gemm_n"] == GEMM_N
+    assert (defaults["speed"]["train_frames"], defaults["speed"]["train_epochs"], defaults["speed"]["work"]) == (
+        FRAMES, EPOCHS, WORK)
     assert tuple(defaults["train-step"]["sizes"]) == tuple(f"{h}x{w}" for h, w in SIZES)
     assert defaults["train-step"]["gemm_n"] == GEMM_N

@@ -65,7 +65,8 @@ from strasnet.bench.speed_parts import (
     opengl_renderer,
     regressor_spec,
 )
-from strasnet.bench.speed_psi import GEMM_N, bench_psi, build_psi, gemm_rates, gflop_per_frame
+from strasnet.bench.speed_gemm import GEMM_N, gemm_rates
+from strasnet.bench.speed_psi import bench_psi, build_psi, gflop_per_frame
 from strasnet.errors import UsageError
 from strasnet.inference.model_file import load_model
 from strasnet.inference.runtime import BACKENDS, cpu_bf16_flags, native_bf16

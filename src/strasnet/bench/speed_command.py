@@ -25,7 +25,7 @@ from strasnet.bench.speed_goals import GOALS, OVERLAY_MODEL
 from strasnet.bench.speed_parts import BATCH
 from strasnet.bench.speed_pending import Pending, bench_model_file
 from strasnet.bench.speed_predict import predict_loops
-from strasnet.bench.speed_psi import GEMM_N
+from strasnet.bench.speed_gemm import GEMM_N
 from strasnet.bench.speed_report import to_markdown, write_reports
 from strasnet.bench.speed_trained import EPOCHS, FRAMES, SIZE, parse_trained, trained_models
 from strasnet.errors import UsageError

@@ -1,14 +1,8 @@
-"""What the speed benchmark measures of psi: the machine's GEMM rates, psi's GFLOP per frame, and
-one row per regressor, size, device and backend (latency at batch 1, throughput at a batch).
+"""What the speed benchmark measures of psi: its GFLOP per frame, and one row per regressor, size,
+device and backend (latency at batch 1, throughput at a batch).
 
-- :func:`gemm_rates`: a square ``n x n`` matrix product (2 n^3 operations), timed in the same run
-  as psi (the fastest of the timed calls), in each number format psi's backends compute in:
-  float32 and bfloat16 (torch, ``a @ b``; a CPU without AVX-512 BF16 / AMX emulates bf16: its bf16
-  rate is then below its float32 rate, and the report shows it) and, on the CPU, int8: ONNX
-  Runtime's ``MatMulInteger`` (uint8 activations x int8 weights -> int32), the integer GEMM of the
-  same library (MLAS) whose QLinearConv runs the ``onnx-int8`` backend, on its VNNI kernels where
-  the CPU has AVX-512 VNNI / AVX-VNNI (``bench.machine.cpu_flags``). Each row's format
-  (:data:`FORMAT`) says which rate bounds it.
+- the machine's GEMM rates per number format are :mod:`strasnet.bench.speed_gemm`'s; each row's
+  format (:data:`FORMAT`) says which rate bounds it.
 - :func:`gflop_per_frame`: ``torch.utils.flop_counter.FlopCounterMode`` over one float32 forward
   at batch 1 (convolutions and matrix products, 2 operations per multiply-add; heads included).
 - :func:`build_psi`: psi with random weights, :func:`settle`\ d to behave like a trained one.
@@ -25,7 +19,6 @@ one row per regressor, size, device and backend (latency at batch 1, throughput 
 from __future__ import annotations
 
 import tempfile
-from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -41,59 +34,9 @@ from strasnet.inference.runtime import TOLERANCE, make_runner
 from strasnet.models.regressor import Regressor
 from strasnet.robot.config import Robot
 
-GEMM_N = 2048
-GEMM_DTYPES = {"float32": torch.float32, "bf16": torch.bfloat16}
-GEMM_FORMATS = ("float32", "bf16", "int8")
 # the number format each backend's convolutions and matrix products compute in
 FORMAT = {"float32": "float32", "float32-cl": "float32", "onnx": "float32", "bf16": "bf16", "bf16-cl": "bf16",
           "bf16-model-cl": "bf16", "onnx-int8": "int8"}
-
-
-def int8_matmul(n: int) -> Callable[[], Any] | None:
-    """A call of ONNX Runtime's ``MatMulInteger`` on an ``n x n`` uint8 input and an ``n x n`` int8
-    weight (int32 out), with as many threads as torch has; None without onnxruntime / onnx."""
-    try:
-        import numpy as np
-        import onnxruntime as ort
-        from onnx import TensorProto, helper
-    except ImportError:
-        return None
-    rng = np.random.default_rng(0)
-    weight = rng.integers(-128, 128, size=(n, n), dtype=np.int8)
-    graph = helper.make_graph(
-        [helper.make_node("MatMulInteger", ["a", "b"], ["y"])], "int8_gemm",
-        [helper.make_tensor_value_info("a", TensorProto.UINT8, [n, n])],
-        [helper.make_tensor_value_info("y", TensorProto.INT32, [n, n])],
-        initializer=[helper.make_tensor("b", TensorProto.INT8, [n, n], weight.tobytes(), raw=True)])
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)])
-    options = ort.SessionOptions()
-    options.intra_op_num_threads = torch.get_num_threads()
-    session = ort.InferenceSession(model.SerializeToString(), options, providers=["CPUExecutionProvider"])
-    a = rng.integers(0, 256, size=(n, n), dtype=np.uint8)
-    return lambda: session.run(None, {"a": a})
-
-
-def gemm_rates(device: str = "cpu", n: int = GEMM_N, formats: Sequence[str] = GEMM_FORMATS,
-               **timing: Any) -> dict[str, dict[str, float]]:
-    """Operations per second (``gflop_per_s``: 2 per multiply-add, in 1e9 / s) of an ``n x n`` @
-    ``n x n`` product per format of ``formats`` on ``device``: ``float32`` and ``bf16`` in torch,
-    ``int8`` in ONNX Runtime on the CPU (left out on CUDA and without onnxruntime)."""
-    out = {}
-    g = torch.Generator().manual_seed(0)
-    for key in formats:
-        if key == "int8":
-            call = int8_matmul(n) if torch.device(device).type == "cpu" else None
-            if call is None:
-                continue
-        else:
-            a = torch.randn(n, n, generator=g).to(device, GEMM_DTYPES[key])  # (n, n)
-            b = torch.randn(n, n, generator=g).to(device, GEMM_DTYPES[key])  # (n, n)
-            call = lambda a=a, b=b: a @ b  # noqa: E731
-        t = time_calls(call, device, **timing)
-        # the fastest call: the rate the machine reaches (other jobs only ever slow it down)
-        out[key] = {"n": n, "ms": t["min_ms"], "median_ms": t["median_ms"], "runs": t["runs"],
-                    "gflop_per_s": 2 * n**3 / t["min_ms"] / 1e6}
-    return out
 
 
 def gflop_per_frame(net: torch.nn.Module, size: tuple[int, int], device: str = "cpu") -> float:

@@ -42,9 +42,10 @@ def machine_lines(result: dict[str, Any]) -> list[str]:
         "- devices: " + "; ".join(f"{d}: {name}" for d, name in m["devices"].items()),
     ]
     for device, rates in result["gemm"].items():
-        lines.append(f"- {device} GEMM {rates['float32']['n']} x {rates['float32']['n']}, measured in this run: "
-                     + ", ".join(f"{k} {v['gflop_per_s']:.0f} {'GOP' if k == 'int8' else 'GFLOP'}/s" for k, v in rates.items())
-                     + (" (int8: ONNX Runtime's MatMulInteger, uint8 x int8)" if "int8" in rates else ""))
+        lines.append(f"- {device} GEMM {rates['float32']['n']} x {rates['float32']['n']}, measured in this run "
+                     "(the fastest implementation of each format, `bench.speed_gemm`): "
+                     + ", ".join(f"{k} {v['gflop_per_s']:.0f} {'GOP' if k == 'int8' else 'GFLOP'}/s"
+                                 + (f" ({v['via']})" if v.get("via") else "") for k, v in rates.items()))
     if "opengl" in m:
         lines.append(f"- OpenGL (reference renderer): {m['opengl']}")
     if load:

@@ -29,7 +29,7 @@ import torch
 
 from strasnet.bench.machine import busy_processes, cpu_model, load_averages, versions
 from strasnet.bench.speed_parts import regressor_spec
-from strasnet.bench.speed_psi import GEMM_N, gemm_rates
+from strasnet.bench.speed_gemm import GEMM_N, gemm_rates
 from strasnet.errors import UsageError
 from strasnet.evaluation.tables import fmt, md_table
 from strasnet.inference.runtime import cpu_bf16_flags

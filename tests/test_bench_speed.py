@@ -494,3 +494,19 @@ def test_a_finished_fit_is_reused_only_with_the_same_overrides(tmp_path):
     for bad, match in ((f"resnet51={model}", "not among"), ("resnet50", "NAME=MODEL_FILE"), ("resnet50=nope.pt", "no such")):
         with pytest.raises(Exception, match=match):
             parse_trained(bad, ["resnet50"])
+
+
+def test_trained_models_are_fitted_once_then_reused(tmp_path):
+    """The whole maker at a tiny size: a dataset, one oracle_k fit per regressor, a model file each;
+    a second call reuses both (no fit), a given file is taken as it is."""
+    from strasnet.bench.speed_trained import trained_models
+
+    logs: list[str] = []
+    models, info = trained_models(["resnet18"], {}, tmp_path, size=(32, 40), frames=20, epochs=1, log=logs.append)
+    (m,) = models.values()
+    assert m["made"] and not m["reused"] and Path(m["model"]).is_file() and m["fit_s"] > 0
+    assert info["generated"] and Path(info["data"], "meta.yaml").is_file() and "regressor=resnet18" in m["overrides"]
+    again, _ = trained_models(["resnet18"], {}, tmp_path, size=(32, 40), frames=20, epochs=1, log=logs.append)
+    assert again["resnet18"]["reused"] and again["resnet18"]["model"] == m["model"]
+    given, info = trained_models(["resnet18"], {"resnet18": Path(m["model"])}, tmp_path, data=info["data"])
+    assert given["resnet18"] == {"model": m["model"], "made": False} and not info["generated"]

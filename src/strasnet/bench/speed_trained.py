@@ -8,7 +8,7 @@ the change of accuracy, not the accuracy. For each regressor that is given no mo
 (``--trained NAME=PATH``), :func:`trained_models` makes one:
 
 - the dataset: semi-synthetic at 570 x 760 (:data:`FRAMES` frames, generator seed :data:`SEED`,
-  train / val / test shares :data:`SPLITS`: the test split is the check's, 60 frames), written once
+  train / val / test shares :data:`SPLITS`: the test split is the check's, 30 frames), written once
   to ``<work>/data_<H>x<W>_<frames>f_seed<seed>/data`` and reused while it validates
   (:func:`strasnet.pipeline.protocol.make_dataset`);
 - the fit: oracle_k, ``stage=baseline stage.task.target=k tolerance=0 regressor=<name>
@@ -36,7 +36,7 @@ from strasnet.pipeline.protocol import QUIET_FIT, make_dataset
 
 SIZE = (570, 760)  # (height, width): the psi goals' size
 FRAMES = 300
-SPLITS = (0.7, 0.1, 0.2)  # (train, val, test): 210 / 30 / 60 frames
+SPLITS = (0.8, 0.1, 0.1)  # (train, val, test): 240 / 30 / 30 frames
 SEED = 3
 EPOCHS = 2
 BATCH = 4

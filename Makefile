@@ -37,10 +37,9 @@ bench-ceiling: install
 	$(STRASNET) bench ceiling --report reports/bench-accuracy.json --epochs $(CEILING_EPOCHS) \
 	  --work outputs/bench-ceiling --out reports $(ALONG)
 
-# with the demo's bottleneck (after `make demo`): its trained psi and the whole predict loop too
-PREDICT_MODEL ?= $(wildcard outputs/demo/runs/ours/model.pt)
-bench-speed: install
-	$(STRASNET) bench speed --out reports $(if $(PREDICT_MODEL),--predict-model $(PREDICT_MODEL) --models $(PREDICT_MODEL))
+# the predict loops run on the CPU benchmark's model at 128 x 160 unless PREDICT_MODEL names another
+bench-speed: install  # TRAINED=resnet50=a.pt,efficientnet_lite0=b.pt, PREDICT_MODEL=m.pt: optional
+	$(STRASNET) bench speed --out reports $(if $(TRAINED),--trained $(TRAINED)) $(if $(PREDICT_MODEL),--predict-model $(PREDICT_MODEL))
 
 bench-train-step: install
 	$(STRASNET) bench train-step --out reports

@@ -510,3 +510,15 @@ def test_trained_models_are_fitted_once_then_reused(tmp_path):
     assert again["resnet18"]["reused"] and again["resnet18"]["model"] == m["model"]
     given, info = trained_models(["resnet18"], {"resnet18": Path(m["model"])}, tmp_path, data=info["data"])
     assert given["resnet18"] == {"model": m["model"], "made": False} and not info["generated"]
+
+
+def test_a_row_off_the_cpu_takes_the_cpu_check_where_its_own_could_not_run():
+    from strasnet.bench.speed import row_check
+    from strasnet.bench.speed_report_goals import check_cells
+
+    cpu = {"check": fake_check({"bf16-cl": True})("m.pt", "d", backends=["bf16-cl"]), "left_out": {}}
+    cuda = {"check": None, "left_out": {}, "error": "check_backends takes no device: no check on cuda"}
+    got = row_check(cuda, cpu, "bf16-cl", JOINTS)
+    assert got["passed"] is True and got["checked_on"] == "cpu" and "checked on the CPU" in check_cells(got)[0]
+    assert row_check(cpu, cpu, "bf16-cl", JOINTS).get("checked_on") is None  # the CPU's own
+    assert row_check(cuda, None, "bf16-cl", JOINTS) == {"passed": None, "why": cuda["error"]}  # nothing to go on

@@ -178,21 +178,22 @@ def run_benchmark(
         "soft_renderer": [],
         "reference_renderer": [],
     }
+    checks: dict[tuple[str, str], dict[str, Any]] = {}  # (regressor, device) -> its check
     for device in devices:
-        checks = {}
         for name, model in trained.items():
             if check_data is None:
                 raise ValueError(f"bench-speed: the trained {name} ({model}) needs a dataset for its accuracy check")
             kwargs = {"check": check} if check is not None else {}
-            checks[name] = run_check(name, model, check_data, backends, device, work, check_frames, log=log, **kwargs)
-            result["checks"].append(checks[name])
+            checks[name, device] = run_check(name, model, check_data, backends, device, work, check_frames, log=log,
+                                             **kwargs)
+            result["checks"].append(checks[name, device])
         if psis:
             gemm = result["gemm"][device] = gemm_rates(device, n=gemm_n, **timing)
             log(f"GEMM {device}: " + ", ".join(f"{k} {v['gflop_per_s']:.0f} G{'OP' if k == 'int8' else 'FLOP'}/s"
                                                for k, v in gemm.items()))
         for psi in psis:
             net = psi["make"]().to(device)
-            entry = checks.get(psi["name"]) if psi["weights"] == "trained" else None
+            entry = checks.get((psi["name"], device)) if psi["weights"] == "trained" else None
             for size in psi["sizes"]:
                 gflop = gflop_per_frame(net, size, device)
                 for backend in backends:
@@ -202,7 +203,7 @@ def run_benchmark(
                     row = bench_psi(psi["name"], psi["spec"], net, size, device, backend, gflop, gemm, batch,
                                     max_call_s, int8_onnx=int8, **timing)
                     row["weights"], row["model"] = psi["weights"], psi["model"]
-                    row["check"] = numbers(entry, backend, psi["units"]) if entry else None
+                    row["check"] = row_check(entry, checks.get((psi["name"], "cpu")), backend, psi["units"])
                     result["regressors"].append(row)
                     log(row_line(row, batch))
             del net
@@ -254,6 +255,19 @@ def psi_list(specs: Mapping[str, dict], trained: Mapping[str, Path], models: Seq
                     "sizes": [tuple(int(v) for v in content["image_size"])], "weights": "model file",
                     "model": str(path), "units": {}})
     return out
+
+
+def row_check(entry: dict[str, Any] | None, on_cpu: dict[str, Any] | None, backend: str,
+              units: Mapping[str, str]) -> dict[str, Any] | None:
+    """A row's check (:func:`strasnet.bench.speed_check.numbers`): its device's, or, where the check
+    could not run on that device (a GPU: the check runs on the CPU), the same backend's check on
+    the CPU, marked ``checked_on: cpu`` (the same number format, other kernels)."""
+    got = numbers(entry, backend, units) if entry else None
+    if got and got.get("passed") is None and entry.get("error") and on_cpu is not None and on_cpu is not entry:
+        cpu = numbers(on_cpu, backend, units)
+        if cpu and cpu.get("passed") is not None:
+            return {**cpu, "checked_on": "cpu"}
+    return got
 
 
 def row_line(row: dict[str, Any], batch: int) -> str:

@@ -30,7 +30,8 @@ def check_cells(check: dict[str, Any] | None) -> list[str]:
         return ["reference", "0", "0", "0"]
     if check.get("passed") is None:
         return [cell(f"not checked: {check.get('why')}"), "-", "-", "-"]
-    return [f"{fmt(check['mae_fraction'], '.2f')} ({check['mae_joint']})", fmt(check["d_iou"], "+.4f"),
+    where = ", checked on the CPU" if check.get("checked_on") == "cpu" else ""
+    return [f"{fmt(check['mae_fraction'], '.2f')} ({check['mae_joint']}{where})", fmt(check["d_iou"], "+.4f"),
             per_unit(check["max_abs_d"]), per_unit(check["p95_abs_d"])]
 
 

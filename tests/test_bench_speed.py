@@ -355,12 +355,17 @@ def test_without_a_passed_check_only_float32_counts():
 @pytest.mark.parametrize("bf16, target", [(True, 50.0), (False, 25.0)])
 def test_the_overlay_goal_follows_native_bf16(bf16, target):
     loop = {"name": OVERLAY_LOOP, "device": "cpu", "height": 570, "width": 760, "model_size": [128, 160],
-            "frames_per_s": 30.0, "backend": "bf16-cl"}
+            "frames_per_s": 30.0, "backend": "bf16-cl", "parts_frames_per_s": {"decode": 300.0, "drawing": 90.0}}
     other = dict(loop, model_size=[64, 80], frames_per_s=90.0)  # another model size: not this goal's
     goals = check_goals({"gemm": {}, "regressors": [], "loops": [loop, other], "machine": {"native_bf16": bf16}})
     goal = _goal(goals, "predict with overlay and fit score, 570 x 760 video, model at 128 x 160")
     assert goal["target_frames_per_s"] == target and goal["frames_per_s"] == 30.0 and goal["met"] is (30.0 >= target)
     assert ("this one: with" if bf16 else "this one: without") in goal["target_rule"]
+    assert goal["parts_frames_per_s"] == {"decode": 300.0, "drawing": 90.0}
+    from strasnet.bench.speed_report_goals import goal_lines
+
+    assert (f"{goal['goal']}: end to end 30.0 frames / s; its parts decode 300, drawing 90 frames / s."
+            in goal_lines({"goals": goals}))
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="checks the report of a machine without CUDA")

@@ -128,7 +128,8 @@ def check_goals(result: dict[str, Any]) -> list[dict[str, Any]]:
         elif rows:
             best = max(rows, key=lambda r: r["frames_per_s"])
             entry.update(frames_per_s=best["frames_per_s"], backend=best.get("backend"),
-                         met=best["frames_per_s"] >= entry["target_frames_per_s"])
+                         met=best["frames_per_s"] >= entry["target_frames_per_s"],
+                         parts_frames_per_s=best.get("parts_frames_per_s"))
         out.append(entry)
     return out
 

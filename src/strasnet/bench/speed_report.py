@@ -33,7 +33,7 @@ def machine_lines(result: dict[str, Any]) -> list[str]:
         "",
         f"Written by `{result['command'] or 'strasnet.bench.speed.run_benchmark'}` on {result['date']} "
         f"(`make bench-speed`; {fmt(result.get('total_s', result['wall_s']), '.0f')} s in all, "
-        f"{fmt(result['wall_s'], '.0f')} s of checks and timing).",
+        f"{fmt(result['wall_s'], '.0f')} s of checks and measurements).",
         "",
         f"- CPU: {m['cpu']}, {m['cpu_count']} cores seen, torch threads {m['torch_threads']}; native bf16: "
         + (", ".join(m["cpu_bf16"]) or "none (no avx512_bf16 / amx_bf16 in /proc/cpuinfo: torch emulates bf16 on it)")

@@ -81,6 +81,10 @@ def goal_lines(result: dict[str, Any]) -> list[str]:
         "",
         *md_table(head, rows),
         "",
+        *(f"{g['goal']}: end to end {g['frames_per_s']:.1f} frames / s; its parts "
+          + ", ".join(f"{part} {fmt(v, '.0f')}" for part, v in g["parts_frames_per_s"].items()) + " frames / s."
+          for g in result["goals"] if g.get("parts_frames_per_s")),
+        "",
     ]
 
 

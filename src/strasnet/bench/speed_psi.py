@@ -1,15 +1,16 @@
-"""What the speed benchmark measures of psi: the machine's GEMM rates, psi's GFLOP per frame, and
-one row per regressor, size, device and backend (latency at batch 1, throughput at a batch).
+"""What the speed benchmark measures of psi: its GFLOP per frame, and one row per regressor, size,
+device and backend (latency at batch 1, throughput at a batch).
 
-- :func:`gemm_rates`: a square ``n x n`` matrix product (2 n^3 floating point operations) in
-  float32 and in bfloat16, timed in the same run as psi (the fastest of the timed calls), so each row can say which fraction of
-  the machine's rate it reaches (a CPU without AVX-512 BF16 / AMX emulates bf16: its bf16 rate is
-  then below its float32 rate, and the report shows it).
+- the machine's GEMM rates per number format are :mod:`strasnet.bench.speed_gemm`'s; each row's
+  format (:data:`FORMAT`) says which rate bounds it.
 - :func:`gflop_per_frame`: ``torch.utils.flop_counter.FlopCounterMode`` over one float32 forward
   at batch 1 (convolutions and matrix products, 2 operations per multiply-add; heads included).
 - :func:`build_psi`: psi with random weights, :func:`settle`\ d to behave like a trained one.
 - :func:`bench_psi`: psi through :func:`strasnet.inference.runtime.make_runner` for one backend,
-  with the largest |difference| of its normalised joints to float32's on the same image.
+  with the largest |difference| of its normalised joints to float32's on the same image (an
+  indication only: what decides whether a backend counts is the accuracy check on a trained
+  model, :mod:`strasnet.bench.speed_check`). ``onnx-int8`` runs a given int8 file (a trained
+  model's, calibrated on its frames) or one quantised here on pattern images.
   The throughput call is left out (``batch_ms`` None, ``batch_skipped`` saying why) when the
   latency says one batch would take longer than ``max_call_s``: emulated bf16 at 570 x 760 runs
   seconds per frame.
@@ -33,22 +34,9 @@ from strasnet.inference.runtime import TOLERANCE, make_runner
 from strasnet.models.regressor import Regressor
 from strasnet.robot.config import Robot
 
-GEMM_N = 2048
-GEMM_DTYPES = {"float32": torch.float32, "bf16": torch.bfloat16}
-
-
-def gemm_rates(device: str = "cpu", n: int = GEMM_N, **timing: Any) -> dict[str, dict[str, float]]:
-    """GFLOP/s of an ``n x n`` @ ``n x n`` product per dtype (``float32``, ``bf16``) on ``device``."""
-    out = {}
-    g = torch.Generator().manual_seed(0)
-    for key, dtype in GEMM_DTYPES.items():
-        a = torch.randn(n, n, generator=g).to(device, dtype)  # (n, n)
-        b = torch.randn(n, n, generator=g).to(device, dtype)  # (n, n)
-        t = time_calls(lambda: a @ b, device, **timing)
-        # the fastest call: the rate the machine reaches (other jobs only ever slow it down)
-        out[key] = {"n": n, "ms": t["min_ms"], "median_ms": t["median_ms"], "runs": t["runs"],
-                    "gflop_per_s": 2 * n**3 / t["min_ms"] / 1e6}
-    return out
+# the number format each backend's convolutions and matrix products compute in
+FORMAT = {"float32": "float32", "float32-cl": "float32", "onnx": "float32", "bf16": "bf16", "bf16-cl": "bf16",
+          "bf16-model-cl": "bf16", "onnx-int8": "int8"}
 
 
 def gflop_per_frame(net: torch.nn.Module, size: tuple[int, int], device: str = "cpu") -> float:
@@ -121,14 +109,18 @@ def bench_psi(
     gemm: dict[str, dict[str, float]],
     batch: int = 16,
     max_call_s: float = 10.0,
+    int8_onnx: str | Path | None = None,
     **timing: Any,
 ) -> dict[str, Any]:
-    """Latency (batch 1) and throughput (``batch``) of ``net`` on one backend, and its accuracy cost."""
+    """Latency (batch 1) and throughput (``batch``) of ``net`` on one backend, and its joints'
+    largest difference to float32 on one image; ``onnx-int8`` runs ``int8_onnx`` when given."""
     h, w = size
     load = load_average()
     with tempfile.TemporaryDirectory(prefix="strasnet-bench-") as tmp:
         onnx_path = None
-        if backend in ("onnx", "onnx-int8"):
+        if backend == "onnx-int8" and int8_onnx is not None:
+            onnx_path = Path(int8_onnx)
+        elif backend in ("onnx", "onnx-int8"):
             content = {"image_size": [h, w], "method": "bench", "tolerance": 0.0, "joints": {}}
             onnx_path = export_onnx(net, content, Path(tmp) / "psi.onnx")
             if backend == "onnx-int8":  # calibrated on pattern images: a trained psi gets its own frames
@@ -165,6 +157,7 @@ def bench_psi(
         "parameters_M": sum(p.numel() for p in net.parameters()) / 1e6,
         "device": device,
         "backend": backend,
+        "format": FORMAT[backend],
         "runner": runner_name,
         "height": h,
         "width": w,

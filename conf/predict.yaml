@@ -16,7 +16,8 @@ tta: false             # photometric test-time augmentation (8 views a frame; fi
 fit_score: auto        # auto: when the model file carries the decoder | on | off
 fit_precision: auto    # the fit score's numbers: auto (bf16 on a CPU with native bf16 unless backend is
                        # float32) | bf16 | float32 (src/strasnet/inference/fit_score.py)
-threads: null          # torch's intra-op threads for psi and the fit score; null: torch's own (every core)
+threads: null          # torch's intra-op threads for psi and the fit score; null: one fewer than the
+                       # cores torch sees (at least 1), leaving one to decoding, drawing and encoding
 
 overlay:
   draw: filtered       # which prediction the overlay draws: filtered | raw

@@ -187,3 +187,16 @@ def test_pipeline_keeps_order_and_raises_the_first_failure_without_hanging():
                 pass
     assert time.perf_counter() - t0 < 30
     assert not any(t.is_alive() for t in pipe.threads)
+
+
+def test_threads_sets_torchs_intra_op_threads_for_the_run_only(model, clip, tmp_path):
+    import torch
+
+    from strasnet.errors import UserError
+
+    before = torch.get_num_threads()
+    summary = predict.run_predict([model], clip, tmp_path / "p", _cfg("threads=1", "fit_score=off"), quiet=True)
+    assert summary["speed"]["threads"] == {"torch": 1} and torch.get_num_threads() == before
+    with pytest.raises(UserError, match="threads must be >= 1"):
+        predict.run_predict([model], clip, tmp_path / "q", _cfg("threads=0"), quiet=True)
+    assert not (tmp_path / "q").exists()

@@ -11,7 +11,8 @@ the previous one's output from a bounded queue, in input order::
       -> drawing (the overlay at the frame's own size) -> encoding (mp4 or PNGs)
 
 so decoding, drawing and encoding run while psi works on the next batch. torch uses ``threads``
-intra-op threads (null: its own setting, every core). Each part is timed in its own thread;
+intra-op threads (null: one fewer than torch's own count, one per core, so that a core is left to
+decoding, drawing and encoding; at least 1). Each part is timed in its own thread;
 predictions.json gives every part's busy seconds and frames per second, and the end-to-end rate
 over the wall time. Frames of another size than the model's are resized to it (cv2.INTER_AREA),
 and the overlay is drawn with the model's camera scaled to the frame (``Camera.resized``): the
@@ -37,15 +38,13 @@ from strasnet.errors import UserError
 from strasnet.inference.filters import make_filter
 from strasnet.inference.fit_score import fit_precision
 from strasnet.inference.overlay_output import OverlayOutput
-from strasnet.inference import predict_pipeline
 from strasnet.inference.predict_output import PredictionLog
+from strasnet.inference.predict_pipeline import Clock as PartClock
 from strasnet.inference.predict_pipeline import Pipeline
 from strasnet.inference.predictor import Predictor
 from strasnet.inference.sources import DEFAULT_FPS, Frame, FrameSource, open_source
 
 PARTS = ("decode", "preprocess", "psi", "fit_score", "filter", "drawing", "encoding")
-
-
 QUEUE_BATCHES = 2  # decoded batches waiting for psi, and psi's results waiting for the filter
 QUEUE_FRAMES = 32  # frames waiting to be drawn, and drawn frames waiting to be encoded
 CONCURRENT = ("the parts run concurrently, in threads of their own (decode | preprocess + psi + fit_score | filter "
@@ -54,8 +53,8 @@ CONCURRENT = ("the parts run concurrently, in threads of their own (decode | pre
               "and by the cores they share")
 
 
-class Clock(predict_pipeline.Clock):
-    """Seconds spent in each part of the loop."""
+class Clock(PartClock):
+    """Seconds spent in each part of the loop, and predictions.json's ``speed`` of them."""
 
     def report(self, frames: int, wall_s: float, concurrent: bool = False) -> dict[str, Any]:
         parts = {p: {"seconds": round(self.seconds[p], 4),
@@ -193,8 +192,7 @@ def run_predict(models: list[str | Path], input_path: str | Path, out: str | Pat
     source = open_source(input_path, fps=cfg.fps, split=cfg.split)
     torch_threads = torch.get_num_threads()
     try:
-        if threads is not None:
-            torch.set_num_threads(int(threads))
+        torch.set_num_threads(int(threads) if threads is not None else max(1, torch_threads - 1))
         return _predict(models, source, out, cfg, overlay, ks, quiet)
     finally:
         torch.set_num_threads(torch_threads)

@@ -1,6 +1,6 @@
 """Overlays: the instruments of joints k drawn over a frame with OpenCV, and their masks.
 
-Fast (at 570 x 760 about 7 ms for the masks, 12 ms for a whole overlay, on one loaded core; no OpenGL): the exact images of the capsules of
+Fast (at 570 x 760 a few ms for a whole overlay on one core; no OpenGL): the exact images of the capsules of
 ``outline.py`` are rasterised by :func:`rasterise` (a pixel is in when its centre is), so the
 masks are the soft renderer's without distortion and within a pixel's sliver of it with
 (tests/test_overlay.py: IoU 1.000 / 0.996 at 96 x 128 and 192 x 256; the VTK reference is
@@ -8,6 +8,12 @@ about 0.998 from both), and lens distortion is the project's OpenCV model when a
 frame: the silhouette blended with ``alpha``, its outline, the centre line and a tip marker, one
 colour per call (e.g. predicted joints in one colour, measured k_s in another, see
 :func:`draw_legend`). Colours are RGB, images RGB uint8 (H, W, 3).
+
+Drawing is two steps: :func:`instrument_drawing` (the geometry of k at a camera: masks rasterised
+inside the silhouettes' bounding box only, their contours, centre lines, tip), which a caller may
+keep for joints that repeat, and :func:`paint_instruments` (blending inside that box, lines and
+discs, in place on a frame); :func:`draw_instruments` is both on a copy. The pixels are those of
+whole-frame masks and contours (tests/test_overlay_frames.py).
 """
 
 from __future__ import annotations

@@ -34,7 +34,8 @@ PRESET = "veryfast"  # x264's preset of a video overlay (conf/predict.yaml overl
 
 
 class OverlayOutput:
-    """Frames in, an overlay video or PNG folder out (``add`` each frame, then ``close`` or ``abort``)."""
+    """Frames in, an overlay video or PNG folder out (``draw`` then ``write`` each frame, in order;
+    then ``close`` or ``abort``)."""
 
     def __init__(self, target: str | Path, robot: Robot, cfg: DictConfig, fps: float):
         self.target = Path(target)
@@ -101,13 +102,6 @@ class OverlayOutput:
                 self.tmp_dir.mkdir(parents=True)
             cv2.imwrite(str(self.tmp_dir / f"{self.count:06d}.png"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
         self.count += 1
-
-    def add(self, rgb: np.ndarray, k: np.ndarray, ks: np.ndarray | None, clock) -> None:
-        """Draw and write one frame, timed as ``clock``'s parts ``drawing`` and ``encoding``."""
-        with clock.part("drawing"):
-            img = self.draw(rgb, k, ks)
-        with clock.part("encoding"):
-            self.write(img)
 
     def close(self) -> Path | None:
         """Finish the output (flush and check the video, or move the PNG folder into place)."""

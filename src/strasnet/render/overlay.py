@@ -1,6 +1,6 @@
 """Overlays: the instruments of joints k drawn over a frame with OpenCV, and their masks.
 
-Fast (at 570 x 760 a few ms for a whole overlay on one core; no OpenGL): the exact images of the capsules of
+Fast (at 570 x 760 about 6 ms of one core for a whole overlay frame; no OpenGL): the exact images of the capsules of
 ``outline.py`` are rasterised by :func:`rasterise` (a pixel is in when its centre is), so the
 masks are the soft renderer's without distortion and within a pixel's sliver of it with
 (tests/test_overlay.py: IoU 1.000 / 0.996 at 96 x 128 and 192 x 256; the VTK reference is

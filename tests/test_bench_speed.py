@@ -511,8 +511,9 @@ def test_trained_models_are_fitted_once_then_reused(tmp_path):
     (m,) = models.values()
     assert m["made"] and not m["reused"] and Path(m["model"]).is_file() and m["fit_s"] > 0
     assert info["generated"] and Path(info["data"], "meta.yaml").is_file() and "regressor=resnet18" in m["overrides"]
-    again, _ = trained_models(["resnet18"], {}, tmp_path, size=(32, 40), frames=20, epochs=1, log=logs.append)
-    assert again["resnet18"]["reused"] and again["resnet18"]["model"] == m["model"]
+    assert not info["reused"]
+    again, info = trained_models(["resnet18"], {}, tmp_path, size=(32, 40), frames=20, epochs=1, log=logs.append)
+    assert again["resnet18"]["reused"] and again["resnet18"]["model"] == m["model"] and info["reused"]
     given, info = trained_models(["resnet18"], {"resnet18": Path(m["model"])}, tmp_path, data=info["data"])
     assert given["resnet18"] == {"model": m["model"], "made": False} and not info["generated"]
 

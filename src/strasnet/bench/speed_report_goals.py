@@ -131,7 +131,7 @@ def trained_lines(result: dict[str, Any]) -> list[str]:
     if data.get("generated"):
         lines.append(f"- dataset `{data['data']}`: {data['frames']} semi-synthetic frames at {data['size'][0]} x "
                      f"{data['size'][1]}, seed {data['seed']}, train / val / test {data['splits']} "
-                     f"({fmt(data['data_s'], '.0f')} s, generated or reused)")
+                     + ("(reused)" if data.get("reused") else f"(generated, {fmt(data['data_s'], '.0f')} s)"))
     elif data.get("data"):
         lines.append(f"- dataset of the checks: `{data['data']}` (given)")
     for name, m in models.items():

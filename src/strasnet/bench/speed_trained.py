@@ -16,8 +16,7 @@ the change of accuracy, not the accuracy. For each regressor that is given no mo
   (:func:`strasnet.hydra_app.run_stage`) into ``<work>/fit_<name>_<H>x<W>_e<epochs>_b<batch>``; a
   finished fit there made with the same overrides is reused. Its ``model.pt`` is checked and timed.
 
-Measured on the project's 2-core AMD EPYC (native bf16, shared with other jobs): the dataset about
-2 minutes, each fit about 3 minutes (docs/benchmarks.md).
+How long each step took on the project's 2-core CPU: docs/benchmarks.md ("The speed benchmark").
 """
 
 from __future__ import annotations
@@ -96,6 +95,12 @@ def benchmark_dataset(work: Path, size: tuple[int, int] = SIZE, frames: int = FR
     return root, time.perf_counter() - t0
 
 
+def _written(root: Path) -> float | None:
+    """When the dataset at ``root`` was last written (its meta.yaml's time), None where there is none."""
+    meta = root / "meta.yaml"
+    return meta.stat().st_mtime if meta.is_file() else None
+
+
 def fit_model(name: str, root: Path, work: Path, size: tuple[int, int] = SIZE, epochs: int = EPOCHS,
               batch: int = BATCH, log: Callable[[str], None] | None = None) -> dict[str, Any]:
     """The trained model of regressor ``name`` (fitted, or reused), with how it was made."""
@@ -131,8 +136,10 @@ def trained_models(names: Sequence[str], given: Mapping[str, str | Path], work: 
                             "size": list(size), "frames": frames, "splits": list(SPLITS), "seed": SEED}
     missing = [name for name in names if name not in given]
     if data is None and (missing or out):
+        before = _written(dataset_root(work, size, frames) / "data")
         root, seconds = benchmark_dataset(work, size, frames, log=log)
-        info.update(data=str(root), generated=True, data_s=round(seconds, 1))
+        info.update(data=str(root), generated=True, reused=before is not None and _written(root) == before,
+                    data_s=round(seconds, 1))
     for name in missing:
         out[name] = fit_model(name, Path(info["data"]), work, size, epochs, batch, log)
     return out, info

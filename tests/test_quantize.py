@@ -80,5 +80,5 @@ def test_a_scheme_keeps_the_nodes_it_names_in_float32(tmp_path):
         with torch.no_grad():
             diff = float((runner(x) - psi(x)).abs().max())
         assert 0 < diff <= TOLERANCE["onnx-int8"], (path.name, diff)  # quantised, close on its own frames
-    with pytest.raises(ValueError, match="keep_float"):
+    with pytest.raises(ValueError, match="keep_float .stem. unknown"):
         float_nodes(src, ("stem",))

@@ -1,12 +1,25 @@
-"""psi in int8 for ONNX Runtime: `strasnet export CKPT OUT.pt --int8 psi_int8.onnx`.
+"""psi in int8 for ONNX Runtime: `strasnet export CKPT OUT.pt --int8 psi_int8.onnx`, and the int8
+file `strasnet check-backends` makes and checks.
 
-Static quantisation (``onnxruntime.quantization.quantize_static``): weights int8 per output
-channel, activations uint8 with ranges measured on calibration frames (the training dataset's
-train split by default, ``--calibration`` for others), ONNX Runtime's operator format (QLinearConv
-and friends, run by its VNNI kernels on CPUs with AVX-512 VNNI). Measured on this project's
-2-core CPU without native bf16 (docs/predict.md): about twice float32's speed; on the demo's
-trained ResNet-18 psi the joints moved by at most 0.03 of their ranges and the test MAE did not
-change. The file is read by ``--backend onnx-int8 onnx=psi_int8.onnx`` (``strasnet predict``).
+Static quantisation (``onnxruntime.quantization.quantize_static``) by a :class:`Scheme`; the
+default, :data:`SCHEME`: weights int8 per output channel, activations uint8 with min-max ranges
+measured on 128 calibration frames (the training dataset's train split by default,
+``--calibration`` for others), ONNX Runtime's operator format (QLinearConv and friends, run by its
+VNNI kernels on CPUs with AVX-512 VNNI), and the graph's first two convolutions left in float32.
+
+Why that one: measured on psi fitted for 2 epochs at 570 x 760 (oracle_k, 360 semi-synthetic
+frames; the accuracy check on the 36 test frames, :mod:`strasnet.inference.acceptance`) on a
+2-core AMD EPYC with AVX-512 VNNI and BF16, batch 1, shared with other jobs (indicative). With
+every convolution in int8, ResNet-50/layer2 passed the check (50.5 ms, a third of bf16-cl's
+time) but EfficientNet-Lite0/block4 failed it on the IoU (left -0.035, right -0.008; its joints
+moved by up to 5.4 deg). Keeping its first two convolutions in float32, the stem on the
+normalised image and the first depthwise one, cut its mean deviation from float32 fourfold (0.079
+to 0.020 of the joints' noise sigma; no other single convolution did better than 0.059) and made
+it pass (IoU +0.002 / -0.0005) at the same speed (20.3 ms); ResNet-50 passes with it too, with
+smaller deviations, at 54.3 ms. Per-tensor weights, 7-bit weights (``reduce_range``), and QDQ
+with nodes left in float failed the check on one model or both; percentile ranges passed like
+min-max, at no gain; the heads in float32 were slower and no more accurate; 288 calibration
+frames instead of 128 changed nothing that the check sees.
 """
 
 from __future__ import annotations
@@ -62,8 +75,8 @@ class Scheme:
     ``qdq``: QuantizeLinear / DequantizeLinear pairs that its optimiser fuses), the activation
     ranges' ``calibration`` (``minmax``; ``percentile``, at ``percentile``; ``entropy``), weights
     ``per_channel``, ``reduce_range`` (7-bit weights), the nodes kept in float32 (``keep_float``:
-    ``first_conv``, the trunk's stem; ``head_fc``, the heads' fully connected layers; ``heads``,
-    all of the heads), and ``stride``, the calibration frames whose activations ONNX Runtime holds
+    ``first_conv``, the trunk's stem; ``first_convs:N``, the first N convolutions in the graph's
+    order; ``head_fc``, the heads' fully connected layers; ``heads``, all of the heads), and ``stride``, the calibration frames whose activations ONNX Runtime holds
     at once before it merges their ranges into the running ones (None: all of them; every
     activation of a frame is held, hundreds of MB at 570 x 760). Min-max ranges merge exactly;
     entropy's histograms do not (measured on the tiny psi of tests/test_quantize.py: a frame at a
@@ -82,7 +95,7 @@ class Scheme:
             object.__setattr__(self, "stride", None)
 
 
-SCHEME = Scheme()
+SCHEME = Scheme(keep_float=("first_convs:2",))  # measured the best (module docstring)
 
 
 def _scopes(node: Any) -> list[str]:
@@ -96,11 +109,14 @@ def _scopes(node: Any) -> list[str]:
 
 def float_nodes(model: Any, keep: tuple[str, ...]) -> list[str]:
     """The names of the nodes of the ONNX ``model`` that ``keep`` (see :class:`Scheme`) leaves in float32."""
-    unknown = set(keep) - {"first_conv", "head_fc", "heads"}
-    if unknown:
-        raise ValueError(f"int8 scheme: keep_float {sorted(unknown)} unknown; choose first_conv, head_fc, heads")
+    first = 0
+    for item in keep:
+        if item == "first_conv" or re.fullmatch(r"first_convs:[1-9]\d*", item):
+            first = max(first, 1 if item == "first_conv" else int(item.split(":")[1]))
+        elif item not in ("head_fc", "heads"):
+            raise ValueError(f"int8 scheme: keep_float '{item}' unknown; choose first_conv, first_convs:N, head_fc, heads")
     convs = [n.name for n in model.graph.node if n.op_type == "Conv"]
-    names = convs[:1] if "first_conv" in keep else []
+    names = convs[:first]
     for n in model.graph.node:
         scopes = _scopes(n)
         if "heads" in keep and any(v.startswith("heads.") for v in scopes):

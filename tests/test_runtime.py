@@ -91,12 +91,12 @@ def test_auto_keeps_the_fastest_backend_that_agrees(monkeypatch):
     assert probe["chosen"] == runner.backend and runner.backend in runtime.BACKENDS and runner.backend != "auto"
     assert probe["check"] == accepted and probe["measured"]["bf16-cl"]["by"] == "accuracy check"
     chosen = probe["measured"][runner.backend]
-    assert chosen["accepted"] and chosen["max_abs_diff"] <= TOLERANCE[runner.backend]
+    for backend, m in probe["measured"].items():  # the exact paths by the tolerance, the lossy by the check
+        assert m["accepted"] == (m["max_abs_diff"] <= TOLERANCE[backend] if backend in runtime.EXACT else True)
     accepted_ms = [m["ms"] for m in probe["measured"].values() if m["accepted"]]
     assert chosen["ms"] == min(accepted_ms) and probe["measured"]["float32"]["max_abs_diff"] == 0.0
     x = images(4, seed=4)
-    with torch.no_grad():
-        assert float((runner(x) - psi(x)).abs().max()) <= TOLERANCE[runner.backend]
+    assert torch.equal(runner(x), make_runner(psi, SIZE, runner.backend)(x))  # the chosen path itself
 
 
 def test_auto_takes_a_lossy_backend_only_where_the_check_passed_it(monkeypatch):

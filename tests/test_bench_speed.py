@@ -416,7 +416,7 @@ def test_run_check_calibrates_int8_and_hands_the_file_to_the_check(tmp_path, mak
     pytest.importorskip("onnxruntime")
     pytest.importorskip("onnxscript")
     from strasnet.bench import speed_check
-    from strasnet.bench.speed_pending import Pending
+    from strasnet.errors import UserError
     from strasnet.inference.model_file import export_model
 
     monkeypatch.setattr(speed_check, "CALIBRATION_FRAMES", 2)
@@ -432,11 +432,11 @@ def test_run_check_calibrates_int8_and_hands_the_file_to_the_check(tmp_path, mak
     assert entry["check"]["backends"]["onnx-int8"]["passed"] and entry["error"] is None
 
     def pending(*_a, **_k):
-        raise Pending("strasnet.inference.acceptance is not here")
+        raise UserError("data: no test split")
 
     entry = speed_check.run_check("tiny", model, data, ["float32", "float32-cl"], "cpu", tmp_path, check=pending,
                                   log=lambda _m: None)
-    assert entry["check"] is None and "not here" in entry["error"]
+    assert entry["check"] is None and "no test split" in entry["error"]
     assert speed_check.numbers(entry, "float32-cl", JOINTS) == {"passed": None, "why": entry["error"]}
 
 

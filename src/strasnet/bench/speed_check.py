@@ -1,7 +1,7 @@
 """The accuracy check in the speed benchmark: which of psi's backends count for a goal.
 
 A backend counts for a speed goal when the accuracy check
-(``strasnet.inference.acceptance.check_backends``, called through :mod:`strasnet.bench.speed_pending`)
+(``strasnet.inference.acceptance.check_backends``)
 passed for it on a trained model at the goal's size: on the test split, every joint's MAE within
 its allowance of float32's and every instrument's IoU within 0.005 (the check's ``rule``).
 float32 is the check's reference and counts as itself; a backend left out of the check does not
@@ -29,7 +29,8 @@ from typing import Any
 
 import torch
 
-from strasnet.bench.speed_pending import Pending, check_backends
+from strasnet.errors import UserError
+from strasnet.inference.acceptance import check_backends
 from strasnet.inference.model_file import load_model
 from strasnet.inference.onnx_export import OnnxUnavailable
 from strasnet.inference.quantize import calibration_images, export_int8
@@ -90,7 +91,7 @@ def run_check(name: str, model: str | Path, data: str | Path, backends: Sequence
     try:
         entry["check"] = check(model, data, split="test", backends=list(checked), int8=entry["int8_onnx"],
                                frames=frames, device=device, log=log)
-    except Pending as e:
+    except UserError as e:  # the check could not run (e.g. the dataset has no test split)
         entry["error"] = str(e)
         log(f"check {name}: not run: {e}")
     entry["seconds"] = round(time.perf_counter() - t0, 1)

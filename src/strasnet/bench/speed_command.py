@@ -23,7 +23,7 @@ import torch
 from strasnet.bench.speed import PARTS, PSI_BACKENDS, REGRESSORS, SIZES, WORK, run_benchmark
 from strasnet.bench.speed_goals import GOALS, OVERLAY_MODEL
 from strasnet.bench.speed_parts import BATCH
-from strasnet.bench.speed_pending import Pending, bench_model_file
+from strasnet.bench.speed_model import bench_model_file
 from strasnet.bench.speed_predict import predict_loops
 from strasnet.bench.speed_gemm import GEMM_N
 from strasnet.bench.speed_report import to_markdown, write_reports
@@ -69,11 +69,8 @@ def loop_model(predict_model: str | Path | None, work: Path) -> tuple[Path | Non
             raise UsageError(f"--predict-model {predict_model}: no such model file")
         return Path(predict_model), "--predict-model"
     h, w = OVERLAY_MODEL
-    try:
-        return bench_model_file(work / f"bench_model_{h}x{w}.pt", size=OVERLAY_MODEL), \
-            f"the CPU benchmark's model at {h} x {w} (strasnet.bench.speed_model)"
-    except Pending as e:
-        return None, f"no loop model: {e}"
+    return bench_model_file(work / f"bench_model_{h}x{w}.pt", size=OVERLAY_MODEL), \
+        f"the CPU benchmark's model at {h} x {w} (strasnet.bench.speed_model)"
 
 
 def bench(sizes: str | None = None, regressors: str = ",".join(REGRESSORS), backends: str | None = None,

@@ -112,12 +112,15 @@ def _int8_file(psi, content: dict, data: Path, int8: str | Path | None, out: Pat
 
 def check_backends(model: str | Path, data: str | Path, split: str = "test", backends: Sequence[str] | None = None,
                    int8: str | Path | None = None, frames: int | None = None, batch: int = 8,
-                   log: Callable[[str], None] | None = None, int8_out: str | Path | None = None) -> dict[str, Any]:
+                   log: Callable[[str], None] | None = None, int8_out: str | Path | None = None,
+                   device: str = "cpu") -> dict[str, Any]:
     """The accuracy check of ``model``'s backends on ``split`` of the dataset ``data`` (JSON-ready;
     see the module's docstring): float32 as the reference, each of ``backends`` (default
     :data:`CHECKED`) judged by :data:`RULE`, those that cannot run here under ``skipped`` with the
     reason. ``int8``: the int8 ONNX file to check (default: the model file's ``int8_onnx``, else
-    one made here, kept at ``int8_out`` when given); ``frames``: only the first N frames of the split."""
+    one made here, kept at ``int8_out`` when given); ``frames``: only the first N frames of the split;
+    ``device``: where the torch backends run (the float32 reference runs on the CPU; ONNX Runtime
+    backends on the CPU only)."""
     if frames is not None and frames < 1:
         raise UsageError(f"--frames must be >= 1, got {frames}")
     if batch < 1:
@@ -145,7 +148,7 @@ def check_backends(model: str | Path, data: str | Path, split: str = "test", bac
                 skipped[b] = reason
                 say(f"skipped {b}: {reason}")
                 continue
-            runners[b] = make_runner(psi, size, b, onnx_path=source)
+            runners[b] = make_runner(psi, size, b, onnx_path=source, device="cpu" if b.startswith("onnx") else device)
         say(f"scoring {', '.join(runners)} on {len(records)} frames of {data} ({split})")
         scores = score_backends(runners, robot, ds, records, size, batch, log=say)
     ref = scores.pop("float32")

@@ -111,7 +111,10 @@ def predict(
         [], "--ensemble", help="More model files of the same robot and size (repeat): the std is their spread."
     ),
     filter_name: Optional[str] = typer.Option(None, "--filter", help="Temporal filter: none, one-euro (default), kalman."),
-    backend: Optional[str] = typer.Option(None, "--backend", help="auto (default), float32, bf16, bf16-cl or onnx."),
+    backend: Optional[str] = typer.Option(
+        None, "--backend", help="auto (default: the fastest the model file's accuracy check allows), float32, "
+        "float32-cl, bf16, bf16-cl, bf16-model-cl, onnx or onnx-int8."
+    ),
     float32: bool = typer.Option(False, "--float32", help="Run psi in float32 (the same as --backend float32)."),
     batch: Optional[int] = typer.Option(
         None, "--batch", min=1, help="Frames per psi call (default 16; 1: lowest latency, a live source's default; "

@@ -43,7 +43,7 @@ from strasnet.errors import UsageError, UserError
 from strasnet.inference.backend_scores import deviation, score_backends, split_records
 from strasnet.inference.model_file import MODEL_FORMAT, load_model
 from strasnet.inference.quantize import int8_model
-from strasnet.inference.runtime import BACKENDS, LOSSY, make_runner, unavailable
+from strasnet.inference.runtime import BACKENDS, make_runner, unavailable
 from strasnet.paths import write_atomically
 
 RULE: dict[str, float] = {"mae_rel": 0.02, "noise_frac": 0.05, "iou_abs": 0.005}

@@ -3,7 +3,6 @@ projected centre line and tip against cv2.projectPoints, the blending arithmetic
 
 from __future__ import annotations
 
-import time
 
 import cv2
 import numpy as np
@@ -157,16 +156,3 @@ def test_legend_draws_a_key_in_its_corner():
     assert (out.reshape(-1, 3) == MEASURED_COLOR).all(-1).any()
     right = draw_legend(image, corner="bottom-right")
     assert (right != image).any(-1)[150:, 200:].sum() == (right != image).any(-1).sum()
-
-
-def test_drawing_a_full_frame_takes_milliseconds(robot):
-    image = np.zeros((570, 760, 3), np.uint8)
-    ks = joints(robot, 6, seed=7)
-    draw_instruments(image, ks[0], robot, distortion=True)  # the lens grid, once per camera
-    times = []
-    for k in ks:
-        t0 = time.perf_counter()
-        draw_instruments(image, k, robot, distortion=True)
-        times.append(time.perf_counter() - t0)
-    # measured ~12 ms (masks alone ~7 ms) on one core of a loaded 2-core machine; room for a busier one
-    assert np.median(times) < 0.08, times

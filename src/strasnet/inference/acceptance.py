@@ -41,7 +41,7 @@ import torch
 import strasnet
 from strasnet.errors import UsageError, UserError
 from strasnet.inference.backend_scores import deviation, score_backends, split_records
-from strasnet.inference.model_file import MODEL_FORMAT, load_model
+from strasnet.inference.model_file import load_model, read_content
 from strasnet.inference.quantize import int8_model
 from strasnet.inference.runtime import BACKENDS, make_runner, unavailable
 from strasnet.paths import write_atomically
@@ -182,12 +182,7 @@ def write_check(model: str | Path, check: dict, int8: str | Path | None = None) 
     (the int8 ONNX the check measured), its bytes as ``content["int8_onnx"]`` (a uint8 tensor);
     the file still loads with ``torch.load(..., weights_only=True)``."""
     path = writable_model(model)
-    try:
-        content = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # truncated, not a torch file, or holding arbitrary objects
-        raise UserError(f"model file {path}: not readable ({type(e).__name__})") from e
-    if not isinstance(content, dict) or content.get("format") != MODEL_FORMAT:
-        raise UserError(f"model file {path}: not a strasnet model file")
+    content = read_content(path)
     content["backend_check"] = json.loads(json.dumps(check))  # plain containers: what weights_only reads
     if int8 is not None:
         data = Path(int8).read_bytes()

@@ -140,8 +140,9 @@ def export_model(ckpt_path: str | Path, out: str | Path, with_decoder: bool = Fa
     return write_atomically(out, lambda tmp: torch.save(content, tmp))
 
 
-def load_model(path: str | Path) -> tuple[Regressor, Robot, dict[str, Any]]:
-    """psi (eval mode, frozen), the robot and the model file's content (with ``weights_only=True``)."""
+def read_content(path: str | Path) -> dict[str, Any]:
+    """A model file's content (``torch.load(..., weights_only=True)``), checked to be one this
+    strasnet reads; a one-line :class:`CheckpointError` naming the file otherwise."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"model file {path}: no such file")
@@ -153,6 +154,12 @@ def load_model(path: str | Path) -> tuple[Regressor, Robot, dict[str, Any]]:
         raise CheckpointError(f"model file {path}: not a strasnet model file (write one with `strasnet export CKPT OUT.pt`)")
     if int(content.get("version", 0)) > MODEL_VERSION:
         raise CheckpointError(f"model file {path}: version {content['version']} is newer than this strasnet reads ({MODEL_VERSION})")
+    return content
+
+
+def load_model(path: str | Path) -> tuple[Regressor, Robot, dict[str, Any]]:
+    """psi (eval mode, frozen), the robot and the model file's content (with ``weights_only=True``)."""
+    content = read_content(path)
     robot = robot_from_dict(content["robot"])
     net = build_regressor(content["regressor"], robot, load_weights=False)
     net.load_state_dict(content["psi"])

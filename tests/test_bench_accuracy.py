@@ -9,9 +9,11 @@ import csv
 import json
 from pathlib import Path
 
+import hydra
 import pytest
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
+from lightning.pytorch.callbacks import EarlyStopping
 from omegaconf import OmegaConf
 
 from strasnet.bench import accuracy
@@ -20,6 +22,7 @@ from strasnet.bench.accuracy_results import check_bar, mean_results, report_name
 from strasnet.bench.paper import table_ii
 from strasnet.errors import InputError, UserError
 from strasnet.paths import CONF_DIR
+from strasnet.pipeline.budget import epoch_overrides
 from strasnet.pipeline.protocol import protocol_settings
 
 KEYS = ("t_mae_mm", "r_mae_deg", "b_mae_mm", "iou")
@@ -183,26 +186,46 @@ def test_bench_cpu_has_one_fixed_dataset():
     assert protocol_settings("bench_cpu")["data_seed"] == 0
 
 
-OURS = ["stage.task.alpha_a=1.0", "trainer.max_epochs=8", "stage.task.select=loss_r_frozen0"]
-OURS_2_5 = ["stage.task.alpha_a=2.5", *OURS[1:]]
+OURS = ["stage.task.alpha_a=1.0", "stage.task.select=loss_r_frozen0"]
 
 
-def test_bench_cpu_is_the_warm_start_trained_eight_epochs_with_l_a_weighed_1():
-    """bench_cpu: ours from BSupSoftK_s's chosen psi, trained eight epochs with L_a weighed 1 and
-    chosen by loss_r_frozen0, set by protocol.ours alone (the stage config keeps its own values);
-    the demo shows that method in its own eight epochs."""
+def test_bench_cpu_is_the_warm_start_then_the_bottleneck_with_l_a_weighed_1_in_one_budget():
+    """bench_cpu: ours from 3 epochs with BSupSoftK_s' loss, then 8 of the bottleneck with L_a
+    weighed 1 and chosen by loss_r_frozen0 (set by protocol.ours alone: the stage config keeps its
+    own values); the baselines train the same 11 epochs, the ceiling at least as many."""
     now = protocol_settings("bench_cpu")
-    assert (now["ours_init"], now["ours"]) == ("bsup_soft_ks", OURS)
+    assert (now["ours_init"], now["ours"], now["budget"], now["ours_warm"]) == ("bsup_soft_ks", OURS, 11, 3)
+    epochs = epoch_overrides(now)
+    assert epochs["bsup_ks"] == epochs["bsup_soft_ks"] == ["trainer.max_epochs=11"]
+    assert epochs["ours_warm"] == ["trainer.max_epochs=3"] and epochs["ours"] == ["trainer.max_epochs=8"]
+    assert "+trainer.min_epochs=11" in epochs["oracle_k"]
     cfg = bottleneck_config("bench_cpu")
-    assert (cfg.stage.task.alpha_a, cfg.trainer.max_epochs, cfg.stage.task.select) == (10, 3, "select")
+    assert (cfg.stage.task.alpha_a, cfg.trainer.max_epochs, cfg.stage.task.select) == (10, 11, "select")
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        ours = compose("config", overrides=["experiment=bench_cpu", "stage=bottleneck", *now["ours"]])
+        ours = compose("config", overrides=["experiment=bench_cpu", "stage=bottleneck", *now["ours"], *epochs["ours"]])
     assert (ours.stage.task.alpha_a, ours.trainer.max_epochs, ours.stage.task.select) == (1.0, 8, "loss_r_frozen0")
     assert ours.stage.monitor == "val/select" and 0 in ours.stage.task.criteria.frozen_epochs
     demo = protocol_settings("demo")
     assert (demo["ours_init"], demo["ours"]) == (now["ours_init"], now["ours"])
-    assert bottleneck_config("demo").trainer.max_epochs == 8
+
+
+@pytest.mark.parametrize("experiment", ["smoke", "demo", "bench_cpu", *ABLATIONS])
+def test_every_protocol_gives_every_regressor_the_same_budget(experiment):
+    """Ours' warm start and bottleneck epochs add up to the baselines' epochs; the ceiling gets at
+    least as many, and its early stopping composes into a Lightning callback."""
+    settings = protocol_settings(experiment)
+    epochs = {k: [o for o in v if o.startswith("trainer.max_epochs=")] for k, v in epoch_overrides(settings).items()}
+    n = {k: int(v[0].split("=")[1]) for k, v in epochs.items()}
+    assert n["bsup_ks"] == n["bsup_soft_ks"] == n["ours"] + n.get("ours_warm", 0) == settings["budget"]
+    assert n["oracle_k"] >= settings["budget"]
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose("config", overrides=[f"experiment={experiment}", "stage=baseline",
+                                           *epoch_overrides(settings)["oracle_k"]])
+    stop = hydra.utils.instantiate(cfg.callbacks.early_stopping)
+    assert isinstance(stop, EarlyStopping) and stop.monitor == "val/select" and stop.patience == settings["ceiling"]["patience"]
+    assert cfg.trainer.min_epochs == settings["budget"]
 
 
 def test_the_report_says_where_ours_started(tmp_path):
@@ -246,8 +269,8 @@ def test_an_ablations_report_is_named_for_it_and_says_its_protocol(tmp_path):
     assert f"`{name}-errors.png`" in md
     assert report["alongside"] == "nothing but an editor" and "meanwhile: nothing but an editor" in md
     # The paper's 20400 frames x 100 epochs at 570 x 760 against 80 % of 3000 frames x the regressors'
-    # 3 epochs (not rho's 8) at 64 x 80.
-    ratio = 570 * 760 * 20400 * 100 / (64 * 80 * 2400 * 3)
+    # budget of 10 epochs (not rho's 8, nor the ceiling's) at 64 x 80.
+    ratio = 570 * 760 * 20400 * 100 / (64 * 80 * 2400 * 10)
     assert f"about {ratio:.0f} times" in md
 
 
@@ -332,16 +355,25 @@ def test_one_seed_of_the_protocol_end_to_end(smoke_bench):
     assert set(seed["methods"]) == {"raw_ks", "bsup_ks", "bsup_soft_ks", "ours", "oracle_k"}
     assert set(seed["gain_share"]) == {"bsup_ks", "bsup_soft_ks", "ours"}
     assert seed["split"] == "test" and seed["seed"] == 3 and seed["data_seed"] == 3  # smoke: no fixed data seed
-    stages = {"dataset", "physical", "inpaint", "bsup_ks", "bsup_soft_ks", "ours", "oracle_k", "test", "total"}
+    stages = {"dataset", "physical", "inpaint", "bsup_ks", "bsup_soft_ks", "ours_warm", "ours", "oracle_k", "test", "total"}
     assert set(seed["wall_s"]) == stages
     assert seed["wall_s"]["total"] >= sum(v for k, v in seed["wall_s"].items() if k != "total") - 1
     assert 0.0 <= seed["physical_module"]["iou"] <= 1.0
+    # equal compute: ours' warm start + bottleneck epochs and steps are the baselines'; the wall
+    # time of its row is both fits'
+    compute = seed["compute"]
+    assert compute["bsup_ks"]["epochs"] == compute["bsup_soft_ks"]["epochs"] == compute["ours"]["epochs"] == 3
+    assert (compute["ours"]["warm_epochs"], compute["ours"]["bottleneck_epochs"]) == (1, 2)
+    assert compute["ours"]["steps"] == compute["bsup_ks"]["steps"] == compute["bsup_soft_ks"]["steps"]
+    assert compute["ours"]["wall_s"] == pytest.approx(seed["wall_s"]["ours_warm"] + seed["wall_s"]["ours"], abs=0.11)
+    assert 3 <= compute["oracle_k"]["epochs"] <= 5
+    assert "| BSupK_s | 3 | " in (tmp_path / "seed3" / "results.md").read_text()
     report = json.loads((out / "bench-accuracy.json").read_text())
     assert report["results"]["methods"] == seed["methods"]  # one seed: the mean is that seed
     assert report["per_seed"]["3"]["methods"] == seed["methods"]
     assert {"results", "per_seed", "physical_iou", "wall_s", "bar", "versions"} <= set(report)
     curves = report["validation_curves"]["3"]
-    assert [r["epoch"] for r in curves["ours"]] == [0, 1, 2]  # smoke: 3 epochs
+    assert [r["epoch"] for r in curves["ours"]] == [0, 1]  # smoke: 1 epoch of warm start + 2 of the bottleneck
     best = seed["best_epochs"]["ours"]
     assert min(curves["ours"], key=lambda r: r["select"])["epoch"] == best  # the checkpoint is the min
     # ours' val L_r beside it (t-independent, the label-free comparison across settings); none for psi alone

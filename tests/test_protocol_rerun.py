@@ -85,29 +85,51 @@ def test_rerun_refuses_unknown_stages_and_unfinished_folders(tmp_path, finished)
         run_protocol(seed_dir, "smoke", seed=1, rerun=["physical"])
 
 
-def test_ours_started_from_a_baseline_is_refitted_with_it(finished, monkeypatch):
-    """protocol.ours_init: ours' fit starts from that baseline's chosen psi, so a re-run of the
-    baseline refits ours too, from the new checkpoint."""
-    import strasnet.pipeline.protocol as protocol
-
-    settings = protocol.protocol_settings
-    monkeypatch.setattr(protocol, "protocol_settings", lambda e: {**settings(e), "ours_init": "bsup_soft_ks"})
-    seed_dir, _ = finished
-    again = run_protocol(seed_dir, "smoke", seed=0, rerun=["bsup_soft_ks"])
-    assert again["rerun"][-1]["stages"] == ["bsup_soft_ks", "ours"] and again["ours_init"] == "bsup_soft_ks"
-    hp = torch.load(_ckpt(seed_dir, "ours"), map_location="cpu", weights_only=True)["hyper_parameters"]
-    assert hp["psi_init"] == str(_ckpt(seed_dir, "bsup_soft_ks"))
-
-
-def test_the_oracle_has_a_schedule_of_its_own(finished, monkeypatch):
-    """protocol.oracle: overrides of the ceiling's fit alone (e.g. more epochs); every method's fit
-    keeps the experiment's schedule."""
-    import strasnet.pipeline.protocol as protocol
-
-    settings = protocol.protocol_settings
-    monkeypatch.setattr(protocol, "protocol_settings", lambda e: {**settings(e), "oracle": ["trainer.max_epochs=4"]})
+def test_ours_starts_from_its_warm_start_and_is_refitted_with_it(finished):
+    """protocol.ours_init / ours_warm (smoke: 1 epoch of BSupSoftK_s' loss): ours' fit starts from
+    the warm-start fit's chosen psi, so a re-run of the warm start refits ours too, from the new
+    checkpoint; a re-run of the full-budget baseline leaves ours alone."""
     seed_dir, first = finished
-    again = run_protocol(seed_dir, "smoke", seed=0, rerun=["oracle_k"])
-    assert again["rerun"][-1]["stages"] == ["oracle_k"]
-    assert again["epochs"]["oracle_k"] == 4 and first["epochs"]["oracle_k"] == 3
-    assert [again["epochs"][k] for k in ("bsup_ks", "bsup_soft_ks", "ours")] == [3, 3, 3]
+    assert first["ours_init"] == "bsup_soft_ks" and first["epochs"]["ours_warm"] == 1
+    again = run_protocol(seed_dir, "smoke", seed=0, rerun=["ours_warm"])
+    assert again["rerun"][-1]["stages"] == ["ours_warm", "ours"]
+    hp = torch.load(_ckpt(seed_dir, "ours"), map_location="cpu", weights_only=True)["hyper_parameters"]
+    assert hp["psi_init"] == str(_ckpt(seed_dir, "ours_warm"))
+    ours = _ckpt(seed_dir, "ours").stat().st_mtime_ns
+    again = run_protocol(seed_dir, "smoke", seed=0, rerun=["bsup_soft_ks"])
+    assert again["rerun"][-1]["stages"] == ["bsup_soft_ks"] and _ckpt(seed_dir, "ours").stat().st_mtime_ns == ours
+
+
+def test_the_ceiling_trains_to_its_convergence(finished):
+    """protocol.ceiling (smoke: patience 1, 3 to 5 epochs): oracle_k stops when an epoch brings no
+    new best of its val loss against k, never before the budget; results.json says whether the
+    patience rule stopped it, and the recorded curve agrees with that by hand."""
+    import csv
+
+    seed_dir, first = finished
+    rows = [r for r in csv.DictReader(open(seed_dir / "runs" / "oracle_k" / "csv" / "metrics.csv")) if r.get("val/select")]
+    val = [float(r["val/select"]) for r in rows]
+    row = first["compute"]["oracle_k"]
+    # patience 1: the fit stops after the first epoch that is no new best, but not before the
+    # budget of 3 epochs; without one it runs to its cap of 5, not converged
+    stalls = [e for e in range(1, len(val)) if val[e] >= min(val[:e])]
+    expected = max(3, stalls[0] + 1) if stalls else 5
+    assert len(val) == row["epochs"] == first["epochs"]["oracle_k"] == expected
+    assert row["converged"] == bool(stalls) and row["max_epochs"] == 5
+
+
+def test_the_budget_is_checked_before_any_fit(tmp_path, monkeypatch):
+    """An experiment that gives one regressor epochs of its own, or a ceiling shorter than the
+    budget, is refused with the option named, and nothing is written."""
+    import strasnet.pipeline.protocol as protocol
+
+    settings = protocol.protocol_settings
+    for change, match in [({"oracle": ["trainer.max_epochs=4"]}, "protocol.oracle: 'trainer.max_epochs=4'"),
+                          ({"ours": ["+trainer.max_steps=9"]}, "protocol.ours: '[+]trainer.max_steps=9'"),
+                          ({"ceiling": {"max_epochs": 2, "patience": 1}}, "protocol.ceiling.max_epochs"),
+                          ({"ours_warm": 3}, "protocol.ours_warm"),
+                          ({"budget": 0}, "protocol.budget")]:
+        monkeypatch.setattr(protocol, "protocol_settings", lambda e, c=change: {**settings(e), **c})
+        with pytest.raises(UsageError, match=match):
+            run_protocol(tmp_path / "seed0", "smoke", seed=0)
+        assert not (tmp_path / "seed0" / "runs").exists() and not (tmp_path / "seed0" / "data").exists()

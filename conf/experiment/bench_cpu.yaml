@@ -8,7 +8,7 @@ defaults:
   - override /logger: many
 
 trainer:
-  max_epochs: 3  # the psi-only regressors; ours' own count is in protocol.ours
+  max_epochs: ${protocol.budget}  # a single `strasnet fit experiment=bench_cpu`: the budget
   log_every_n_steps: 20
 
 data:
@@ -22,11 +22,13 @@ protocol:
   description: >-
     The semi-synthetic protocol of the paper's Table II at 128 x 160: 3000 frames of one fixed
     dataset (80 / 10 / 10 train / val / test), psi an EfficientNet-Lite0 with ImageNet weights for
-    every method, the analytic renderer in the bottleneck and t = 0.1. BSupK_s, BSupSoftK_s and
-    oracle_k train 3 epochs, each checkpoint chosen by its label-free val/select; ours starts from
-    BSupSoftK_s's chosen psi and trains 8 epochs with L_a weighed 1, its checkpoint chosen by
-    loss_r_frozen0 (val L_r through phi as it was at epoch 0). No test label is seen before each
-    seed's final evaluation.
+    every method, the analytic renderer in the bottleneck and t = 0.1. Equal compute: BSupK_s and
+    BSupSoftK_s train 11 epochs of psi, each on one cosine schedule, each checkpoint chosen by its
+    label-free val/select; ours trains 3 epochs with BSupSoftK_s' loss, then 8 of the bottleneck
+    from that fit's chosen psi with L_a weighed 1, its checkpoint chosen by loss_r_frozen0 (val L_r
+    through phi as it was at epoch 0). The ceiling oracle_k trains until 3 epochs in a row bring
+    no new best of its val loss against k (at least 11, at most 33). No test label is seen before
+    each seed's final evaluation.
   frames: 3000
   data_seed: 0    # one fixed benchmark dataset for every training seed
   splits: null    # (train, val, test) shares or frame counts; null: the generator's 80 / 10 / 10
@@ -37,8 +39,14 @@ protocol:
   # overrides shared by every regressor (BSupK_s, BSupSoftK_s, ours, oracle_k); the final evaluation takes none
   regressors: []
   # overrides of ours' fit alone
-  ours: [stage.task.alpha_a=1.0, trainer.max_epochs=8, stage.task.select=loss_r_frozen0]
-  # the baseline whose chosen psi ours starts from (bsup_ks | bsup_soft_ks); null: the trunk's weights
-  ours_init: bsup_soft_ks
-  # overrides of oracle_k's fit alone; []: the regressors' schedule
+  ours: [stage.task.alpha_a=1.0, stage.task.select=loss_r_frozen0]
+  # equal compute (strasnet.pipeline.budget): every regressor's epochs of psi, ours' warm start
+  # (ours_warm epochs with ours_init's loss) counted in them
+  budget: 11
+  ours_init: bsup_soft_ks  # bsup_ks | bsup_soft_ks; null: ours from the trunk's weights, the whole budget
+  ours_warm: 3
+  # the ceiling, oracle_k: to the convergence of its val loss against k (a patience rule), at least
+  # the budget; one cosine schedule over max_epochs
+  ceiling: {max_epochs: 33, patience: 3}
+  # overrides of oracle_k's fit alone
   oracle: []

@@ -35,3 +35,9 @@ protocol:
   regressors: []
   # overrides of ours' fit alone: what only the bottleneck has, e.g. [stage.task.expansion=sampled]
   ours: []
+  # every regressor's epochs of psi (strasnet.pipeline.budget): ours from 1 epoch of BSupSoftK_s'
+  # loss, then 2 of the bottleneck; the ceiling until 1 epoch brings no new best, 3 to 5 epochs
+  budget: 3
+  ours_init: bsup_soft_ks
+  ours_warm: 1
+  ceiling: {max_epochs: 5, patience: 1}

@@ -131,10 +131,13 @@ def run_fit(cfg: DictConfig, in_process: bool = False) -> dict:
         "best_score": _to_float(best_cb.best_model_score) if best_cb else None,
         "metrics": {k: _to_float(v) for k, v in trainer.callback_metrics.items()},
         "epochs": trainer.current_epoch,
-        "global_step": trainer.global_step,
+        "global_step": trainer.global_step,  # optimiser steps: the bottleneck's are psi's and phi's
+        "train_batches": trainer.fit_loop.epoch_loop.batch_progress.total.completed,  # one psi step each
         "resumed_from": str(resume_from) if resume_from else None,
         "precision": str(trainer.precision),
         "channels_last": any(isinstance(c, ChannelsLast) for c in trainer.callbacks),
+        # an EarlyStopping callback (e.g. the protocol's ceiling) ended the fit before max_epochs
+        "stopped_early": bool(trainer.early_stopping_callback and trainer.early_stopping_callback.stopped_epoch),
         "model_file": None,
     }
     if trainer.is_global_zero:  # one summary per run, not one per DDP process

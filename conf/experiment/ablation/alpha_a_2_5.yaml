@@ -4,4 +4,4 @@ defaults: [/experiment/bench_cpu, _self_]
 
 protocol:
   ablation: 'L_a weighed 2.5 in ours'' fit.'
-  ours: [stage.task.alpha_a=2.5, trainer.max_epochs=8, stage.task.select=loss_r_frozen0]
+  ours: [stage.task.alpha_a=2.5, stage.task.select=loss_r_frozen0]

@@ -5,4 +5,5 @@ defaults: [/experiment/bench_cpu, _self_]
 protocol:
   ablation: 'Ours'' psi from the trunk''s weights, with the stage''s own L_a weight and schedule.'
   ours: []
-  ours_init: null
+  ours_init: null  # the whole budget of the bottleneck
+  ours_warm: 0

@@ -4,4 +4,4 @@ defaults: [/experiment/bench_cpu, _self_]
 
 protocol:
   ablation: 'Ours'' checkpoint chosen by mse_ks (val MSE of k_hat against k_s).'
-  ours: [stage.task.alpha_a=1.0, trainer.max_epochs=8, stage.task.select=mse_ks]
+  ours: [stage.task.alpha_a=1.0, stage.task.select=mse_ks]

@@ -14,6 +14,7 @@ from strasnet.data.generate import SPLIT_SHARES
 from strasnet.evaluation.paired import LEVEL, RESAMPLES, paired_cells
 from strasnet.evaluation.tables import (LABELS, ORACLE, fmt, gain_share_markdown, mae_key, md_table, metric_columns,
                                         results_table)
+from strasnet.pipeline.budget import compute_markdown
 from strasnet.pipeline.protocol import write_figures
 from strasnet.result_files import write_pair
 
@@ -28,7 +29,8 @@ def protocol_lines(report: dict) -> list[str]:
     ``protocol.description``, and how far its budget is from the paper's training."""
     res, proto = report["results"], report["protocol"]
     run = report["per_seed"][str(report["seeds"][0])].get("epochs") or {}
-    epochs = max((run[m] for m in REGRESSORS if run.get(m)), default=0)  # the regressors', not rho's
+    # the methods' budget (protocol.budget); else the longest regressor's epochs, not rho's
+    epochs = proto.get("budget") or max((run[m] for m in REGRESSORS if run.get(m)), default=0)
     splits = proto.get("splits") or SPLIT_SHARES  # protocol.splits (null: the generator's shares)
     train = proto["frames"] * splits[0] / sum(splits)
     ours = res["image_size"][0] * res["image_size"][1] * train * max(epochs, 1)
@@ -140,6 +142,7 @@ def stages_lines(report: dict) -> list[str]:
           + ", ".join(f"{k} {r['epochs'][k]}/{r['best_epochs'][k]}" for k in r["epochs"])
           for s, r in ((s, per_seed[str(s)]) for s in seeds)),
         *_precision_lines(per_seed, seeds),
+        *_compute_lines(per_seed, seeds),
         "",
         *curves_markdown(report),
         "Wall time [s] per stage (`total` includes the dataset and the final test):",
@@ -172,6 +175,17 @@ def _precision_lines(per_seed: dict, seeds) -> list[str]:
                 groups.setdefault(value, []).append(fit)
             said = "; ".join(f"{v}: {', '.join(fits)}" for v, fits in groups.items())
             lines.append(f"- Precision of the fits, seed {s} (the final test runs in float32): {said}")
+    return lines
+
+
+def _compute_lines(per_seed: dict, seeds) -> list[str]:
+    """Each seed's equal-compute table (``compute`` of its results, where recorded)."""
+    lines = []
+    for s in seeds:
+        if per_seed[str(s)].get("compute"):
+            lines += ["", f"Equal compute, seed {s}: each regressor's training of psi (ours' row is its warm start "
+                          "and its bottleneck fit together):", "",
+                      *compute_markdown(per_seed[str(s)]["compute"], LABELS)]
     return lines
 
 

@@ -17,6 +17,7 @@ from strasnet.evaluation.paired import LEVEL, paired_cells, verdict_counts
 from strasnet.evaluation.tables import (LABELS, ORACLE, fmt, gain_shares, metric_columns, percent, unreachable,
                                        unreachable_sentence)
 from strasnet.inference.predict import run_predict
+from strasnet.pipeline.budget import compute_rows
 from strasnet.pipeline.protocol import console, run_protocol
 from strasnet.hydra_app import compose_config
 
@@ -40,6 +41,20 @@ def print_table(results: dict, title: str) -> None:
     console.print(table)
     print_shares(results, instruments, columns)
     print_paired(results, instruments, columns)
+    print_compute(results)
+
+
+def print_compute(results: dict) -> None:
+    """Each regressor's training of psi as run: the equal budget, and whether the ceiling converged."""
+    compute = results.get("compute")
+    if not compute:
+        return
+    table = Table(title="equal compute: each regressor's training of psi")
+    for name in ("regressor", "epochs", "psi steps", "wall [s]", ""):
+        table.add_column(name, justify="left" if name in ("regressor", "") else "right")
+    for row in compute_rows(compute, LABELS):
+        table.add_row(*(str(c) for c in row))
+    console.print(table)
 
 
 def print_shares(results: dict, instruments: list[str], columns: list) -> None:

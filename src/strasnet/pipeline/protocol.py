@@ -2,7 +2,9 @@
 
 dataset -> physical module (learned rho, reported) -> inpainting (beta) -> BSupK_s, BSupSoftK_s,
 ours, and the ceiling oracle_k (the same psi on the true k) -> one evaluation of all of them on
-the test split, with each method's share of the gain raw k_s -> oracle_k. Shared by `make demo` (experiment=demo)
+the test split, with each method's share of the gain raw k_s -> oracle_k. Every regressor trains
+the same budget of psi epochs, ours' warm start counted in it, and the ceiling to its convergence
+(:mod:`strasnet.pipeline.budget`). Shared by `make demo` (experiment=demo)
 and `make bench-accuracy` (experiment=bench_cpu): the experiment config holds the model sizes and
 epochs, and its ``protocol`` block the dataset size and the schedules of the two frozen stages.
 
@@ -40,6 +42,7 @@ from strasnet.evaluation.paired import LEVEL, RESAMPLES, paired_cells, paired_of
 from strasnet.evaluation.tables import LABELS, fmt, md_table, metric_columns
 from strasnet.evaluation.renderers import renderer_agreement
 from strasnet.inference.model_file import file_sha256
+from strasnet.pipeline.budget import WARM, compute_markdown, compute_table, epoch_overrides
 from strasnet.pipeline.report import write_any_report
 from strasnet.report.per_frame import read_per_frame
 from strasnet.result_files import write_pair
@@ -47,7 +50,8 @@ from strasnet.robot.config import robot_from_dict
 from strasnet.hydra_app import compose_config, run_stage
 from strasnet.train import build_datamodule
 
-FITS = ("physical", "inpaint", "bsup_ks", "bsup_soft_ks", "ours", "oracle_k")  # the protocol's fits, in order
+# the protocol's fits, in order; ours_warm only where ours has a warm start (protocol.ours_warm)
+FITS = ("physical", "inpaint", "bsup_ks", "bsup_soft_ks", WARM, "ours", "oracle_k")
 
 console = Console(width=150)  # the results table is wide; never fold it
 # the fits of a protocol print their progress bars, not a model summary each (the console stays the
@@ -136,11 +140,13 @@ def run_protocol(
     runs = out / "runs"
     previous = _previous_run(out, experiment, seed, rerun)
     ours_init = ours_start(settings)
-    # ours trains on beta, and starts from ours_init's psi when the protocol says so
-    refit = set(FITS) if previous is None else set(rerun) | ({"ours"} if {"inpaint", ours_init} & set(rerun) else set())
+    epochs = epoch_overrides(settings)  # the equal budget of every regressor (checked before any fit)
+    fits_here = [k for k in FITS if k != WARM or WARM in epochs]
+    # ours trains on beta, and starts from its warm start's psi when the protocol says so
+    refit = set(fits_here) if previous is None else set(rerun) | ({"ours"} if {"inpaint", WARM} & set(rerun) else set())
     # read (and check) every reused fit before anything is deleted: a folder that cannot be
     # reused is refused while it is still whole
-    reused = {key: _reused_fit(runs / key) for key in FITS if key not in refit}
+    reused = {key: _reused_fit(runs / key) for key in fits_here if key not in refit}
     if previous is None:
         shutil.rmtree(runs, ignore_errors=True)  # every stage is trained afresh; no stale checkpoints
     else:
@@ -183,17 +189,23 @@ def run_protocol(
     # data/augment=photometric), so that the comparison stays fair; the evaluation needs none.
     # protocol.ours: what only the bottleneck has (beta's hole, phi), e.g. stage.task.expansion=sampled.
     fit = [*data, *settings.get("regressors", [])]
-    # protocol.ours_init: the baseline whose chosen psi ours starts from (null: the trunk's weights)
+    hard = ["tolerance=0"]  # BSupK_s' loss (and the oracle's, on k)
     methods = {
-        "bsup_ks": stage("bsup_ks", "fit", ["stage=baseline", *fit, "tolerance=0"]),
-        "bsup_soft_ks": stage("bsup_soft_ks", "fit", ["stage=baseline", *fit]),
+        "bsup_ks": stage("bsup_ks", "fit", ["stage=baseline", *fit, *hard, *epochs["bsup_ks"]]),
+        "bsup_soft_ks": stage("bsup_soft_ks", "fit", ["stage=baseline", *fit, *epochs["bsup_soft_ks"]]),
     }
-    start = [f"stage.task.psi_init={methods[ours_init]['best_ckpt']}"] if ours_init else []
+    # protocol.ours_init / ours_warm: ours starts from the chosen psi of a warm-start fit of its
+    # own with that baseline's loss, its epochs counted in ours' budget (null: the trunk's weights)
+    warm = {}
+    if WARM in epochs:
+        warm[WARM] = stage(WARM, "fit", ["stage=baseline", *fit, *(hard if ours_init == "bsup_ks" else []),
+                                         *epochs[WARM]])
+    start = [f"stage.task.psi_init={warm[WARM]['best_ckpt']}"] if warm else []
     methods["ours"] = stage("ours", "fit", ["stage=bottleneck", *fit, *settings.get("ours", []), *start,
-                                            f"stage.task.inpaint_ckpt={inpaint['best_ckpt']}"])
-    # protocol.oracle: the ceiling's own schedule (e.g. more epochs: a ceiling may train to convergence)
+                                            *epochs["ours"], f"stage.task.inpaint_ckpt={inpaint['best_ckpt']}"])
+    # the ceiling to its convergence (protocol.ceiling); protocol.oracle: its other overrides
     methods["oracle_k"] = stage("oracle_k", "fit", ["stage=baseline", *fit, *settings.get("oracle", []),
-                                                    "tolerance=0", "stage.task.target=k"])
+                                                    *hard, "stage.task.target=k", *epochs["oracle_k"]])
     results = stage(
         "test", "test",
         ["stage=evaluate", *data, *(f"stage.task.methods.{m}={s['best_ckpt']}" for m, s in methods.items())],
@@ -208,7 +220,9 @@ def run_protocol(
     results["physical_module"] = {k: phys_test.get(k) for k in ("iou", "instruments", "analytic_vs_reference")}
     # ours less each baseline frame by frame, with its bootstrap interval over the test frames
     results["paired"] = paired_of_test(read_per_frame(runs / "test" / "per_frame.csv"), results, BASELINES)
-    fits = {"physical": physical, "inpaint": inpaint, **methods}
+    fits = {"physical": physical, "inpaint": inpaint, **warm, **methods}
+    # every regressor's epochs, steps and seconds of psi training: the equal compute, as run
+    results["compute"] = compute_table(fits, wall, settings)
     results["epochs"] = {k: s.get("epochs") for k, s in fits.items()}
     results["precision"] = {k: s.get("precision") for k, s in fits.items()}  # trainer.precision=auto varies by CPU
     results["model_files"] = {k: s.get("model_file") for k, s in methods.items()}
@@ -216,10 +230,12 @@ def run_protocol(
     results["wall_s"] = {k: round(v, 1) for k, v in wall.items()}
     if previous is not None:
         when = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-        results["rerun"] = [*previous.get("rerun", []), {"stages": [k for k in FITS if k in refit], "when": when}]
+        results["rerun"] = [*previous.get("rerun", []), {"stages": [k for k in fits_here if k in refit], "when": when}]
     md = (runs / "test" / "results.md").read_text()
     md += f"\nPhysical module (learned rho) IoU on its test pairs: {fmt(phys_test.get('iou'), '.3f')}\n"
     md += paired_markdown(results)
+    md += ("\nEqual compute: every regressor's training of psi (ours' row is its warm start and its "
+           "bottleneck fit together)\n\n" + "\n".join(compute_markdown(results["compute"], LABELS)) + "\n")
     md += "\nWall time [s]: " + ", ".join(f"{k} {fmt(v, '.0f')}" for k, v in results["wall_s"].items()) + "\n"
     write_pair(out, "results", results, md)
     shutil.copy(runs / "test" / "per_frame.csv", out / "per_frame.csv")

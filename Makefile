@@ -31,8 +31,9 @@ bench-accuracy: install
 	  --out $(if $(EXP),outputs/$(ACCURACY),reports) $(foreach s,$(or $(SEED),0 1),--seeds $(s)) \
 	  $(foreach r,$(RERUN),--rerun $(r)) $(if $(CARRY),--carry $(CARRY)) $(ALONG)
 
-# oracle_k of reports/bench-accuracy.json trained CEILING_EPOCHS epochs, every method against it
-CEILING_EPOCHS ?= 10
+# oracle_k of reports/bench-accuracy.json trained CEILING_EPOCHS epochs (bench_cpu's ceiling: at
+# most 33 by its patience rule), every method against it
+CEILING_EPOCHS ?= 66
 bench-ceiling: install
 	$(STRASNET) bench ceiling --report reports/bench-accuracy.json --epochs $(CEILING_EPOCHS) \
 	  --work outputs/bench-ceiling --out reports $(ALONG)

@@ -39,3 +39,24 @@ def test_a_value_read_back_as_null_prints_as_a_dash(capsys):
     lines = [" ".join(line.replace("│", " ").split()) for line in capsys.readouterr().out.splitlines()]
     assert "ours 2.00 -" in lines  # the results
     assert "ours 86 % -" in lines  # its share of the gain: (8 - 2) / (8 - 1), none for the missing IoU
+
+
+def test_the_demo_says_each_regressors_training_and_whether_the_ceiling_converged(capsys):
+    """compute_table of two hand-made runs: ours' row adds its warm start to its bottleneck fit;
+    the ceiling says whether its patience rule stopped it."""
+    from strasnet.pipeline.budget import compute_table
+
+    settings = {"budget": 4, "ours_init": "bsup_soft_ks", "ours_warm": 1, "ceiling": {"max_epochs": 8, "patience": 2}}
+    fits = {"bsup_ks": {"epochs": 4, "train_batches": 40}, "bsup_soft_ks": {"epochs": 4, "train_batches": 40},
+            "ours_warm": {"epochs": 1, "train_batches": 10}, "ours": {"epochs": 3, "train_batches": 30},
+            "oracle_k": {"epochs": 6, "train_batches": 60, "stopped_early": True}}
+    wall = {"bsup_ks": 10.0, "bsup_soft_ks": 11.0, "ours_warm": 2.5, "ours": 30.0, "oracle_k": 15.0}
+    compute = compute_table(fits, wall, settings)
+    assert compute["ours"] == {"epochs": 4, "steps": 40, "wall_s": 32.5, "warm_epochs": 1, "bottleneck_epochs": 3}
+    assert compute["oracle_k"]["converged"] and compute["oracle_k"]["max_epochs"] == 8
+    print_table({"methods": {m: {"left": dict(ROW)} for m in ("raw_ks", "ours")}, "compute": compute}, "demo")
+    lines = [" ".join(line.replace("│", " ").split()) for line in capsys.readouterr().out.splitlines()]
+    assert "ours 4 40 32 1 epochs of its warm start + 3 of the bottleneck" in lines
+    assert "oracle_k 6 60 15 stopped by its patience rule: converged" in lines
+    fits["oracle_k"] = {"epochs": 8, "train_batches": 80, "stopped_early": False}
+    assert not compute_table(fits, wall, settings)["oracle_k"]["converged"]

@@ -3,10 +3,10 @@ for more epochs, on the report's own dataset and training seeds, tested on the s
 and every method of the report measured against it (`strasnet bench ceiling`, ``make bench-ceiling``:
 ``reports/bench-ceiling.{json,md}``).
 
-An accuracy report's oracle has the methods' schedule (``bench_cpu``: 3 epochs), so its shares of
-the achievable gain read "of what psi reaches on true labels in the same budget". This one asks
-what an image of that size gives when psi trains on true labels until its validation loss against
-k stops falling: a share against it is the share of what is there to read. Its checkpoint is
+An accuracy report's oracle trains to its protocol's patience rule (``protocol.ceiling``,
+:mod:`strasnet.pipeline.budget`; reports of earlier protocols: the methods' schedule). This one
+asks whether a fixed, longer schedule (``--epochs``, one cosine over all of them) still beats it:
+where it does, the report's shares were shares of a ceiling that had not converged. Its checkpoint is
 chosen, as the report's oracle's, on the validation loss against k (a ceiling may look at labels);
 the test split is read once per seed. A finished seed folder under ``--work`` whose fit was made
 with the same overrides is reused.

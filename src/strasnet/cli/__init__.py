@@ -201,8 +201,8 @@ def report(
 @app.command()
 def demo(
     out: Path = typer.Argument(Path("outputs/demo"), help="Folder for the demo's dataset and results."),
-    frames: Optional[int] = typer.Option(None, "--frames", "-n", min=8, help="Frames of the demo dataset (default: experiment=demo's protocol.frames, 900: 540 train, 60 val, 300 test)."),
-    size: Optional[str] = typer.Option(None, "--size", help="Image size HxW (default: the demo's 64x80)."),
+    frames: Optional[int] = typer.Option(None, "--frames", "-n", min=8, help="Frames of the demo dataset (default: experiment=demo's protocol.frames, 1600: 1200 train, 100 val, 300 test)."),
+    size: Optional[str] = typer.Option(None, "--size", help="Image size HxW (default: the demo's 128x160)."),
     seed: int = typer.Option(0, "--seed"),
 ) -> None:
     """The main job on the embedded default: dataset, every stage, the Table II-style result."""

@@ -56,3 +56,45 @@ def test_shared_step_gradients_equal_the_two_separate_steps(tmp_path, alpha_r):
     for p, ref in zip(phi, ref_phi):
         assert torch.allclose(p.grad, ref, rtol=1e-6, atol=1e-10)
     assert any(r.abs().sum() > 0 for r in ref_phi)
+
+
+def test_phi_warmup_keeps_l_r_from_psi_for_its_steps_only(tmp_path):
+    """stage.task.phi_warmup_steps: while the fit's completed batches are fewer, psi's gradient is
+    that of alpha_a L_a alone (the alpha_r = 0 step) and phi's is unchanged; from then on, the
+    paper's step."""
+    from types import SimpleNamespace
+
+    torch.manual_seed(0)
+    robot = default_robot().to_dict()
+    inpaint = InpaintTask(robot, (32, 40), base=8, depth=2, w_perceptual=0.0)
+    torch.save({"hyper_parameters": dict(inpaint.hparams), "state_dict": inpaint.state_dict(),
+                "strasnet": inpaint.describe()}, tmp_path / "i.ckpt")
+    task = BottleneckTask(robot, (32, 40), inpaint_ckpt=str(tmp_path / "i.ckpt"), alpha_r=0.5, phi_warmup_steps=3,
+                          regressor={"backbone": "resnet18", "cut": "layer1", "head_channels": 8, "head_hidden": [8, 8]},
+                          decoder_base=4, decoder_depth=2)
+    task.setup("fit")
+    task.train()
+    task.double()
+    ks_norm = torch.rand(4, 6, dtype=torch.float64)
+    batch = {"image": torch.rand(4, 3, 32, 40, dtype=torch.float64), "ks_norm": ks_norm,
+             "ks": task.robot.joints.denormalise(ks_norm)}
+    model = task.model
+    psi, phi = list(model.psi.parameters()), list(model.phi.parameters())
+    k_hat = model.psi(batch["image"])
+    ref_a = torch.autograd.grad(task.hparams.alpha_a * task.loss_a(k_hat, ks_norm), psi)
+
+    def grads(done: int):
+        task._trainer = SimpleNamespace(fit_loop=SimpleNamespace(epoch_loop=SimpleNamespace(
+            batch_progress=SimpleNamespace(total=SimpleNamespace(completed=done)))))
+        task.zero_grad(set_to_none=True)
+        task.step_losses(batch)[3].backward()
+        return [p.grad.clone() for p in psi], [p.grad.clone() for p in phi]
+
+    warm_psi, warm_phi = grads(2)
+    for g, ref in zip(warm_psi, ref_a):
+        assert torch.allclose(g, ref, rtol=1e-6, atol=1e-10)
+    after_psi, after_phi = grads(3)
+    assert any(not torch.allclose(g, ref, rtol=1e-3, atol=1e-8) for g, ref in zip(after_psi, ref_a))
+    for g, ref in zip(warm_phi, after_phi):  # phi learns L_r during the warm-up as after it
+        assert torch.allclose(g, ref, rtol=1e-6, atol=1e-10)
+    task._trainer = None

@@ -30,6 +30,9 @@ stage:
     # with VGG-16 features), with EfficientNet-Lite0's: L_r starts near 80 and L_a near 0.12 on
     # the demo data, so alpha_r = 10 * 0.12 / 80. The paper configs keep 0.001.
     alpha_r: 0.015
+    # the first phi_warmup_steps training batches: psi on alpha_a L_a alone while phi learns L_r
+    # (L_r's gradient reaches psi after them); 0: from the first step, as the paper trains
+    phi_warmup_steps: 0
     perceptual_backbone: efficientnet_lite0   # vgg16 for the paper's loss (needs its weights)
     perceptual_weights: imagenet
     # + pixel_weight * mean |x_hat - x| in L_r (0: the paper's perceptual loss alone); see

@@ -68,6 +68,7 @@ class BottleneckTask(RegressionTask):
         lr_decoder: float = D["lr_decoder"],
         alpha_a: float = D["alpha_a"],
         alpha_r: float = D["alpha_r"],
+        phi_warmup_steps: int = D["phi_warmup_steps"],
         perceptual_backbone: str = D["perceptual_backbone"],
         perceptual_weights: str | None = D["perceptual_weights"],
         pixel_weight: float = D["pixel_weight"],
@@ -193,10 +194,21 @@ class BottleneckTask(RegressionTask):
         """
         x = batch["image"]
         alpha_a, alpha_r = self.hparams.alpha_a, self.hparams.alpha_r
+        if self.phi_warming_up():  # psi on L_a alone; phi learns L_r at psi's masks as always
+            alpha_r = 0.0
         out = self.model(x, batch["ks"], mask_grad_scale=alpha_r, x_b=self.background_of(batch)[0])
         l_a = self.loss_a(out.k_hat, batch["ks_norm"])
         l_r = self.loss_r(out.x_hat, x)
         return l_a, l_r, alpha_a * l_a + alpha_r * l_r, alpha_a * l_a + l_r
+
+    def phi_warming_up(self) -> bool:
+        """Within the first ``phi_warmup_steps`` training batches of the fit (a resumed fit counts
+        the batches before it): L_r's gradient does not reach psi until phi has learnt to draw
+        from the masks (a fresh phi's reconstruction pulls psi anywhere)."""
+        trainer = self._trainer
+        if not self.hparams.phi_warmup_steps or trainer is None:
+            return False
+        return trainer.fit_loop.epoch_loop.batch_progress.total.completed < self.hparams.phi_warmup_steps
 
     def validation_step(self, batch: dict, batch_idx: int) -> None:
         x = batch["image"]

@@ -30,7 +30,8 @@ def test_the_longer_oracle_replaces_the_reports_and_the_rest_is_kept(report, lon
     rep, work, out, _ = longer
     source = json.loads(report.read_text())
     run = rep["per_seed"]["3"]
-    assert (run["epochs"], rep["short_epochs"], len(run["curve"])) == (5, 3, 5)
+    short = source["per_seed"]["3"]["epochs"]["oracle_k"]  # the report's ceiling: its patience rule, 3 to 5
+    assert (run["epochs"], rep["short_epochs"], len(run["curve"])) == (5, short, 5) and 3 <= short <= 5
     assert min(run["curve"], key=lambda c: c["select"])["epoch"] == int(run["best_ckpt"].split("-")[-1][:3])
     methods = rep["results"]["methods"]
     assert methods[ceiling.SHORT] == source["results"]["methods"]["oracle_k"]
@@ -44,7 +45,7 @@ def test_the_longer_oracle_replaces_the_reports_and_the_rest_is_kept(report, lon
     else:
         assert share is None
     md = (out / "bench-ceiling.md").read_text()
-    assert "oracle_k, 5 epochs" in md and "oracle_k, 3 epochs (the report's)" in md and "fit reused" not in md
+    assert "oracle_k, 5 epochs" in md and f"oracle_k, {short} epochs (the report's)" in md and "fit reused" not in md
     # the report's bar read against the longer ceiling: its `reachable` is the longer oracle's
     need = next(r for r in rep["bar"] if r["target"] == "left b_mae_mm: raw k_s / 1.8")
     assert need["reachable"] == (methods["oracle_k"]["left"]["b_mae_mm"] <= methods["raw_ks"]["left"]["b_mae_mm"] / 1.8)

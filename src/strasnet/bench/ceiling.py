@@ -165,7 +165,7 @@ def dataset_of(work: Path, report: dict, seed: int, source: Path) -> Path:
     return root
 
 
-def bench(report_path: Path = Path("reports/bench-accuracy.json"), epochs: int = 10, seeds: Sequence[int] | None = None,
+def bench(report_path: Path = Path("reports/bench-accuracy.json"), epochs: int = 66, seeds: Sequence[int] | None = None,
         work: Path = Path(f"outputs/{NAME}"), out: Path = Path("reports"), name: str = NAME,
         alongside: str | None = None, command: str | None = None) -> tuple[Path, Path]:
     """Fit and test the longer oracle for ``seeds`` (default: the report's) of the accuracy report

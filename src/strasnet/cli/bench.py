@@ -20,7 +20,7 @@ bench_app = typer.Typer(
 )
 app.add_typer(bench_app, name="bench")
 
-STAGES = ("physical", "inpaint", "bsup_ks", "bsup_soft_ks", "ours", "oracle_k")  # the protocol's fits
+STAGES = ("physical", "inpaint", "bsup_ks", "bsup_soft_ks", "ours_warm", "ours", "oracle_k")  # the protocol's fits
 ALONGSIDE = typer.Option(None, "--alongside", help="What else ran on the machine meanwhile (said in the report).")
 
 
@@ -78,7 +78,7 @@ def accuracy(
 def ceiling(
     ctx: typer.Context,
     report: Path = typer.Option(Path("reports/bench-accuracy.json"), "--report", help="The accuracy report."),
-    epochs: int = typer.Option(10, "--epochs", min=1, help="Epochs of the longer oracle."),
+    epochs: int = typer.Option(66, "--epochs", min=1, help="Epochs of the longer oracle."),
     seeds: List[int] = typer.Option([], "--seeds", help="Seeds to run (default: the report's)."),
     work: Path = typer.Option(Path("outputs/bench-ceiling"), "--work", help="Dataset and seed folders."),
     out: Path = typer.Option(Path("reports"), "--out", help="Where the report goes."),

@@ -20,22 +20,29 @@ def test_scale_grad_is_identity_forward_and_scales_backward():
     assert torch.allclose(x.grad, torch.full((5,), 0.75))
 
 
-@pytest.mark.parametrize("alpha_r", [0.015, 0.0])
-def test_shared_step_gradients_equal_the_two_separate_steps(tmp_path, alpha_r):
+def tiny_task_and_batch(tmp_path, **options):
+    """A float64 BottleneckTask at 32 x 40 (a fresh inpainter as its frozen beta) in train mode,
+    ``options`` its own, and one batch of 4 random frames: (task, batch, ks_norm)."""
     torch.manual_seed(0)
     robot = default_robot().to_dict()
     inpaint = InpaintTask(robot, (32, 40), base=8, depth=2, w_perceptual=0.0)
     torch.save({"hyper_parameters": dict(inpaint.hparams), "state_dict": inpaint.state_dict(),
                 "strasnet": inpaint.describe()}, tmp_path / "i.ckpt")
-    task = BottleneckTask(robot, (32, 40), inpaint_ckpt=str(tmp_path / "i.ckpt"), alpha_r=alpha_r,
+    task = BottleneckTask(robot, (32, 40), inpaint_ckpt=str(tmp_path / "i.ckpt"),
                           regressor={"backbone": "resnet18", "cut": "layer1", "head_channels": 8, "head_hidden": [8, 8]},
-                          decoder_base=4, decoder_depth=2)
+                          decoder_base=4, decoder_depth=2, **options)
     task.setup("fit")  # reads the frozen backgroundizer
     task.train()
     task.double()
     ks_norm = torch.rand(4, 6, dtype=torch.float64)
     batch = {"image": torch.rand(4, 3, 32, 40, dtype=torch.float64), "ks_norm": ks_norm,
              "ks": task.robot.joints.denormalise(ks_norm)}
+    return task, batch, ks_norm
+
+
+@pytest.mark.parametrize("alpha_r", [0.015, 0.0])
+def test_shared_step_gradients_equal_the_two_separate_steps(tmp_path, alpha_r):
+    task, batch, ks_norm = tiny_task_and_batch(tmp_path, alpha_r=alpha_r)
     model = task.model
     psi, phi = list(model.psi.parameters()), list(model.phi.parameters())
 
@@ -64,20 +71,7 @@ def test_phi_warmup_keeps_l_r_from_psi_for_its_steps_only(tmp_path):
     paper's step."""
     from types import SimpleNamespace
 
-    torch.manual_seed(0)
-    robot = default_robot().to_dict()
-    inpaint = InpaintTask(robot, (32, 40), base=8, depth=2, w_perceptual=0.0)
-    torch.save({"hyper_parameters": dict(inpaint.hparams), "state_dict": inpaint.state_dict(),
-                "strasnet": inpaint.describe()}, tmp_path / "i.ckpt")
-    task = BottleneckTask(robot, (32, 40), inpaint_ckpt=str(tmp_path / "i.ckpt"), alpha_r=0.5, phi_warmup_steps=3,
-                          regressor={"backbone": "resnet18", "cut": "layer1", "head_channels": 8, "head_hidden": [8, 8]},
-                          decoder_base=4, decoder_depth=2)
-    task.setup("fit")
-    task.train()
-    task.double()
-    ks_norm = torch.rand(4, 6, dtype=torch.float64)
-    batch = {"image": torch.rand(4, 3, 32, 40, dtype=torch.float64), "ks_norm": ks_norm,
-             "ks": task.robot.joints.denormalise(ks_norm)}
+    task, batch, ks_norm = tiny_task_and_batch(tmp_path, alpha_r=0.5, phi_warmup_steps=3)
     model = task.model
     psi, phi = list(model.psi.parameters()), list(model.phi.parameters())
     k_hat = model.psi(batch["image"])

@@ -8,7 +8,7 @@ import torch
 
 from strasnet.robot.config import default_robot
 from strasnet.models.bottleneck import scale_grad
-from strasnet.tasks.bottleneck import BottleneckTask
+from strasnet.tasks.bottleneck import BottleneckTask, scaled_lr
 from strasnet.tasks.inpaint import InpaintTask
 
 
@@ -65,12 +65,52 @@ def test_shared_step_gradients_equal_the_two_separate_steps(tmp_path, alpha_r):
     assert any(r.abs().sum() > 0 for r in ref_phi)
 
 
+def fake_trainer(done: int):
+    """What the task reads of a trainer: the fit's completed training batches."""
+    from types import SimpleNamespace
+
+    return SimpleNamespace(fit_loop=SimpleNamespace(epoch_loop=SimpleNamespace(
+        batch_progress=SimpleNamespace(total=SimpleNamespace(completed=done)))))
+
+
+def test_psi_lr_warmup_rises_linearly_and_scales_adams_first_step(tmp_path):
+    """stage.task.lr_warmup_steps: psi's rate is (b + 1) / n of the schedule's at batch b, then all
+    of it; a scaled Adam step moves the weights by that share of the full step (Adam's first step
+    is lr * g / |g|) and leaves the schedule's rate as it was."""
+    task, batch, _ = tiny_task_and_batch(tmp_path, lr_warmup_steps=4)
+    assert task.psi_lr_scale() == 1.0  # outside a trainer
+    scales = []
+    for done in (0, 1, 3, 10):
+        task._trainer = fake_trainer(done)
+        scales.append(task.psi_lr_scale())
+    task._trainer = None
+    assert scales == [0.25, 0.5, 1.0, 1.0]
+
+    def first_step(scale: float) -> list[torch.Tensor]:
+        psi = task.model.psi
+        before = [p.detach().clone() for p in psi.parameters()]
+        opt = torch.optim.Adam(psi.parameters(), lr=1e-3)
+        task.zero_grad(set_to_none=True)
+        task.step_losses(batch)[2].backward()
+        with scaled_lr(opt, scale):
+            opt.step()
+        assert opt.param_groups[0]["lr"] == 1e-3  # restored for the schedule
+        moved = [p.detach() - b for p, b in zip(psi.parameters(), before)]
+        with torch.no_grad():
+            for p, b in zip(psi.parameters(), before):
+                p.copy_(b)
+        return moved
+
+    full, quarter = first_step(1.0), first_step(0.25)
+    assert sum(m.abs().sum() for m in full) > 0
+    for f, q in zip(full, quarter):
+        assert torch.allclose(q, 0.25 * f, rtol=1e-9, atol=1e-15)
+
+
 def test_phi_warmup_keeps_l_r_from_psi_for_its_steps_only(tmp_path):
     """stage.task.phi_warmup_steps: while the fit's completed batches are fewer, psi's gradient is
     that of alpha_a L_a alone (the alpha_r = 0 step) and phi's is unchanged; from then on, the
     paper's step."""
-    from types import SimpleNamespace
-
     task, batch, ks_norm = tiny_task_and_batch(tmp_path, alpha_r=0.5, phi_warmup_steps=3)
     model = task.model
     psi, phi = list(model.psi.parameters()), list(model.phi.parameters())
@@ -78,8 +118,7 @@ def test_phi_warmup_keeps_l_r_from_psi_for_its_steps_only(tmp_path):
     ref_a = torch.autograd.grad(task.hparams.alpha_a * task.loss_a(k_hat, ks_norm), psi)
 
     def grads(done: int):
-        task._trainer = SimpleNamespace(fit_loop=SimpleNamespace(epoch_loop=SimpleNamespace(
-            batch_progress=SimpleNamespace(total=SimpleNamespace(completed=done)))))
+        task._trainer = fake_trainer(done)
         task.zero_grad(set_to_none=True)
         task.step_losses(batch)[3].backward()
         return [p.grad.clone() for p in psi], [p.grad.clone() for p in phi]

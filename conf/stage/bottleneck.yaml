@@ -33,6 +33,9 @@ stage:
     # the first phi_warmup_steps training batches: psi on alpha_a L_a alone while phi learns L_r
     # (L_r's gradient reaches psi after them); 0: from the first step, as the paper trains
     phi_warmup_steps: 0
+    # psi's learning rate rises linearly over the first lr_warmup_steps training batches (1/n of
+    # the scheduled rate at the first); 0: the full rate from the first step, as the paper trains
+    lr_warmup_steps: 0
     perceptual_backbone: efficientnet_lite0   # vgg16 for the paper's loss (needs its weights)
     perceptual_weights: imagenet
     # + pixel_weight * mean |x_hat - x| in L_r (0: the paper's perceptual loss alone); see

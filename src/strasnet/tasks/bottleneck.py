@@ -23,7 +23,8 @@ loads on its own.
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from contextlib import contextmanager
+from typing import Any, Iterator, Sequence
 
 import torch
 
@@ -43,6 +44,24 @@ from strasnet.tasks.defaults import stage_defaults
 from strasnet.tasks.regression import RegressionTask
 
 D = stage_defaults("bottleneck")  # conf/stage/bottleneck.yaml: the hyper-parameters' one source
+
+
+@contextmanager
+def scaled_lr(opt, scale: float) -> Iterator[None]:
+    """The optimiser's learning rates times ``scale`` for one step, restored after it (the
+    epoch-wise schedule keeps its own values)."""
+    if scale == 1.0:
+        yield
+        return
+    groups = opt.param_groups
+    rates = [g["lr"] for g in groups]
+    for g in groups:
+        g["lr"] *= scale
+    try:
+        yield
+    finally:
+        for g, lr in zip(groups, rates):
+            g["lr"] = lr
 
 
 class BottleneckTask(RegressionTask):
@@ -69,6 +88,7 @@ class BottleneckTask(RegressionTask):
         alpha_a: float = D["alpha_a"],
         alpha_r: float = D["alpha_r"],
         phi_warmup_steps: int = D["phi_warmup_steps"],
+        lr_warmup_steps: int = D["lr_warmup_steps"],
         perceptual_backbone: str = D["perceptual_backbone"],
         perceptual_weights: str | None = D["perceptual_weights"],
         pixel_weight: float = D["pixel_weight"],
@@ -171,9 +191,10 @@ class BottleneckTask(RegressionTask):
             opt_psi.zero_grad(set_to_none=True)
             opt_phi.zero_grad(set_to_none=True)
             self.manual_backward(loss_both)
-            for opt in (opt_psi, opt_phi):  # 1. regressor step, 2. decoder step
+            for opt, scale in ((opt_psi, self.psi_lr_scale()), (opt_phi, 1.0)):  # 1. regressor, 2. decoder
                 self.clip(opt)
-                opt.step()
+                with scaled_lr(opt, scale):
+                    opt.step()
         else:  # skip both steps
             self.count_skipped_step()
         # L_r of this forward: at psi's masks with phi before its step, what both steps minimise
@@ -201,14 +222,25 @@ class BottleneckTask(RegressionTask):
         l_r = self.loss_r(out.x_hat, x)
         return l_a, l_r, alpha_a * l_a + alpha_r * l_r, alpha_a * l_a + l_r
 
+    def completed_batches(self) -> int | None:
+        """Training batches completed in this fit (a resumed fit counts those before it); None
+        outside a trainer."""
+        trainer = self._trainer
+        return None if trainer is None else trainer.fit_loop.epoch_loop.batch_progress.total.completed
+
+    def psi_lr_scale(self) -> float:
+        """The factor on psi's scheduled learning rate: (b + 1) / ``lr_warmup_steps`` at the fit's
+        b-th batch, 1 after them. A fit started from a trained psi (``psi_init``) restarts Adam:
+        its first steps, before Adam's moments settle, move every weight by about the full rate."""
+        n, done = self.hparams.lr_warmup_steps, self.completed_batches()
+        return 1.0 if not n or done is None else min(1.0, (done + 1) / n)
+
     def phi_warming_up(self) -> bool:
         """Within the first ``phi_warmup_steps`` training batches of the fit (a resumed fit counts
         the batches before it): L_r's gradient does not reach psi until phi has learnt to draw
         from the masks (a fresh phi's reconstruction pulls psi anywhere)."""
-        trainer = self._trainer
-        if not self.hparams.phi_warmup_steps or trainer is None:
-            return False
-        return trainer.fit_loop.epoch_loop.batch_progress.total.completed < self.hparams.phi_warmup_steps
+        done = self.completed_batches()
+        return bool(self.hparams.phi_warmup_steps) and done is not None and done < self.hparams.phi_warmup_steps
 
     def validation_step(self, batch: dict, batch_idx: int) -> None:
         x = batch["image"]

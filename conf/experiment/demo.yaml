@@ -23,8 +23,9 @@ protocol:
   # (train, val, test) in frames: 300 test frames, enough for the paired bootstrap of `results.md`
   # to tell ours' gaps to the baselines apart; testing them costs seconds
   splits: [1200, 100, 300]
-  # the learned rho: one-cycle to 3e-3 with bce+dice (docs/studies/learned-rho.md)
-  physical: [data.train_size=4096, trainer.max_epochs=6, stage.task.lr_schedule=onecycle, stage.task.lr=3e-3, stage.task.loss=bce+dice]
+  # the learned rho: the benchmark's sub-pixel stack on a pool of 4096 pairs, one-cycle to 3e-3
+  # with bce+dice, 6 epochs (docs/studies/learned-rho.md)
+  physical: [data.train_size=4096, data.fresh=false, data.batch_size=8, trainer.max_epochs=6, stage.task.subpixel=4, stage.task.per_instrument=true, stage.task.lr_schedule=onecycle, stage.task.lr=3e-3, stage.task.loss=bce+dice]
   inpaint: [trainer.max_epochs=3]
   # overrides shared by every regressor (BSupK_s, BSupSoftK_s, ours, oracle_k), e.g.
   # [data/augment=photometric, regressor.head_dropout=0.2]; the final evaluation takes none of them
@@ -32,7 +33,9 @@ protocol:
   # overrides of ours' fit alone: what only the bottleneck has, e.g. [stage.task.expansion=sampled]
   # L_a weighed 1, chosen by loss_r_frozen0: the benchmark's setting (conf/experiment/bench_cpu.yaml;
   # docs/studies/ours-warm-start.md)
-  ours: [stage.task.alpha_a=1.0, stage.task.select=loss_r_frozen0]
+  # phi's and psi's warm-ups over the bottleneck's first epoch (75 batches of 16): psi on L_a alone
+  # while the fresh phi learns, and a fresh Adam's rate ramped (docs/studies/right-instrument.md)
+  ours: [stage.task.alpha_a=1.0, stage.task.select=loss_r_frozen0, stage.task.phi_warmup_steps=75, stage.task.lr_warmup_steps=75]
   # equal compute (strasnet.pipeline.budget): every regressor's epochs of psi; ours: 3 epochs with
   # BSupSoftK_s' loss, then the rest of the budget of the bottleneck from that fit's chosen psi
   budget: 10

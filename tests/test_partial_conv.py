@@ -94,6 +94,39 @@ def test_per_channel_mask_uses_the_full_window():
     assert new_mask.shape == (1, 1, 1, 1) and new_mask.item() == 1.0
 
 
+def test_parts_equal_the_per_channel_mask_they_stand_for():
+    # forward_parts([(a, ma), (b, mb)]) is forward(cat(a, b), cat(ma expanded, mb expanded)): the
+    # same output, new mask and gradients, here with a hand case too: all weights 1, a 3x3 window
+    # on 2 + 1 channels of ones, part a valid in its left column only (3 pixels x 2 channels), part
+    # b all valid (9): raw 6 + 9 = 15 over 15 valid entries of 27 -> 15 * 27 / 15 = 27.
+    conv = box(c_in=3, k=3)
+    ma = torch.zeros(1, 1, 3, 3)
+    ma[..., 0] = 1
+    out, new_mask = conv.forward_parts([(torch.ones(1, 2, 3, 3), ma), (torch.ones(1, 1, 3, 3), torch.ones(1, 1, 3, 3))])
+    assert out.item() == pytest.approx(27.0) and new_mask.item() == 1.0
+
+    torch.manual_seed(4)
+    conv = PartialConv2d(5, 4, 3, stride=2, padding=1, bias=True)
+    a = torch.randn(2, 3, 9, 10, requires_grad=True)
+    b = torch.randn(2, 2, 9, 10, requires_grad=True)
+    ma, mb = ((torch.rand(2, 1, 9, 10) > p).float() for p in (0.4, 0.7))
+    got, got_mask = conv.forward_parts([(a, ma), (b, mb)])
+    (got * torch.linspace(-1, 1, got.numel()).view_as(got)).sum().backward()
+    grads = [t.grad.clone() for t in (a, b, conv.weight, conv.bias)]
+    for t in (a, b, conv.weight, conv.bias):
+        t.grad = None
+    mask = torch.cat([ma.expand(-1, 3, -1, -1), mb.expand(-1, 2, -1, -1)], 1)
+    want, want_mask = conv(torch.cat([a, b], 1), mask)
+    (want * torch.linspace(-1, 1, want.numel()).view_as(want)).sum().backward()
+    assert torch.allclose(got, want, atol=1e-6) and torch.equal(got_mask, want_mask)
+    for g, t in zip(grads, (a, b, conv.weight, conv.bias)):
+        assert torch.allclose(g, t.grad, atol=1e-6)
+    with pytest.raises(ValueError, match="channels"):
+        conv.forward_parts([(a, ma)])
+    with pytest.raises(ValueError, match="must be"):
+        conv.forward_parts([(a, torch.ones(2, 3, 9, 10)), (b, mb)])
+
+
 def test_output_ignores_hole_content():
     torch.manual_seed(2)
     conv = PartialConv2d(3, 5, 5, padding=2)

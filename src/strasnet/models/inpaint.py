@@ -9,8 +9,9 @@ into x_b, the background the decoder draws the instruments onto. Architecture af
   scale (the last level concatenates the input image and its mask), partial convolution 3 x 3,
   BatchNorm and LeakyReLU(0.2); the last layer maps to 3 channels with neither.
 
-The concatenated masks stay per channel (``PartialConv2d`` with a (B, C_in, H, W) mask, NVIDIA's
-``multi_channel``), so a skip feature is used exactly where its own mask says it is valid.
+The concatenated masks stay per channel (NVIDIA's ``multi_channel``), so a skip feature is used
+exactly where its own mask says it is valid; ``PartialConv2d.forward_parts`` computes that layer
+from the two single-channel masks without materialising the (B, C_in, H, W) one.
 
 Sizes not divisible by ``2^depth`` are padded at the bottom and right up to the next multiple,
 the padding marked as hole (so it influences nothing), and the output is cropped back.
@@ -43,7 +44,13 @@ class PConvBlock(nn.Module):
         self.act = act
 
     def forward(self, x: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        x, mask = self.conv(x, mask)
+        return self._finish(*self.conv(x, mask))
+
+    def forward_parts(self, parts: list[tuple[torch.Tensor, torch.Tensor]]) -> tuple[torch.Tensor, torch.Tensor]:
+        """The block on concatenated inputs with one mask each (``PartialConv2d.forward_parts``)."""
+        return self._finish(*self.conv.forward_parts(parts))
+
+    def _finish(self, x: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         if self.bn is not None:
             x = self.bn(x)
         if self.act is not None:
@@ -134,8 +141,7 @@ class PartialConvUNet(nn.Module):
             skip, skip_m = feats[i], masks[i]
             x = F.interpolate(x, scale_factor=2.0, mode="nearest")  # (B, C, 2h, 2w)
             m = F.interpolate(m, scale_factor=2.0, mode="nearest")
-            cat_m = torch.cat([m.expand(-1, x.shape[1], -1, -1), skip_m.expand(-1, skip.shape[1], -1, -1)], 1)
-            x, m = self.decoder[i](torch.cat([x, skip], 1), cat_m)  # (B, C_skip, ...)
+            x, m = self.decoder[i].forward_parts([(x, m), (skip, skip_m)])  # (B, C_skip, ...)
 
         out = (x + 1.0) * 0.5  # back to image units
         return out[..., :h, :w]

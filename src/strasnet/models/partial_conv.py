@@ -20,6 +20,8 @@ their content; the mask itself gets no gradient (it is data, not a function of t
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -65,16 +67,38 @@ class PartialConv2d(nn.Conv2d):
             )
         if mask.shape[1] > 1 and self.groups != 1:
             raise ValueError("PartialConv2d: a per-channel mask needs groups=1")
-        mask = mask.to(x.dtype)
         kh, kw = self.kernel_size
-        window = float(mask.shape[1] * kh * kw)
+        return self._renormalised(x * mask.to(x.dtype), self.mask_sum(mask.to(x.dtype)), mask.shape[1] * kh * kw)
 
+    def forward_parts(self, parts: Sequence[tuple[torch.Tensor, torch.Tensor]]) -> tuple[torch.Tensor, torch.Tensor]:
+        """The convolution of concatenated inputs, each with one mask for all its channels.
+
+        ``parts`` is ``[(x_j (B, C_j, H, W), m_j (B, 1, H, W)), ...]``; the result equals
+        ``forward(cat(x_j), cat(m_j expanded to C_j channels))`` (a per-channel mask of
+        ``sum C_j`` channels), without building that mask: its window sums are
+        ``sum_j C_j * mask_sum(m_j)``, counted in float32 so they stay exact integers.
+        """
+        if not parts:
+            raise ValueError("PartialConv2d.forward_parts: give at least one (x, mask) part")
+        for x, m in parts:
+            if x.dim() != 4 or m.shape != (x.shape[0], 1, *x.shape[-2:]):
+                raise ValueError(f"PartialConv2d.forward_parts: mask {tuple(m.shape)} must be (B, 1, H, W) of x {tuple(x.shape)}")
+        channels = sum(x.shape[1] for x, _ in parts)
+        if channels != self.in_channels:
+            raise ValueError(f"PartialConv2d.forward_parts: the parts have {channels} channels, the layer takes {self.in_channels}")
+        x = torch.cat([x * m.to(x.dtype) for x, m in parts], 1)
+        with torch.no_grad(), torch.autocast(x.device.type, enabled=False):
+            msum = sum(x_j.shape[1] * self.mask_sum(m.float()) for x_j, m in parts)
+        kh, kw = self.kernel_size
+        return self._renormalised(x, msum, channels * kh * kw)
+
+    def _renormalised(self, masked: torch.Tensor, msum: torch.Tensor, window: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """The convolution of the masked input, rescaled by window / msum where msum > 0, plus the bias."""
         with torch.no_grad():
-            msum = self.mask_sum(mask)  # (B, 1, H', W')
-            valid = (msum > 0).to(x.dtype)
-            ratio = window / msum.clamp(min=1e-8) * valid  # 0 where the window saw no valid pixel
+            valid = (msum > 0).to(masked.dtype)
+            ratio = (float(window) / msum.clamp(min=1e-8)).to(masked.dtype) * valid  # 0 where nothing was valid
 
-        raw = F.conv2d(x * mask, self.weight, None, self.stride, self.padding, self.dilation, self.groups)
+        raw = F.conv2d(masked, self.weight, None, self.stride, self.padding, self.dilation, self.groups)
         out = raw * ratio  # (B, C_out, H', W')
         if self.bias is not None:
             out = out + self.bias.view(1, -1, 1, 1) * valid

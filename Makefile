@@ -23,12 +23,13 @@ test-slow: install
 	$(PY) -m pytest -q -m slow
 
 # make bench-accuracy [EXP=ablation/<name>] [SEED=n] [RERUN="ours ..."] [CARRY=REPORT.json] [ALONGSIDE="..."]
-# EXP unset: experiment=bench_cpu, reports/bench-accuracy.*; set: outputs/bench-accuracy-<EXP, / as ->/.
+# EXP unset: experiment=bench_cpu, reports/bench-accuracy.*; set: outputs/bench-accuracy-<EXP, / as ->/,
+# but for the generalisation checks (EXP=generalisation/serosa | generalisation/data_seed_1): reports/.
 ACCURACY := bench-accuracy$(if $(EXP),-$(subst /,-,$(EXP)))
 ALONG = $(if $(ALONGSIDE),--alongside "$(ALONGSIDE)")
 bench-accuracy: install
 	$(STRASNET) bench accuracy --experiment $(or $(EXP),bench_cpu) --name $(ACCURACY) --work outputs/$(ACCURACY) \
-	  --out $(if $(EXP),outputs/$(ACCURACY),reports) $(foreach s,$(or $(SEED),0 1),--seeds $(s)) \
+	  --out $(if $(filter-out generalisation/%,$(EXP)),outputs/$(ACCURACY),reports) $(foreach s,$(or $(SEED),0 1),--seeds $(s)) \
 	  $(foreach r,$(RERUN),--rerun $(r)) $(if $(CARRY),--carry $(CARRY)) $(ALONG)
 
 # oracle_k of reports/bench-accuracy.json trained CEILING_EPOCHS epochs (bench_cpu's ceiling: at

@@ -1,4 +1,4 @@
-"""Backgrounds: procedural mucosa (determinism, look statistics) and folder sources."""
+"""Backgrounds: procedural tissue (determinism, look statistics, the families) and folder sources."""
 
 from __future__ import annotations
 
@@ -43,6 +43,37 @@ def test_procedural_is_vignetted_and_reddish():
         assert max(c.mean() for c in corners) < 0.25 * centre.mean()
         r, g, b = (img[20:76, 24:104, c].mean() for c in range(3))
         assert r > 1.3 * g and r > 1.3 * b  # pink/red mucosa, not grey
+
+
+def test_serosa_is_another_family_drawn_from_the_same_seeds():
+    """serosa shares the mucosa's layers but not its look: pale and yellowish (green near red,
+    where mucosa has red far above both), brighter, and the same seed gives another image."""
+    for seed in range(3):
+        mucosa = procedural_background(np.random.default_rng(seed), 96, 128)
+        np.testing.assert_array_equal(mucosa, procedural_background(np.random.default_rng(seed), 96, 128, "mucosa"))
+        serosa = procedural_background(np.random.default_rng(seed), 96, 128, "serosa")
+        np.testing.assert_array_equal(serosa, procedural_background(np.random.default_rng(seed), 96, 128, "serosa"))
+        centre = (slice(20, 76), slice(24, 104))
+        (mr, mg, _), (sr, sg, sb) = (img[centre].reshape(-1, 3).astype(np.float64).mean(0) for img in (mucosa, serosa))
+        assert sg > 0.7 * sr and mg < 0.6 * mr and sb < sg  # yellowish against pink
+        assert serosa[centre].mean() > mucosa[centre].mean()
+        lum = serosa.astype(np.float64).mean(axis=2)
+        assert lum[:8, :8].mean() < 0.25 * lum[36:60, 48:80].mean()  # the same endoscope border
+
+
+def test_tissue_is_checked_and_named_in_the_provenance(tmp_path):
+    assert BackgroundSource(32, 40).describe() == "procedural"  # the default: as datasets always said
+    source = BackgroundSource(32, 40, tissue="serosa")
+    assert source.describe() == "procedural serosa"
+    np.testing.assert_array_equal(source.sample(np.random.default_rng(3)),
+                                  procedural_background(np.random.default_rng(3), 32, 40, "serosa"))
+    with pytest.raises(BackgroundError, match="'skin'.*mucosa, serosa"):
+        BackgroundSource(32, 40, tissue="skin")
+    with pytest.raises(BackgroundError, match="'skin'"):
+        procedural_background(np.random.default_rng(0), 32, 40, "skin")
+    _write_png(tmp_path / "a.png", _random_rgb(0, 32, 40))
+    with pytest.raises(BackgroundError, match="one or the other"):
+        BackgroundSource(32, 40, folder=tmp_path, tissue="serosa")
 
 
 def test_endoscope_border_shape():

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import hydra
 import pytest
+import yaml
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from lightning.pytorch.callbacks import EarlyStopping
@@ -429,6 +430,10 @@ def test_protocol_dataset_is_reused_only_when_it_matches(tmp_path):
     stamp = (root / "frames.csv").stat().st_mtime_ns
     make_dataset(tmp_path, frames=10, size=(32, 40), seed=0, splits=[0.6, 0.1, 0.3])  # the same shares
     assert (root / "frames.csv").stat().st_mtime_ns == stamp
+    # protocol.tissue: the same frames on another background family are another dataset
+    make_dataset(tmp_path, frames=10, size=(32, 40), seed=0, splits=[0.6, 0.1, 0.3], tissue="serosa")
+    assert (root / "frames.csv").stat().st_mtime_ns != stamp
+    assert yaml.safe_load((root / "meta.yaml").read_text())["source"]["backgrounds"] == "procedural serosa"
 
 
 def test_paper_table_matches_the_bar():

@@ -129,6 +129,15 @@ def test_bad_input_is_a_clear_error_with_no_output_left(tmp_path):
     assert not (tmp_path / "new").exists() and not list(tmp_path.glob(".new*"))
 
 
+def test_generate_draws_the_tissue_asked_for_and_refuses_an_unknown_one(tmp_path):
+    res = _strasnet("generate", str(tmp_path / "s"), "--frames", "3", "--size", "16x20", "--tissue", "serosa")
+    assert res.returncode == 0, res.stderr
+    assert "backgrounds: procedural serosa" in (tmp_path / "s" / "meta.yaml").read_text()
+    res = _strasnet("generate", str(tmp_path / "k"), "--frames", "3", "--size", "16x20", "--tissue", "skin")
+    assert res.returncode == 1 and "'skin'" in res.stderr and "mucosa, serosa" in res.stderr
+    assert "Traceback" not in res.stderr and not (tmp_path / "k").exists()
+
+
 def test_generate_then_check_data_through_the_cli(tmp_path):
     root = tmp_path / "ds"
     res = _strasnet("generate", str(root), "--frames", "6", "--size", "16x20", "--days", "2", "--seed", "1")

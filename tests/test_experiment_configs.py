@@ -247,6 +247,7 @@ def test_ddp_trains_the_bottleneck_on_two_cpu_processes(tmp_path):
 
 
 ABLATIONS = sorted((CONF_DIR / "experiment" / "ablation").glob("*.yaml"))
+GENERALISATIONS = sorted((CONF_DIR / "experiment" / "generalisation").glob("*.yaml"))
 
 
 def flat(node, prefix: str = "") -> dict:
@@ -260,24 +261,33 @@ def flat(node, prefix: str = "") -> dict:
     return out
 
 
+def test_the_generalisation_checks_are_a_data_seed_and_a_tissue():
+    assert [p.stem for p in GENERALISATIONS] == ["data_seed_1", "serosa"]
+
+
 def test_the_ablations_are_the_contracts_set():
     assert [p.stem for p in ABLATIONS] == sorted(["cold", "size_64x80", "noise_t", "hole_sampled", "augment",
                                                   "alpha_a_2_5", "select_mse_ks"])
 
 
-@pytest.mark.parametrize("path", ABLATIONS, ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", ABLATIONS + GENERALISATIONS, ids=lambda p: f"{p.parent.name}/{p.stem}")
 def test_an_ablation_is_bench_cpu_but_for_the_keys_it_sets(path):
-    """Each ablation inherits bench_cpu alone, and composes to bench_cpu's config with exactly its
-    own keys changed, each to the value it sets."""
+    """Each ablation and generalisation check inherits bench_cpu alone, and composes to bench_cpu's
+    config with exactly its own keys changed, each to the value it sets; a generalisation check
+    changes the dataset alone."""
     text = path.read_text()
     assert text.startswith("# @package _global_\n")
     own = yaml.safe_load(text)
     assert own.pop("defaults") == ["/experiment/bench_cpu", "_self_"]
     sets = flat(own)
     base = flat(OmegaConf.to_container(compose_cfg(["stage=bottleneck", "experiment=bench_cpu"])))
-    ablation = flat(OmegaConf.to_container(compose_cfg(["stage=bottleneck", f"experiment=ablation/{path.stem}"])))
+    ablation = flat(OmegaConf.to_container(compose_cfg(["stage=bottleneck",
+                                                        f"experiment={path.parent.name}/{path.stem}"])))
     changed = {k for k in base.keys() | ablation.keys() if base.get(k, "absent") != ablation.get(k, "absent")}
     assert changed == set(sets), path.stem
     assert {k: ablation[k] for k in sets} == sets
     assert isinstance(base["protocol.description"], str) and base["protocol.description"]  # what the report says
-    assert isinstance(sets["protocol.ablation"], str) and sets["protocol.ablation"]  # what its report says it changes
+    what = "protocol.ablation" if path.parent.name == "ablation" else "protocol.generalisation"
+    assert isinstance(sets[what], str) and sets[what]  # what its report says it changes
+    if path.parent.name == "generalisation":
+        assert set(sets) - {what} <= {"protocol.tissue", "protocol.data_seed"}

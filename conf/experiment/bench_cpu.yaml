@@ -32,6 +32,7 @@ protocol:
   frames: 3000
   data_seed: 0    # one fixed benchmark dataset for every training seed
   splits: null    # (train, val, test) shares or frame counts; null: the generator's 80 / 10 / 10
+  tissue: mucosa  # the procedural backgrounds' family: mucosa (STRAS-like) | serosa (a shifted family)
   # the learned rho: 8192 analytic pairs rendered once, 20 one-cycle epochs in steps of 8 pairs,
   # a 4 x 4 sub-pixel output, each instrument's mask from its own joints, in float32
   physical: [data.train_size=8192, data.fresh=false, data.batch_size=8, trainer.max_epochs=20, stage.task.subpixel=4, stage.task.per_instrument=true, stage.task.lr_schedule=onecycle, stage.task.lr=3e-3, stage.task.loss=bce+dice, trainer.precision=32]

@@ -25,7 +25,8 @@ PAPER_TRAINING = {"frames": 20400, "epochs": 100, "size": (570, 760)}
 
 
 def protocol_lines(report: dict) -> list[str]:
-    """The protocol: an ablation's ``protocol.ablation`` (what it changes), the experiment's
+    """The protocol: an ablation's ``protocol.ablation`` (what it changes) or a generalisation
+    check's ``protocol.generalisation`` (its dataset), the experiment's
     ``protocol.description``, and how far its budget is from the paper's training."""
     res, proto = report["results"], report["protocol"]
     run = report["per_seed"][str(report["seeds"][0])].get("epochs") or {}
@@ -35,9 +36,11 @@ def protocol_lines(report: dict) -> list[str]:
     train = proto["frames"] * splits[0] / sum(splits)
     ours = res["image_size"][0] * res["image_size"][1] * train * max(epochs, 1)
     paper = PAPER_TRAINING["size"][0] * PAPER_TRAINING["size"][1] * PAPER_TRAINING["frames"] * PAPER_TRAINING["epochs"]
-    # an ablation's own change (conf/experiment/ablation/<name>.yaml: protocol.ablation)
-    ablation = [f"**Ablation** (experiment `{report['experiment']}`): {proto['ablation'].rstrip()}", ""] \
-        if proto.get("ablation") else []
+    # an ablation's own change (conf/experiment/ablation/<name>.yaml: protocol.ablation), or the
+    # dataset of a generalisation check (conf/experiment/generalisation/<name>.yaml)
+    ablation = [line for key, title in (("ablation", "Ablation"), ("generalisation", "Generalisation check"))
+                if proto.get(key) for line in (f"**{title}** (experiment `{report['experiment']}`): "
+                                               f"{proto[key].rstrip()}", "")]
     return ["", "## The protocol", "", *ablation, proto["description"].rstrip(), "",
             f"The paper trains on {PAPER_TRAINING['frames']} frames at {PAPER_TRAINING['size'][0]} x "
             f"{PAPER_TRAINING['size'][1]} for {PAPER_TRAINING['epochs']} epochs on a GPU: about "

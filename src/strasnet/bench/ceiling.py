@@ -159,7 +159,8 @@ def dataset_of(work: Path, report: dict, seed: int, source: Path) -> Path:
     proto, run = report["protocol"], report["per_seed"][str(seed)]
     fixed = proto.get("data_seed") is not None
     root = make_dataset(work if fixed else work / f"seed{seed}", proto["frames"], tuple(proto["image_size"]),
-                        run.get("data_seed", seed), proto.get("splits") or SPLIT_SHARES)
+                        run.get("data_seed", seed), proto.get("splits") or SPLIT_SHARES,
+                        run.get("tissue") or proto.get("tissue") or "mucosa")
     if run.get("dataset_frames_sha256") not in (None, file_sha256(root / "frames.csv")):
         raise InputError(f"bench ceiling: {root / 'frames.csv'} is not the dataset seed {seed} of {source} ran on")
     return root

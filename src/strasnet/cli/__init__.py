@@ -36,6 +36,9 @@ def generate(
     backgrounds: Optional[Path] = typer.Option(
         None, "--backgrounds", help="Folder of background-only images (default: procedural tissue)."
     ),
+    tissue: str = typer.Option("mucosa", "--tissue", help="The family of the procedural backgrounds: mucosa (STRAS-"
+                               "like, the default) or serosa (pale fat and serosa with few bluish veins; a family "
+                               "the default never makes, for generalisation checks)."),
     robot: Optional[Path] = typer.Option(None, "--robot", help="Robot YAML (default: conf/robot/stras.yaml)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
     preview: bool = typer.Option(True, "--preview/--no-preview", help="Write OUT/preview.png."),
@@ -64,6 +67,13 @@ def generate(
 
     h, w = parse_size(size)
     rob = load_robot(robot) if robot else default_robot()
+    if tissue != "mucosa":
+        from strasnet.data.backgrounds import BackgroundSource
+
+        if backgrounds is not None:
+            raise UsageError(f"--tissue {tissue} draws procedural backgrounds; --backgrounds {backgrounds} brings "
+                             "images of its own: give one or the other")
+        backgrounds = BackgroundSource(h, w, tissue=tissue)  # an unknown family is refused here, by name
     if recording:
         _generate_recording(out, sequence, frames, days, seconds=seconds, fps=fps, log_hz=log_hz, delay=delay,
                             video_start=video_start, size=(h, w), mask_every=mask_every, noise_tau=noise_tau,

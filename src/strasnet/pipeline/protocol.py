@@ -34,6 +34,7 @@ import yaml
 from omegaconf import OmegaConf
 from rich.console import Console
 
+from strasnet.data.backgrounds import BackgroundSource
 from strasnet.data.generate import SPLIT_SHARES, generate_dataset
 from strasnet.data.preview import write_preview
 from strasnet.data.validate import check_data_report
@@ -82,15 +83,19 @@ def ours_start(settings: dict) -> str | None:
 
 
 def make_dataset(out: Path, frames: int, size: tuple[int, int], seed: int,
-                 splits: Sequence[float] = SPLIT_SHARES) -> Path:
+                 splits: Sequence[float] = SPLIT_SHARES, tissue: str = "mucosa") -> Path:
     """Generate (or reuse, when it validates) the semi-synthetic dataset under ``out/data``;
-    ``splits``: the (train, val, test) shares, in any scale (e.g. frame counts)."""
+    ``splits``: the (train, val, test) shares, in any scale (e.g. frame counts); ``tissue``: the
+    procedural backgrounds' family (``strasnet.data.backgrounds.procedural.TISSUES``)."""
     root = out / "data"
+    source = BackgroundSource(*size, tissue=tissue)
     # Checked once: a matching dataset on disk is reused when it validates, else (re)generated.
-    if _matches(root, frames, size, seed, splits) and not check_data_report(root, kind="semisynthetic")[0]:
+    if _matches(root, frames, size, seed, splits, source.describe()) \
+            and not check_data_report(root, kind="semisynthetic")[0]:
         console.print(f"[green]reusing the valid dataset in {root}")
     else:
-        generate_dataset(root, frames=frames, seed=seed, size=size, days=1, splits=splits, overwrite=True)
+        generate_dataset(root, frames=frames, seed=seed, size=size, days=1, backgrounds=source, splits=splits,
+                         overwrite=True)
         if check_data_report(root, kind="semisynthetic")[0]:
             raise SystemExit(f"the generated dataset {root} does not validate")
     write_preview(root, root / "preview.png")
@@ -101,7 +106,8 @@ def _shares(splits: Sequence[float]) -> list[float]:
     return [round(f / sum(splits), 9) for f in splits]
 
 
-def _matches(root: Path, frames: int, size: tuple[int, int], seed: int, splits: Sequence[float]) -> bool:
+def _matches(root: Path, frames: int, size: tuple[int, int], seed: int, splits: Sequence[float],
+             backgrounds: str) -> bool:
     meta = root / "meta.yaml"
     if not meta.is_file():
         return False
@@ -110,7 +116,7 @@ def _matches(root: Path, frames: int, size: tuple[int, int], seed: int, splits: 
     except (yaml.YAMLError, AttributeError):
         return False  # unreadable: not the dataset asked for
     return (source.get("frames") == frames and list(source.get("size", [])) == list(size) and source.get("seed") == seed
-            and _shares(source.get("splits", SPLIT_SHARES)) == _shares(splits))
+            and _shares(source.get("splits", SPLIT_SHARES)) == _shares(splits) and source.get("backgrounds") == backgrounds)
 
 
 def run_protocol(
@@ -157,7 +163,9 @@ def run_protocol(
     t0 = time.perf_counter()
     # protocol.splits: (train, val, test) shares or counts (null: the generator's 80 / 10 / 10)
     splits = settings.get("splits") or SPLIT_SHARES
-    root = make_dataset(Path(data_dir or out).resolve(), frames, size, data_seed, splits)
+    # protocol.tissue: the procedural backgrounds' family (null: the generator's mucosa)
+    tissue = settings.get("tissue") or "mucosa"
+    root = make_dataset(Path(data_dir or out).resolve(), frames, size, data_seed, splits, tissue)
     wall["dataset"] = time.perf_counter() - t0 if previous is None else previous["wall_s"]["dataset"]
 
     common = [f"experiment={experiment}", f"data.image_size=[{size[0]},{size[1]}]", f"seed={seed}"]
@@ -213,6 +221,7 @@ def run_protocol(
     wall["total"] = time.perf_counter() - t0 if previous is None else sum(wall.values())
     results["seed"] = seed
     results["data_seed"] = data_seed
+    results["tissue"] = tissue
     results["dataset_frames_sha256"] = file_sha256(root / "frames.csv")  # which dataset (bench --carry checks it)
     results["torch_threads"] = torch.get_num_threads()
     results["experiment"] = experiment

@@ -8,6 +8,7 @@ network), so a dataset is reproducible from its seed. Its layers are in ``layers
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -26,20 +27,52 @@ from strasnet.data.backgrounds.layers import (
 # vessels and small highlights keep their look (as partial coverage) at 64 x 80 or 96 x 128.
 _MIN_WORK_HEIGHT = 190
 
-# Mucosa colour ramp in linear-ish RGB [0, 1], from deep red to pale pink.
-_MUCOSA_RAMP = np.array(
-    [
-        [0.62, 0.20, 0.17],
-        [0.82, 0.38, 0.32],
-        [0.93, 0.55, 0.47],
-        [0.98, 0.72, 0.64],
-    ],
-    dtype=np.float32,
-)
-_YELLOW_TINT = np.array([0.92, 0.66, 0.45], dtype=np.float32)
-_DEEP_VESSEL = np.array([0.40, 0.10, 0.20], dtype=np.float32)
-_SURFACE_VESSEL = np.array([0.55, 0.06, 0.07], dtype=np.float32)
-_SPECULAR = np.array([1.0, 0.98, 0.96], dtype=np.float32)
+
+
+@dataclass(frozen=True)
+class Tissue:
+    """The colours and amounts of one family of procedural backgrounds (:data:`TISSUES`).
+
+    ``ramp``: the tissue's colour from dark to pale (linear-ish RGB in [0, 1]), indexed by smooth
+    noise around ``tone``; ``tint`` covers the image where a second noise exceeds ``tint_cut``,
+    at most ``tint_amount`` of the way (fat); ``deep`` / ``surface`` the vessels' colours, drawn
+    ``deep_count`` / ``surface_count`` / ``capillary_count`` times (ranges [lo, hi)) with
+    opacities ``vessel_opacity`` (deep, surface, capillaries); ``specular``: the highlights'
+    colour; ``noise``: the sensor noise's std.
+    """
+
+    ramp: tuple[tuple[float, float, float], ...]
+    tone: float
+    tint: tuple[float, float, float]
+    tint_cut: float
+    tint_amount: float
+    deep: tuple[float, float, float]
+    surface: tuple[float, float, float]
+    deep_count: tuple[int, int]
+    surface_count: tuple[int, int]
+    capillary_count: tuple[int, int]
+    vessel_opacity: tuple[float, float, float]
+    specular: tuple[float, float, float] = (1.0, 0.98, 0.96)
+    noise: float = 0.008
+
+
+TISSUES = {
+    # The generator's default: the pink, vascularised mucosa of STRAS frames, from deep red to
+    # pale pink, with a little yellow and many vessels.
+    "mucosa": Tissue(ramp=((0.62, 0.20, 0.17), (0.82, 0.38, 0.32), (0.93, 0.55, 0.47), (0.98, 0.72, 0.64)),
+                     tone=0.55, tint=(0.92, 0.66, 0.45), tint_cut=0.8, tint_amount=0.35,
+                     deep=(0.40, 0.10, 0.20), surface=(0.55, 0.06, 0.07),
+                     deep_count=(3, 7), surface_count=(2, 6), capillary_count=(3, 8),
+                     vessel_opacity=(0.45, 0.75, 0.3)),
+    # A family the default never makes, for generalisation checks: serosa and fat as a
+    # laparoscope sees the abdominal wall, pale beige to cream, largely covered by yellow fat,
+    # with few, bluish veins.
+    "serosa": Tissue(ramp=((0.55, 0.33, 0.22), (0.78, 0.58, 0.44), (0.90, 0.78, 0.62), (0.97, 0.92, 0.80)),
+                     tone=0.6, tint=(0.95, 0.80, 0.35), tint_cut=0.4, tint_amount=0.7,
+                     deep=(0.30, 0.22, 0.42), surface=(0.45, 0.18, 0.30),
+                     deep_count=(1, 4), surface_count=(0, 3), capillary_count=(0, 3),
+                     vessel_opacity=(0.5, 0.6, 0.25), noise=0.012),
+}
 
 
 def endoscope_border(
@@ -89,8 +122,9 @@ def _work_size(height: int, width: int) -> tuple[int, int]:
     return height * f, width * f
 
 
-def procedural_background(rng: np.random.Generator, height: int, width: int) -> np.ndarray:
-    """A tissue-like endoscope image with no instrument, uint8 RGB (height, width, 3).
+def procedural_background(rng: np.random.Generator, height: int, width: int, tissue: str = "mucosa") -> np.ndarray:
+    """A tissue-like endoscope image with no instrument, uint8 RGB (height, width, 3), of the
+    family ``tissue`` (:data:`TISSUES`; the default ``mucosa`` imitates STRAS frames).
 
     Layers, each drawn from ``rng`` in a fixed order (so the same generator state gives the
     same image): mucosa colour from smooth multi-octave noise; soft fold ridges, lit by a
@@ -102,25 +136,30 @@ def procedural_background(rng: np.random.Generator, height: int, width: int) -> 
     """
     if height < 4 or width < 4:
         raise BackgroundError(f"background size {height}x{width}: need at least 4x4 pixels")
+    if tissue not in TISSUES:
+        raise BackgroundError(f"tissue {tissue!r}: choose one of {', '.join(TISSUES)}")
+    style = TISSUES[tissue]
     h, w = _work_size(height, width)
     unit = h / 570.0  # feature sizes are tuned on the native 570 x 760 frame
 
     tone = smooth_noise(rng, h, w, cells=3.0, octaves=4)
-    t = np.clip(0.55 + 0.18 * tone + rng.uniform(-0.08, 0.08), 0.0, 1.0)
-    rgb = ramp(t, _MUCOSA_RAMP)  # (h, w, 3)
-    yellow = np.clip(smooth_noise(rng, h, w, cells=2.0, octaves=2) - 0.8, 0.0, 1.0)
-    rgb = rgb + (_YELLOW_TINT - rgb) * (0.35 * yellow)[..., None]
+    t = np.clip(style.tone + 0.18 * tone + rng.uniform(-0.08, 0.08), 0.0, 1.0)
+    rgb = ramp(t, np.array(style.ramp, dtype=np.float32))  # (h, w, 3)
+    tint = np.clip(smooth_noise(rng, h, w, cells=2.0, octaves=2) - style.tint_cut, 0.0, 1.0)
+    rgb = rgb + (np.array(style.tint, dtype=np.float32) - rgb) * (style.tint_amount * tint)[..., None]
 
     height_field, shade = fold_surface(rng, h, w)
 
-    deep = draw_vessels(rng, h, w, int(rng.integers(3, 7)), 9.0 * unit, blur=4.0 * unit)
-    surface = draw_vessels(rng, h, w, int(rng.integers(2, 6)), 4.0 * unit, blur=0.8 * unit)
-    capillaries = draw_vessels(rng, h, w, int(rng.integers(3, 8)), 1.5 * unit, blur=1.0 * unit)
+    deep = draw_vessels(rng, h, w, int(rng.integers(*style.deep_count)), 9.0 * unit, blur=4.0 * unit)
+    surface = draw_vessels(rng, h, w, int(rng.integers(*style.surface_count)), 4.0 * unit, blur=0.8 * unit)
+    capillaries = draw_vessels(rng, h, w, int(rng.integers(*style.capillary_count)), 1.5 * unit, blur=1.0 * unit)
     # Vessels fade in and out under thicker or thinner mucosa.
     vis = np.clip(0.6 + 0.5 * smooth_noise(rng, h, w, cells=3.0, octaves=2), 0.0, 1.0)
-    rgb = rgb + (_DEEP_VESSEL - rgb) * (0.45 * deep * vis)[..., None]
-    rgb = rgb + (_SURFACE_VESSEL - rgb) * (0.75 * surface * vis)[..., None]
-    rgb = rgb + (_SURFACE_VESSEL - rgb) * (0.3 * capillaries * vis)[..., None]
+    deep_rgb, surface_rgb = (np.array(c, dtype=np.float32) for c in (style.deep, style.surface))
+    a_deep, a_surface, a_capillaries = style.vessel_opacity
+    rgb = rgb + (deep_rgb - rgb) * (a_deep * deep * vis)[..., None]
+    rgb = rgb + (surface_rgb - rgb) * (a_surface * surface * vis)[..., None]
+    rgb = rgb + (surface_rgb - rgb) * (a_capillaries * capillaries * vis)[..., None]
 
     border = _vignette(rng, h, w)
     light = (0.45 + 0.7 * shade) * illumination(rng, h, w) * border
@@ -134,9 +173,9 @@ def procedural_background(rng: np.random.Generator, height: int, width: int) -> 
     # No highlight in the dark border, where the endoscope light does not reach.
     spec = speculars(rng, shade * border, height_field, unit)
     spec = spec * np.clip((border - 0.4) / 0.4, 0.0, 1.0)
-    rgb = rgb + (_SPECULAR - rgb) * spec[..., None]
+    rgb = rgb + (np.array(style.specular, dtype=np.float32) - rgb) * spec[..., None]
 
-    rgb = rgb + 0.008 * rng.standard_normal(rgb.shape, dtype=np.float32)
+    rgb = rgb + style.noise * rng.standard_normal(rgb.shape, dtype=np.float32)
     rgb = cv2.GaussianBlur(rgb, (0, 0), 0.5 * max(unit, 1.0))
     if (h, w) != (height, width):
         rgb = cv2.resize(rgb, (width, height), interpolation=cv2.INTER_AREA)

@@ -9,7 +9,7 @@ import numpy as np
 
 from strasnet.data.backgrounds.augment import Augmentation
 from strasnet.data.backgrounds.files import BackgroundError, fit_to_size, list_background_images, read_rgb
-from strasnet.data.backgrounds.procedural import procedural_background
+from strasnet.data.backgrounds.procedural import TISSUES, procedural_background
 
 # Decoded folder images kept in memory (a folder of real frames may hold thousands).
 _CACHE_SIZE = 64
@@ -18,7 +18,8 @@ _CACHE_SIZE = 64
 class BackgroundSource:
     """Backgrounds of one size: procedural ones, or the images of a folder.
 
-    With ``folder=None`` every call of :meth:`sample` draws a new procedural image. With a
+    With ``folder=None`` every call of :meth:`sample` draws a new procedural image of the family
+    ``tissue`` (``procedural.TISSUES``: ``mucosa``, the default, or ``serosa``). With a
     folder, every image file in it (sorted by name) is a candidate; :meth:`sample` picks one
     uniformly with ``rng``, fits it to the size (cover and centre crop), and applies
     ``augmentation`` if given (``Augmentation.heavy()`` for the one-image phantom case). The
@@ -32,8 +33,15 @@ class BackgroundSource:
         width: int,
         folder: str | Path | None = None,
         augmentation: Augmentation | None = None,
+        tissue: str = "mucosa",
     ) -> None:
+        if tissue not in TISSUES:
+            raise BackgroundError(f"tissue {tissue!r}: choose one of {', '.join(TISSUES)}")
+        if folder is not None and tissue != "mucosa":
+            raise BackgroundError(f"tissue {tissue!r} is a family of procedural backgrounds; a folder ({folder}) "
+                                  "brings its own images: give one or the other")
         self.height, self.width = int(height), int(width)
+        self.tissue = tissue
         self.folder = None if folder is None else Path(folder)
         self.augmentation = augmentation
         self.files: list[Path] = []
@@ -55,7 +63,8 @@ class BackgroundSource:
 
     def describe(self) -> str:
         """Provenance for a dataset's metadata."""
-        what = "procedural" if self.folder is None else str(self.folder)
+        what = ("procedural" if self.tissue == "mucosa" else f"procedural {self.tissue}") if self.folder is None \
+            else str(self.folder)
         if self.augmentation is not None:
             what += f", augmented {self.augmentation}"
         return what
@@ -75,7 +84,7 @@ class BackgroundSource:
     def sample(self, rng: np.random.Generator) -> np.ndarray:
         """One background, uint8 RGB (height, width, 3), drawn from ``rng``."""
         if self.folder is None:
-            img = procedural_background(rng, self.height, self.width)
+            img = procedural_background(rng, self.height, self.width, self.tissue)
             if self.augmentation is not None:
                 img = self.augmentation(rng, img, self.height, self.width)
             return img

@@ -5,8 +5,7 @@ the previous one's output from a bounded queue, in input order::
 
     decode (batches of ``batch`` frames; 1 for the lowest latency)
       -> preprocess (resize to the model's size, [0, 1] tensors) + psi (:class:`Predictor`:
-         ensemble / augmentation), a batch at a time
-      -> fit score of the batch (when the model file has the decoder part)
+         ensemble / augmentation) + fit score, a batch at a time
       -> temporal filter and the CSV rows, frame by frame in order (reset at a new clip or a
          gap), in the calling thread
       -> drawing (the overlay at the frame's own size) -> encoding (mp4 or PNGs)
@@ -48,7 +47,7 @@ from strasnet.inference.sources import DEFAULT_FPS, Frame, FrameSource, open_sou
 PARTS = ("decode", "preprocess", "psi", "fit_score", "filter", "drawing", "encoding")
 QUEUE_BATCHES = 2  # decoded batches waiting for psi, and psi's results waiting for the filter
 QUEUE_FRAMES = 32  # frames waiting to be drawn, and drawn frames waiting to be encoded
-CONCURRENT = ("the parts run concurrently, in threads of their own (decode | preprocess + psi | fit_score | filter "
+CONCURRENT = ("the parts run concurrently, in threads of their own (decode | preprocess + psi + fit_score | filter "
               "| drawing | encoding): each part's seconds are its busy time in its thread, so they add up to more "
               "than wall_s, and the end-to-end frames_per_s (frames / wall_s) is bounded by the slowest stage "
               "and by the cores they share")
@@ -98,26 +97,15 @@ def run_fields(predictor: Predictor, cfg: DictConfig, filt_cfg: Any) -> dict[str
 def infer_batch(predictor: Predictor, clock: Clock, rgbs: list) -> tuple:
     """psi on a batch of RGB frames, timed by ``clock``'s parts: the joints (B, n) in physical units,
     their std (or None) and the fit score (or None: a model file without the decoder part)."""
-    x, k, std, k_norm = psi_batch(predictor, clock, rgbs)
-    return k, std, score_batch(predictor, clock, x, k_norm)
-
-
-def psi_batch(predictor: Predictor, clock: Clock, rgbs: list) -> tuple:
-    """The preprocessed frames x, the joints (B, n) in physical units, their std (or None) and the
-    normalised joints the fit score takes."""
     with clock.part("preprocess"):
         x = image_batch(rgbs, predictor.image_size)
     with clock.part("psi"):
         k, std, k_norm = predictor.joints(x)
-    return x, k, std, k_norm
-
-
-def score_batch(predictor: Predictor, clock: Clock, x, k_norm):
-    """The fit score of a batch (None without the decoder part), timed as ``fit_score``."""
-    if predictor.scorer is None:
-        return None
-    with clock.part("fit_score"):
-        return predictor.fit(x, k_norm)
+    fit = None
+    if predictor.scorer is not None:
+        with clock.part("fit_score"):
+            fit = predictor.fit(x, k_norm)
+    return k, std, fit
 
 
 def size_note(frame_size: tuple[int, int], model_size: tuple[int, int]) -> str | None:
@@ -153,27 +141,21 @@ def _loop(source: FrameSource, predictor: Predictor, cfg: DictConfig, filt, log:
     raw, frame_size, last_clip = cfg.overlay.draw == "raw", None, None
 
     def infer(batch: list[Frame]):
-        return batch, *psi_batch(predictor, clock, [f.rgb for f in batch])
-
-    def score(item):
-        batch, x, k, std, k_norm = item
-        return batch, k, std, score_batch(predictor, clock, x, k_norm)
+        return (batch, *infer_batch(predictor, clock, [f.rgb for f in batch]))
 
     def encode(img) -> None:
         _timed(clock, "encoding", drawer.write, img)
         advance(1)
 
     with Pipeline() as pipe:
-        decoded, inferred, scored = (pipe.queue(QUEUE_BATCHES) for _ in range(3))
+        decoded, inferred = pipe.queue(QUEUE_BATCHES), pipe.queue(QUEUE_BATCHES)
         pipe.source("decode", _batches(source, int(cfg.batch), clock), decoded)
         pipe.stage("psi", infer, decoded, inferred)
-        # the fit score in a thread of its own: it scores a batch while psi takes the next one
-        pipe.stage("fit_score", score, inferred, scored)
         if drawer is not None:
             to_draw, drawn = pipe.queue(QUEUE_FRAMES), pipe.queue(QUEUE_FRAMES)
             pipe.stage("drawing", lambda item: _timed(clock, "drawing", drawer.draw, *item), to_draw, drawn)
             pipe.stage("encoding", encode, drawn)
-        for batch, k, std, fit in pipe.items(scored):
+        for batch, k, std, fit in pipe.items(inferred):
             if frame_size is None:
                 frame_size = tuple(batch[0].rgb.shape[:2])
             for i, frame in enumerate(batch):

@@ -60,6 +60,7 @@ def test_the_accuracy_report_by_hand(accuracy_report, tmp_path):
 
 
 def test_an_ablations_report_says_what_it_changes(accuracy_report):
+    """An ablation's sentence, or a generalisation check's, above the protocol's description."""
     plain = to_markdown(accuracy_report).split("## The protocol")[1]
     assert "**Ablation**" not in plain
     report = {**accuracy_report, "experiment": "ablation/cold",
@@ -67,6 +68,12 @@ def test_an_ablations_report_says_what_it_changes(accuracy_report):
     section = to_markdown(report).split("## The protocol")[1]
     assert section.index("**Ablation** (experiment `ablation/cold`): Ours from the trunk's weights.") \
         < section.index(accuracy_report["protocol"]["description"].split()[0])
+    assert "**Generalisation check**" not in plain
+    report = {**accuracy_report, "experiment": "generalisation/serosa",
+              "protocol": {**accuracy_report["protocol"], "tissue": "serosa", "generalisation": "Serosa backgrounds."}}
+    section = to_markdown(report).split("## The protocol")[1]
+    assert "**Generalisation check** (experiment `generalisation/serosa`): Serosa backgrounds." in section
+    assert "**Ablation**" not in section
 
 
 def test_the_ceiling_report_reads_the_shares_against_the_longer_oracle(accuracy_report):

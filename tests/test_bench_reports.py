@@ -73,6 +73,7 @@ def test_an_ablations_report_says_what_it_changes(accuracy_report):
               "protocol": {**accuracy_report["protocol"], "tissue": "serosa", "generalisation": "Serosa backgrounds."}}
     section = to_markdown(report).split("## The protocol")[1]
     assert "**Generalisation check** (experiment `generalisation/serosa`): Serosa backgrounds." in section
+    assert "on procedural serosa backgrounds" in to_markdown(report) and "procedural mucosa" in to_markdown(accuracy_report)
     assert "**Ablation**" not in section
 
 

@@ -63,7 +63,7 @@ def results_lines(report: dict) -> list[str]:
         f"`{report['command']}` (experiment `{report['experiment']}`), {report['created']}; training "
         f"seeds {seeds}. One dataset (data seed {first['data_seed']}) of "
         f"{proto['frames']} frames at {res['image_size'][0]} x {res['image_size'][1]} ({split_text(proto)} "
-        f"train/val/test); each seed trains every stage and evaluates once on the "
+        f"train/val/test) on procedural {first.get('tissue') or proto.get('tissue') or 'mucosa'} backgrounds; each seed trains every stage and evaluates once on the "
         f"{res['n_frames']} test frames.",
         "",
         "MAE in physical units (lower is better); IoU of the re-projected masks, rendered by the "

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from strasnet.bench.accuracy_results import REGRESSORS, instruments_of
 from strasnet.bench.paper import table_ii
+from strasnet.data.backgrounds import DEFAULT_TISSUE
 from strasnet.data.generate import SPLIT_SHARES
 from strasnet.evaluation.paired import LEVEL, RESAMPLES, paired_cells
 from strasnet.evaluation.tables import (LABELS, ORACLE, fmt, gain_share_markdown, mae_key, md_table, metric_columns,
@@ -63,7 +64,7 @@ def results_lines(report: dict) -> list[str]:
         f"`{report['command']}` (experiment `{report['experiment']}`), {report['created']}; training "
         f"seeds {seeds}. One dataset (data seed {first['data_seed']}) of "
         f"{proto['frames']} frames at {res['image_size'][0]} x {res['image_size'][1]} ({split_text(proto)} "
-        f"train/val/test) on procedural {first.get('tissue') or proto.get('tissue') or 'mucosa'} backgrounds; each seed trains every stage and evaluates once on the "
+        f"train/val/test) on procedural {first.get('tissue') or proto.get('tissue') or DEFAULT_TISSUE} backgrounds; each seed trains every stage and evaluates once on the "
         f"{res['n_frames']} test frames.",
         "",
         "MAE in physical units (lower is better); IoU of the re-projected masks, rendered by the "

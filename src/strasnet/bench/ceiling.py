@@ -26,6 +26,7 @@ import yaml
 from strasnet.bench.accuracy_report import bar_lines
 from strasnet.bench.accuracy_results import check_bar, curve_of, instruments_of, mean_results
 from strasnet.bench.machine import cpu_model, versions
+from strasnet.data.backgrounds import DEFAULT_TISSUE
 from strasnet.data.generate import SPLIT_SHARES
 from strasnet.errors import InputError, UsageError
 from strasnet.evaluation.tables import (LABELS, ORACLE, RAW, fmt, gain_share_markdown, gain_shares, md_table,
@@ -160,7 +161,7 @@ def dataset_of(work: Path, report: dict, seed: int, source: Path) -> Path:
     fixed = proto.get("data_seed") is not None
     root = make_dataset(work if fixed else work / f"seed{seed}", proto["frames"], tuple(proto["image_size"]),
                         run.get("data_seed", seed), proto.get("splits") or SPLIT_SHARES,
-                        run.get("tissue") or proto.get("tissue") or "mucosa")
+                        run.get("tissue") or proto.get("tissue") or DEFAULT_TISSUE)
     if run.get("dataset_frames_sha256") not in (None, file_sha256(root / "frames.csv")):
         raise InputError(f"bench ceiling: {root / 'frames.csv'} is not the dataset seed {seed} of {source} ran on")
     return root

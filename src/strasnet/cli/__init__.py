@@ -62,14 +62,13 @@ def generate(
                                                     "backgrounds.mp4 (default: the video's)."),
 ) -> None:
     """Generate a semi-synthetic dataset: sample k, render, blend onto backgrounds, add k_s noise."""
+    from strasnet.data.backgrounds import DEFAULT_TISSUE, BackgroundSource
     from strasnet.data.generate import generate_dataset  # VTK and torch: only when generating
     from strasnet.data.preview import write_preview
 
     h, w = parse_size(size)
     rob = load_robot(robot) if robot else default_robot()
-    if tissue != "mucosa":
-        from strasnet.data.backgrounds import BackgroundSource
-
+    if tissue != DEFAULT_TISSUE:
         if backgrounds is not None:
             raise UsageError(f"--tissue {tissue} draws procedural backgrounds; --backgrounds {backgrounds} brings "
                              "images of its own: give one or the other")

@@ -67,8 +67,9 @@ class PartialConv2d(nn.Conv2d):
             )
         if mask.shape[1] > 1 and self.groups != 1:
             raise ValueError("PartialConv2d: a per-channel mask needs groups=1")
+        mask = mask.to(x.dtype)
         kh, kw = self.kernel_size
-        return self._renormalised(x * mask.to(x.dtype), self.mask_sum(mask.to(x.dtype)), mask.shape[1] * kh * kw)
+        return self._renormalised(x * mask, self.mask_sum(mask), mask.shape[1] * kh * kw)
 
     def forward_parts(self, parts: Sequence[tuple[torch.Tensor, torch.Tensor]]) -> tuple[torch.Tensor, torch.Tensor]:
         """The convolution of concatenated inputs, each with one mask for all its channels.

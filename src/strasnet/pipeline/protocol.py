@@ -34,7 +34,7 @@ import yaml
 from omegaconf import OmegaConf
 from rich.console import Console
 
-from strasnet.data.backgrounds import BackgroundSource
+from strasnet.data.backgrounds import DEFAULT_TISSUE, BackgroundSource
 from strasnet.data.generate import SPLIT_SHARES, generate_dataset
 from strasnet.data.preview import write_preview
 from strasnet.data.validate import check_data_report
@@ -83,7 +83,7 @@ def ours_start(settings: dict) -> str | None:
 
 
 def make_dataset(out: Path, frames: int, size: tuple[int, int], seed: int,
-                 splits: Sequence[float] = SPLIT_SHARES, tissue: str = "mucosa") -> Path:
+                 splits: Sequence[float] = SPLIT_SHARES, tissue: str = DEFAULT_TISSUE) -> Path:
     """Generate (or reuse, when it validates) the semi-synthetic dataset under ``out/data``;
     ``splits``: the (train, val, test) shares, in any scale (e.g. frame counts); ``tissue``: the
     procedural backgrounds' family (``strasnet.data.backgrounds.procedural.TISSUES``)."""
@@ -164,7 +164,7 @@ def run_protocol(
     # protocol.splits: (train, val, test) shares or counts (null: the generator's 80 / 10 / 10)
     splits = settings.get("splits") or SPLIT_SHARES
     # protocol.tissue: the procedural backgrounds' family (null: the generator's mucosa)
-    tissue = settings.get("tissue") or "mucosa"
+    tissue = settings.get("tissue") or DEFAULT_TISSUE
     root = make_dataset(Path(data_dir or out).resolve(), frames, size, data_seed, splits, tissue)
     wall["dataset"] = time.perf_counter() - t0 if previous is None else previous["wall_s"]["dataset"]
 

@@ -19,11 +19,13 @@ from strasnet.data.backgrounds.files import (
     list_background_images,
     read_rgb,
 )
-from strasnet.data.backgrounds.procedural import endoscope_border, procedural_background
+from strasnet.data.backgrounds.procedural import DEFAULT_TISSUE, TISSUES, endoscope_border, procedural_background
 from strasnet.data.backgrounds.source import BackgroundSource
 
 __all__ = [
+    "DEFAULT_TISSUE",
     "IMAGE_SUFFIXES",
+    "TISSUES",
     "Augmentation",
     "BackgroundError",
     "BackgroundSource",

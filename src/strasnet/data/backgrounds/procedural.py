@@ -56,6 +56,7 @@ class Tissue:
     noise: float = 0.008
 
 
+DEFAULT_TISSUE = "mucosa"  # what datasets were drawn from before there were families
 TISSUES = {
     # The generator's default: the pink, vascularised mucosa of STRAS frames, from deep red to
     # pale pink, with a little yellow and many vessels.
@@ -122,7 +123,8 @@ def _work_size(height: int, width: int) -> tuple[int, int]:
     return height * f, width * f
 
 
-def procedural_background(rng: np.random.Generator, height: int, width: int, tissue: str = "mucosa") -> np.ndarray:
+def procedural_background(rng: np.random.Generator, height: int, width: int,
+                          tissue: str = DEFAULT_TISSUE) -> np.ndarray:
     """A tissue-like endoscope image with no instrument, uint8 RGB (height, width, 3), of the
     family ``tissue`` (:data:`TISSUES`; the default ``mucosa`` imitates STRAS frames).
 

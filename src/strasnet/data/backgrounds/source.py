@@ -9,7 +9,7 @@ import numpy as np
 
 from strasnet.data.backgrounds.augment import Augmentation
 from strasnet.data.backgrounds.files import BackgroundError, fit_to_size, list_background_images, read_rgb
-from strasnet.data.backgrounds.procedural import TISSUES, procedural_background
+from strasnet.data.backgrounds.procedural import DEFAULT_TISSUE, TISSUES, procedural_background
 
 # Decoded folder images kept in memory (a folder of real frames may hold thousands).
 _CACHE_SIZE = 64
@@ -33,11 +33,11 @@ class BackgroundSource:
         width: int,
         folder: str | Path | None = None,
         augmentation: Augmentation | None = None,
-        tissue: str = "mucosa",
+        tissue: str = DEFAULT_TISSUE,
     ) -> None:
         if tissue not in TISSUES:
             raise BackgroundError(f"tissue {tissue!r}: choose one of {', '.join(TISSUES)}")
-        if folder is not None and tissue != "mucosa":
+        if folder is not None and tissue != DEFAULT_TISSUE:
             raise BackgroundError(f"tissue {tissue!r} is a family of procedural backgrounds; a folder ({folder}) "
                                   "brings its own images: give one or the other")
         self.height, self.width = int(height), int(width)
@@ -63,7 +63,7 @@ class BackgroundSource:
 
     def describe(self) -> str:
         """Provenance for a dataset's metadata."""
-        what = ("procedural" if self.tissue == "mucosa" else f"procedural {self.tissue}") if self.folder is None \
+        what = ("procedural" if self.tissue == DEFAULT_TISSUE else f"procedural {self.tissue}") if self.folder is None \
             else str(self.folder)
         if self.augmentation is not None:
             what += f", augmented {self.augmentation}"

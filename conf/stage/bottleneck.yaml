@@ -41,6 +41,11 @@ stage:
     # + pixel_weight * mean |x_hat - x| in L_r (0: the paper's perceptual loss alone); see
     # docs/networks.md "Colour of x_hat"
     pixel_weight: 0.0
+    # the training L_r's per-pixel weight: this share of it is split equally between the
+    # instruments of the frame, each over the grid cells its k_s silhouette touches, so that a
+    # small instrument counts as much as a large one (src/strasnet/losses/instrument_balance.py);
+    # 0: the paper's mean over the image. Validation and the criteria keep the plain mean.
+    instrument_balance: 0.0
     weight_decay: ${weight_decay}  # one value for the three regressors (conf/config.yaml)
     decoupled_weight_decay: ${decoupled_weight_decay}
     lr_schedule: cosine            # cosine | constant

@@ -251,31 +251,49 @@ class PerceptualLoss(nn.Module):
         with torch.no_grad():
             return self.features(target)
 
-    def per_frame(self, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    def per_frame(self, pred: torch.Tensor, target: torch.Tensor, weight: torch.Tensor | None = None) -> torch.Tensor:
         """The loss of every frame on its own: (B, 3, H, W) x 2 -> (B,); its mean over the batch
-        is ``self(pred, target)`` (every frame has the same number of feature values)."""
-        if pred.shape != target.shape:
-            raise ValueError(f"PerceptualLoss: pred {tuple(pred.shape)} and target {tuple(target.shape)} differ")
-        return self.per_frame_of_features(self.features(pred), self.features(target), pred, target)
+        is ``self(pred, target, weight)`` (every frame has the same number of feature values)."""
+        self._check(pred, target, weight)
+        return self.per_frame_of_features(self.features(pred), self.features(target), pred, target, weight)
 
     def per_frame_of_features(self, fa: Sequence[torch.Tensor], fb: Sequence[torch.Tensor], pred: torch.Tensor,
-                              target: torch.Tensor) -> torch.Tensor:
+                              target: torch.Tensor, weight: torch.Tensor | None = None) -> torch.Tensor:
         """:meth:`per_frame` from the features of ``pred`` and ``target`` (``self.features``), so a
         target's features can serve several predictions. The differences are taken in float32
-        (features computed under bf16 autocast are cast first)."""
+        (features computed under bf16 autocast are cast first). ``weight`` (B, 1, H, W): a
+        weight per pixel, of mean 1 in each frame for the loss to keep its scale (e.g.
+        :func:`~strasnet.losses.instrument_balance.instrument_balance_weight`); each layer's
+        squared difference, averaged over its channels, is weighed by it pooled to the layer's
+        size (area averages)."""
         l1 = self.extractor is None and self.pixel == "l1"
         total = pred.new_zeros(pred.shape[0], dtype=torch.float32)
         for w, a, b in zip(self.layer_weights, fa, fb):
             diff = a.float() - b.float()  # (B, C_l, H_l, W_l)
             d = diff.abs() if l1 else diff.square()
+            if weight is not None:
+                d = d.mean(1, keepdim=True) * F.adaptive_avg_pool2d(weight.float(), d.shape[-2:])
             total = total + w * d.flatten(1).mean(1)
         if self.pixel_weight:
-            total = total + self.pixel_weight * (pred.float() - target.float()).abs().flatten(1).mean(1)
+            d = (pred.float() - target.float()).abs()
+            total = total + self.pixel_weight * (d if weight is None else d * weight.float()).flatten(1).mean(1)
         return total
 
-    def forward(self, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    @staticmethod
+    def _check(pred: torch.Tensor, target: torch.Tensor, weight: torch.Tensor | None) -> None:
         if pred.shape != target.shape:
             raise ValueError(f"PerceptualLoss: pred {tuple(pred.shape)} and target {tuple(target.shape)} differ")
+        if weight is not None and (weight.dim() != 4 or weight.shape[1] != 1 or weight.shape[0] != pred.shape[0]
+                                   or weight.shape[-2:] != pred.shape[-2:]):
+            raise ValueError(f"PerceptualLoss: weight must be (B, 1, H, W) = {(pred.shape[0], 1, *pred.shape[-2:])}, "
+                             f"got {tuple(weight.shape)}")
+
+    def forward(self, pred: torch.Tensor, target: torch.Tensor, weight: torch.Tensor | None = None) -> torch.Tensor:
+        """L_r of a batch, a scalar; ``weight`` (B, 1, H, W) as in :meth:`per_frame_of_features`."""
+        self._check(pred, target, weight)
+        if weight is not None:
+            return self.per_frame_of_features(self.features(pred), self.target_features(target), pred, target,
+                                              weight).mean()
         loss = self.distance(self.features(pred), self.target_features(target))
         if self.pixel_weight:
             loss = loss + self.pixel_weight * F.l1_loss(pred, target)

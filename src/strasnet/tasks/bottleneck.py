@@ -5,6 +5,8 @@ rho, beta, phi. rho (physical module) and beta (backgroundizer) are frozen. Per 
 one step each (manual optimisation, two Adam optimisers):
   1. psi on  alpha_a L_a(k_hat, k_s) + alpha_r L_r   (gradient through phi and rho into psi)
   2. phi on  L_r with k_hat detached                 (phi learns to paint instruments on x_b)
+The training L_r may weigh each instrument by its own area (``instrument_balance``); validation
+and every criterion use the plain mean over the image.
 Both steps come from one forward and one backward (see :meth:`BottleneckTask.step_losses`).
 Label-free selection: ``val/select`` is the criterion ``stage.task.select`` names; by default
 ``select`` = alpha_a L_a + alpha_r L_r on the validation split. Beside the regressors' criteria
@@ -30,6 +32,7 @@ import torch
 
 from strasnet.errors import UsageError
 from strasnet.evaluation.criteria import foreground, union
+from strasnet.losses.instrument_balance import cells_to_regions, instrument_balance_weight, instrument_cells
 from strasnet.losses.perceptual import PerceptualLoss
 from strasnet.models.backgroundizer import Backgroundizer, canonical_expansion, expansion_options
 from strasnet.models.bottleneck import KinematicBottleneck
@@ -92,6 +95,7 @@ class BottleneckTask(RegressionTask):
         perceptual_backbone: str = D["perceptual_backbone"],
         perceptual_weights: str | None = D["perceptual_weights"],
         pixel_weight: float = D["pixel_weight"],
+        instrument_balance: float = D["instrument_balance"],
         weight_decay: float = D["weight_decay"],
         decoupled_weight_decay: bool = D["decoupled_weight_decay"],
         lr_schedule: str = D["lr_schedule"],
@@ -117,6 +121,9 @@ class BottleneckTask(RegressionTask):
         self.model = KinematicBottleneck(psi, rho, beta, phi)
         self.loss_r = PerceptualLoss(backbone=perceptual_backbone, weights=perceptual_weights, defer_weights=True,
                                      pixel_weight=pixel_weight)
+        if not 0.0 <= instrument_balance <= 1.0:
+            raise UsageError(f"stage.task.instrument_balance={instrument_balance}: expected a share in [0, 1]")
+        self._cells: dict[bytes, torch.Tensor] = {}  # k_s bytes -> (I, rows, cols): reconstruction_weight
         self.frozen_phi = FrozenCopies(self.criteria_spec["frozen_epochs"])  # not parameters of the task
         # x_b of each dataset frame, computed once per fit (tasks/background_cache.py); "off": every step
         self.backgrounds = None if xb_cache == OFF else BackgroundCache(xb_cache, xb_cache_max_gb * 1e9)
@@ -219,8 +226,25 @@ class BottleneckTask(RegressionTask):
             alpha_r = 0.0
         out = self.model(x, batch["ks"], mask_grad_scale=alpha_r, x_b=self.background_of(batch)[0])
         l_a = self.loss_a(out.k_hat, batch["ks_norm"])
-        l_r = self.loss_r(out.x_hat, x)
+        l_r = self.loss_r(out.x_hat, x, self.reconstruction_weight(batch["ks"]))
         return l_a, l_r, alpha_a * l_a + alpha_r * l_r, alpha_a * l_a + l_r
+
+    @torch.no_grad()
+    def reconstruction_weight(self, ks: torch.Tensor) -> torch.Tensor | None:
+        """The per-pixel weight of the training L_r (``instrument_balance``; None at 0, the paper's
+        mean over the image): each instrument's share spread over the grid cells of beta's hole
+        that its silhouette at k_s touches (:mod:`strasnet.losses.instrument_balance`). The cells
+        of each k_s are rendered once per fit and kept (a few bytes a frame)."""
+        balance = self.hparams.instrument_balance
+        if not balance:
+            return None
+        keys = [row.tobytes() for row in ks.detach().float().cpu().numpy()]
+        todo = [i for i, key in enumerate(keys) if key not in self._cells]
+        if todo:
+            cells = instrument_cells(self.eval_renderer.hard(ks[todo]), *self.model.beta.grid).cpu()
+            self._cells.update((keys[i], c) for i, c in zip(todo, cells))
+        cells = torch.stack([self._cells[key] for key in keys]).to(ks.device)
+        return instrument_balance_weight(cells_to_regions(cells, *self.image_size), balance)
 
     def completed_batches(self) -> int | None:
         """Training batches completed in this fit (a resumed fit counts those before it); None

@@ -23,7 +23,7 @@ from strasnet.bench.accuracy_results import check_bar, mean_results, report_name
 from strasnet.bench.paper import table_ii
 from strasnet.errors import InputError, UserError
 from strasnet.paths import CONF_DIR
-from strasnet.pipeline.budget import epoch_overrides
+from strasnet.pipeline.budget import ceiling_overrides, early_stopping, epoch_overrides
 from strasnet.pipeline.protocol import protocol_settings
 
 KEYS = ("t_mae_mm", "r_mae_deg", "b_mae_mm", "iou")
@@ -218,10 +218,13 @@ def test_every_protocol_gives_every_regressor_the_same_budget(experiment):
     """Ours' warm start and bottleneck epochs add up to the baselines' epochs; the ceiling gets at
     least as many, and its early stopping composes into a Lightning callback."""
     settings = protocol_settings(experiment)
-    epochs = {k: [o for o in v if o.startswith("trainer.max_epochs=")] for k, v in epoch_overrides(settings).items()}
+    least = "trainer.max_epochs=" if settings.get("converge") is None else "+trainer.min_epochs="
+    epochs = {k: [o for o in v if o.startswith("trainer.max_epochs=" if k == "ours_warm" else least)]
+              for k, v in epoch_overrides(settings).items() if k != "oracle_k"}
     n = {k: int(v[0].split("=")[1]) for k, v in epochs.items()}
     assert n["bsup_ks"] == n["bsup_soft_ks"] == n["ours"] + n.get("ours_warm", 0) == settings["budget"]
-    assert n["oracle_k"] >= settings["budget"]
+    cap = [o for o in epoch_overrides(settings)["oracle_k"] if o.startswith("trainer.max_epochs=")]
+    assert int(cap[0].split("=")[1]) >= settings["budget"]
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         cfg = compose("config", overrides=[f"experiment={experiment}", "stage=baseline",
@@ -229,6 +232,39 @@ def test_every_protocol_gives_every_regressor_the_same_budget(experiment):
     stop = hydra.utils.instantiate(cfg.callbacks.early_stopping)
     assert isinstance(stop, EarlyStopping) and stop.monitor == "val/select" and stop.patience == settings["ceiling"]["patience"]
     assert cfg.trainer.min_epochs == settings["budget"]
+
+
+def test_converge_trains_every_label_free_regressor_to_its_own_patience_rule():
+    """protocol.converge: the baselines and ours' bottleneck each to the convergence of its own
+    val/select, at least the budget, one cap of psi epochs for all (ours' warm start counted); the
+    ceiling never shorter than the longest of them."""
+    settings = {"budget": 4, "ours_init": "bsup_soft_ks", "ours_warm": 1, "ceiling": {"max_epochs": 8, "patience": 2},
+                "converge": {"max_epochs": 9, "patience": 3}}
+    epochs = epoch_overrides(settings)
+    stop = early_stopping(3)
+    assert epochs["bsup_ks"] == epochs["bsup_soft_ks"] == ["trainer.max_epochs=9", "+trainer.min_epochs=4", stop]
+    assert epochs["ours_warm"] == ["trainer.max_epochs=1"]
+    assert epochs["ours"] == ["trainer.max_epochs=8", "+trainer.min_epochs=3", stop]  # 1 + 8 = the cap of 9
+    assert epochs["oracle_k"] == ["trainer.max_epochs=8", "+trainer.min_epochs=4", early_stopping(2)]
+    assert ceiling_overrides(settings, 12) == ["trainer.max_epochs=12", "+trainer.min_epochs=12", early_stopping(2)]
+    assert ceiling_overrides(settings, 6)[:2] == ["trainer.max_epochs=8", "+trainer.min_epochs=6"]
+    for bad in ({"max_epochs": 3, "patience": 3}, {"max_epochs": 9, "patience": 0}, {"max_epochs": "9", "patience": 1}):
+        with pytest.raises(UserError, match="protocol.converge"):
+            epoch_overrides({**settings, "converge": bad})
+    off = epoch_overrides({k: v for k, v in settings.items() if k != "converge"})
+    assert off["bsup_ks"] == ["trainer.max_epochs=4"] and off["ours"] == ["trainer.max_epochs=3"]
+
+
+def test_the_converge_ablation_composes_its_early_stopping():
+    settings = protocol_settings("ablation/converge")
+    assert settings["converge"] == {"max_epochs": 30, "patience": 3} and settings["budget"] == 11
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose("config", overrides=["experiment=ablation/converge", "stage=bottleneck", *settings["ours"],
+                                           *epoch_overrides(settings)["ours"]])
+    stop = hydra.utils.instantiate(cfg.callbacks.early_stopping)
+    assert (cfg.trainer.max_epochs, cfg.trainer.min_epochs) == (27, 8) and stop.patience == 3
+    assert stop.monitor == cfg.stage.monitor == "val/select" and cfg.stage.task.select == "loss_r_frozen0"
 
 
 def test_the_report_says_where_ours_started(tmp_path):

@@ -44,7 +44,8 @@ def test_a_value_read_back_as_null_prints_as_a_dash(capsys):
 def test_the_demo_says_each_regressors_training_and_whether_the_ceiling_converged(capsys):
     """compute_table of two hand-made runs: ours' row adds its warm start to its bottleneck fit;
     the ceiling says whether its patience rule stopped it."""
-    from strasnet.pipeline.budget import compute_table
+    from strasnet.evaluation.tables import LABELS
+    from strasnet.pipeline.budget import compute_rows, compute_table
 
     settings = {"budget": 4, "ours_init": "bsup_soft_ks", "ours_warm": 1, "ceiling": {"max_epochs": 8, "patience": 2}}
     fits = {"bsup_ks": {"epochs": 4, "train_batches": 40}, "bsup_soft_ks": {"epochs": 4, "train_batches": 40},
@@ -60,3 +61,13 @@ def test_the_demo_says_each_regressors_training_and_whether_the_ceiling_converge
     assert "oracle_k 6 60 15 stopped by its patience rule: converged" in lines
     fits["oracle_k"] = {"epochs": 8, "train_batches": 80, "stopped_early": False}
     assert not compute_table(fits, wall, settings)["oracle_k"]["converged"]
+    # protocol.converge: every row says whether its patience rule stopped it
+    fits["bsup_ks"] = {"epochs": 7, "train_batches": 70, "stopped_early": True}
+    fits["ours"] = {"epochs": 9, "train_batches": 90, "stopped_early": False}
+    compute = compute_table(fits, wall, {**settings, "converge": {"max_epochs": 10, "patience": 2}})
+    assert compute["bsup_ks"]["converged"] and not compute["ours"]["converged"] and compute["ours"]["epochs"] == 10
+    rows = {row[0]: row[1:] for row in compute_rows(compute, LABELS)}
+    assert rows["BSupK_s"] == [7, 70, "10", "stopped by its patience rule: converged"]
+    assert rows["ours"] == [10, 100, "32", "1 epochs of its warm start + 9 of the bottleneck; reached its cap of "
+                                          "10 epochs still improving: not converged"]
+    assert rows["BSupSoftK_s"][-1] == "ended before its cap of 10 epochs, not by its patience rule"

@@ -267,7 +267,7 @@ def test_the_generalisation_checks_are_a_data_seed_and_a_tissue():
 
 def test_the_ablations_are_the_contracts_set():
     assert [p.stem for p in ABLATIONS] == sorted(["cold", "size_64x80", "noise_t", "hole_sampled", "augment",
-                                                  "alpha_a_2_5", "select_mse_ks"])
+                                                  "alpha_a_2_5", "select_mse_ks", "converge"])
 
 
 @pytest.mark.parametrize("path", ABLATIONS + GENERALISATIONS, ids=lambda p: f"{p.parent.name}/{p.stem}")

@@ -46,8 +46,11 @@ protocol:
   budget: 11
   ours_init: bsup_soft_ks  # bsup_ks | bsup_soft_ks; null: ours from the trunk's weights, the whole budget
   ours_warm: 3
+  # converge: {max_epochs, patience} (absent here: the budget above) trains BSupK_s, BSupSoftK_s
+  # and ours' bottleneck to their own label-free convergence instead, at least the budget
+  # (conf/experiment/ablation/converge.yaml; strasnet.pipeline.budget)
   # the ceiling, oracle_k: to the convergence of its val loss against k (a patience rule), at least
-  # the budget; one cosine schedule over max_epochs
+  # as long as the longest of the other regressors; one cosine schedule over max_epochs
   ceiling: {max_epochs: 33, patience: 3}
   # overrides of oracle_k's fit alone
   oracle: []

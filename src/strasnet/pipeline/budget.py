@@ -6,11 +6,18 @@ counts in it: ``protocol.ours_warm`` epochs of a fit of its own with the loss of
 ``protocol.ours_init`` (BSupSoftK_s or BSupK_s), then ``budget - ours_warm`` epochs of the
 bottleneck from that fit's chosen psi. The baselines train ``budget`` epochs.
 
+``protocol.converge`` ({max_epochs, patience}; null: off) is the other fair protocol: every
+label-free regressor (BSupK_s, BSupSoftK_s, ours' bottleneck after its warm start) trains to the
+convergence of its own label-free ``val/select``, at least the budget, on one cosine schedule over
+``max_epochs`` epochs of psi, stopped once ``patience`` epochs in a row bring no new best; the
+report gives the epochs each used.
+
 The ceiling, oracle_k, trains to the convergence of its validation loss against k
 (``protocol.ceiling``): one cosine schedule over ``max_epochs`` epochs, stopped by Lightning's
 ``EarlyStopping`` once ``patience`` epochs in a row bring no new best, and never before the
-budget (``trainer.min_epochs``). A ceiling that reaches ``max_epochs`` without being stopped was
-still improving; :func:`compute_table` says so.
+longest of the other regressors (``trainer.min_epochs``: the budget, or under ``converge`` the
+most epochs any of them used). A fit that reaches ``max_epochs`` without being stopped was still
+improving; :func:`compute_table` says so.
 """
 
 from __future__ import annotations
@@ -54,26 +61,57 @@ def ceiling_of(settings: dict) -> dict:
     return {"max_epochs": cap, "patience": patience}
 
 
+def convergence_of(settings: dict) -> dict | None:
+    """``protocol.converge`` ({max_epochs, patience}) checked against the budget; None when off."""
+    converge = settings.get("converge")
+    if converge is None:
+        return None
+    cap, patience = (converge or {}).get("max_epochs"), (converge or {}).get("patience")
+    budget = budget_of(settings)
+    if not isinstance(cap, int) or cap < budget:
+        raise UsageError(f"protocol.converge.max_epochs: expected an integer >= protocol.budget = {budget}, got {cap!r}")
+    if not isinstance(patience, int) or patience < 1:
+        raise UsageError(f"protocol.converge.patience: expected an integer >= 1, got {patience!r}")
+    return {"max_epochs": cap, "patience": patience}
+
+
+def early_stopping(patience: int) -> str:
+    """The override that stops a fit once ``patience`` epochs in a row bring no new best of its
+    ``val/select`` (Lightning's EarlyStopping)."""
+    return ("+callbacks.early_stopping={_target_:lightning.pytorch.callbacks.EarlyStopping,"
+            f"monitor:'val/select',mode:min,patience:{patience},min_delta:0.0}}")
+
+
 def epoch_overrides(settings: dict) -> dict[str, list[str]]:
     """The epoch overrides of each regressor's fit (``bsup_ks``, ``bsup_soft_ks``, ``ours_warm``,
-    ``ours``, ``oracle_k``) under the budget; ``ours_warm`` only where ours has a warm start."""
-    budget, warm, ceiling = budget_of(settings), warm_epochs(settings), ceiling_of(settings)
+    ``ours``, ``oracle_k``) under the budget, or under ``protocol.converge``; ``ours_warm`` only
+    where ours has a warm start. The ceiling's are those before any fit (see :func:`ceiling_overrides`)."""
+    budget, warm, converge = budget_of(settings), warm_epochs(settings), convergence_of(settings)
     for name in ("regressors", "ours", "oracle"):
         for override in settings.get(name) or []:
             if override.split("=")[0].lstrip("+~") in SCHEDULE_KEYS:
                 raise UsageError(f"protocol.{name}: '{override}' - the regressors' epochs are protocol.budget, "
-                                 "ours_warm and ceiling, so that every method trains the same budget")
-    stop = ("+callbacks.early_stopping={_target_:lightning.pytorch.callbacks.EarlyStopping,"
-            f"monitor:'val/select',mode:min,patience:{ceiling['patience']},min_delta:0.0}}")
-    out = {
-        "bsup_ks": [f"trainer.max_epochs={budget}"],
-        "bsup_soft_ks": [f"trainer.max_epochs={budget}"],
-        "ours": [f"trainer.max_epochs={budget - warm}"],
-        "oracle_k": [f"trainer.max_epochs={ceiling['max_epochs']}", f"+trainer.min_epochs={budget}", stop],
-    }
+                                 "ours_warm, converge and ceiling, so that every method trains the same budget")
+
+    def train(epochs: int) -> list[str]:  # `epochs` of psi, or to convergence from there
+        if converge is None:
+            return [f"trainer.max_epochs={epochs}"]
+        return [f"trainer.max_epochs={converge['max_epochs'] - (budget - epochs)}", f"+trainer.min_epochs={epochs}",
+                early_stopping(converge["patience"])]
+
+    out = {"bsup_ks": train(budget), "bsup_soft_ks": train(budget), "ours": train(budget - warm),
+           "oracle_k": ceiling_overrides(settings, budget)}
     if warm:
         out[WARM] = [f"trainer.max_epochs={warm}"]
     return out
+
+
+def ceiling_overrides(settings: dict, longest: int) -> list[str]:
+    """oracle_k's epoch overrides: to its patience rule, never before ``longest`` epochs (the most
+    any other regressor trained), its cap raised to that where it is lower."""
+    ceiling = ceiling_of(settings)
+    return [f"trainer.max_epochs={max(ceiling['max_epochs'], longest)}", f"+trainer.min_epochs={longest}",
+            early_stopping(ceiling["patience"])]
 
 
 def compute_table(fits: dict[str, dict], wall: dict[str, float], settings: dict) -> dict[str, dict]:
@@ -93,8 +131,9 @@ def compute_table(fits: dict[str, dict], wall: dict[str, float], settings: dict)
             row["epochs"] = _add(w.get("epochs"), s.get("epochs"))
             row["steps"] = _add(w.get("train_batches"), s.get("train_batches"))
             row["wall_s"] = round(wall.get(WARM, 0.0) + wall.get(key, 0.0), 1)
-        if key == "oracle_k":
-            row["max_epochs"] = ceiling_of(settings)["max_epochs"]
+        if key == "oracle_k" or convergence_of(settings) is not None:
+            cap = (ceiling_of(settings) if key == "oracle_k" else convergence_of(settings))["max_epochs"]
+            row["max_epochs"] = max(cap, row["epochs"] or 0) if key == "oracle_k" else cap
             row["converged"] = bool(s.get("stopped_early"))
         table[key] = row
     return table
@@ -113,11 +152,17 @@ def compute_rows(table: dict[str, dict], labels: dict[str, str]) -> list[list]:
     """One row a regressor of :func:`compute_table`: label, epochs, steps, seconds, a note."""
     rows = []
     for key, row in table.items():
-        note = ""
+        notes = []
         if "warm_epochs" in row:
-            note = f"{row['warm_epochs']} epochs of its warm start + {row['bottleneck_epochs']} of the bottleneck"
-        if key == "oracle_k":
-            note = ("stopped by its patience rule: converged" if row["converged"] else
-                    f"reached its cap of {row['max_epochs']} epochs still improving: not a converged ceiling")
+            notes.append(f"{row['warm_epochs']} epochs of its warm start + {row['bottleneck_epochs']} of the bottleneck")
+        if "converged" in row:
+            what = "a converged ceiling" if key == "oracle_k" else "converged"
+            if row["converged"]:
+                notes.append("stopped by its patience rule: converged")
+            elif (row["epochs"] or 0) >= row["max_epochs"]:
+                notes.append(f"reached its cap of {row['max_epochs']} epochs still improving: not {what}")
+            else:
+                notes.append(f"ended before its cap of {row['max_epochs']} epochs, not by its patience rule")
+        note = "; ".join(notes)
         rows.append([labels.get(key, key), row["epochs"], row["steps"], f"{row['wall_s']:.0f}", note])
     return rows

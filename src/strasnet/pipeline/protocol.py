@@ -43,7 +43,7 @@ from strasnet.evaluation.paired import LEVEL, RESAMPLES, paired_cells, paired_of
 from strasnet.evaluation.tables import LABELS, fmt, md_table, metric_columns
 from strasnet.evaluation.renderers import renderer_agreement
 from strasnet.inference.model_file import file_sha256
-from strasnet.pipeline.budget import WARM, compute_markdown, compute_table, epoch_overrides
+from strasnet.pipeline.budget import WARM, budget_of, ceiling_overrides, compute_markdown, compute_table, epoch_overrides
 from strasnet.pipeline.report import write_any_report
 from strasnet.report.per_frame import read_per_frame
 from strasnet.result_files import write_pair
@@ -211,9 +211,13 @@ def run_protocol(
     start = [f"stage.task.psi_init={warm[WARM]['best_ckpt']}"] if warm else []
     methods["ours"] = stage("ours", "fit", ["stage=bottleneck", *fit, *settings.get("ours", []), *start,
                                             *epochs["ours"], f"stage.task.inpaint_ckpt={inpaint['best_ckpt']}"])
-    # the ceiling to its convergence (protocol.ceiling); protocol.oracle: its other overrides
+    # the ceiling to its convergence (protocol.ceiling), at least as long as the longest method;
+    # protocol.oracle: its other overrides
+    used = [methods["bsup_ks"].get("epochs"), methods["bsup_soft_ks"].get("epochs"),
+            (methods["ours"].get("epochs") or 0) + (warm[WARM].get("epochs") or 0 if warm else 0)]
+    longest = max([budget_of(settings), *(n for n in used if n)])
     methods["oracle_k"] = stage("oracle_k", "fit", ["stage=baseline", *fit, *settings.get("oracle", []),
-                                                    *hard, "stage.task.target=k", *epochs["oracle_k"]])
+                                                    *hard, "stage.task.target=k", *ceiling_overrides(settings, longest)])
     results = stage(
         "test", "test",
         ["stage=evaluate", *data, *(f"stage.task.methods.{m}={s['best_ckpt']}" for m, s in methods.items())],

@@ -5,7 +5,7 @@ instrument moves the loss by a few per cent per sigma of its joints where a larg
 a fifth (docs/studies/right-instrument.md). The weight map of :func:`instrument_balance_weight`
 keeps a share ``1 - balance`` of the plain mean and splits the share ``balance`` equally between the
 instruments present in the frame, each spread over its own region (the grid cells that its
-silhouette at k_s touches: :func:`instrument_regions`, the cells of beta's hole). Its mean over
+silhouette at k_s touches, :func:`instrument_cells`: the grid of beta's hole). Its mean over
 every frame is 1, so the loss keeps its scale against L_a; ``balance = 0`` is the paper's L_r.
 
 The regions come from k_s, not from the labels: the hole is cut there because the true

@@ -16,16 +16,14 @@ from __future__ import annotations
 
 import torch
 
-from strasnet.render.grid import cell_index
+from strasnet.render.grid import cell_index, occupied_cells
 
 
 def instrument_cells(masks: torch.Tensor, rows: int, cols: int) -> torch.Tensor:
     """The cells of a ``rows`` x ``cols`` grid (beta's, :func:`~strasnet.render.grid.expand_to_grid`)
     that each instrument's silhouette touches: (B, I, H, W) binary masks -> (B, I, rows, cols) bool."""
     b, i, h, w = masks.shape
-    cell = (cell_index(h, rows, masks.device)[:, None] * cols + cell_index(w, cols, masks.device)[None, :]).reshape(-1)
-    hit = (masks.float() > 0.5).reshape(b * i, h * w).float()
-    occupied = hit.new_zeros(b * i, rows * cols).scatter_reduce(1, cell.expand(b * i, -1), hit, reduce="amax")
+    occupied, _ = occupied_cells(masks.reshape(b * i, 1, h, w), rows, cols)
     return occupied.view(b, i, rows, cols) > 0
 
 

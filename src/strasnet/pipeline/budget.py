@@ -121,7 +121,7 @@ def compute_table(fits: dict[str, dict], wall: dict[str, float], settings: dict)
 
     ``fits``: the fit summaries by key (``epochs`` and ``train_batches`` of `run_fit`); ``wall``:
     seconds by key. Ours' row is its warm start and its bottleneck fit together."""
-    table = {}
+    table, converge = {}, convergence_of(settings)
     for key in ("bsup_ks", "bsup_soft_ks", "ours", "oracle_k"):
         s = fits[key]
         row = {"epochs": s.get("epochs"), "steps": s.get("train_batches"), "wall_s": round(wall.get(key, 0.0), 1)}
@@ -131,9 +131,11 @@ def compute_table(fits: dict[str, dict], wall: dict[str, float], settings: dict)
             row["epochs"] = _add(w.get("epochs"), s.get("epochs"))
             row["steps"] = _add(w.get("train_batches"), s.get("train_batches"))
             row["wall_s"] = round(wall.get(WARM, 0.0) + wall.get(key, 0.0), 1)
-        if key == "oracle_k" or convergence_of(settings) is not None:
-            cap = (ceiling_of(settings) if key == "oracle_k" else convergence_of(settings))["max_epochs"]
-            row["max_epochs"] = max(cap, row["epochs"] or 0) if key == "oracle_k" else cap
+        if key == "oracle_k":  # its cap is raised to the longest method's epochs where shorter
+            row["max_epochs"] = max(ceiling_of(settings)["max_epochs"], row["epochs"] or 0)
+        elif converge is not None:
+            row["max_epochs"] = converge["max_epochs"]
+        if "max_epochs" in row:
             row["converged"] = bool(s.get("stopped_early"))
         table[key] = row
     return table

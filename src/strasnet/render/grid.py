@@ -36,13 +36,21 @@ def expand_to_grid(mask: torch.Tensor, rows: int = 6, cols: int = 8, threshold: 
         raise ValueError(f"expand_to_grid: mask must be (B, I, H, W), got {tuple(mask.shape)}")
     b, _, h, w = mask.shape
     dtype = mask.dtype if mask.is_floating_point() else torch.float32
+    occupied, cell = occupied_cells(mask, rows, cols, threshold)
+    return occupied.gather(1, cell.expand(b, -1)).view(b, 1, h, w).to(dtype)
+
+
+def occupied_cells(mask: torch.Tensor, rows: int = 6, cols: int = 8,
+                   threshold: float = 0.5) -> tuple[torch.Tensor, torch.Tensor]:
+    """The grid cells any instrument's mask touches: (B, I, H, W) -> ``(occupied (B, rows * cols)
+    float 0 / 1, cell (1, H * W) the cell of every pixel)``."""
+    b, _, h, w = mask.shape
     hit = (mask.float() > threshold).any(dim=1)  # (B, H, W) union over instruments
     ri = cell_index(h, rows, mask.device)  # (H,)
     ci = cell_index(w, cols, mask.device)  # (W,)
-    cell = (ri[:, None] * cols + ci[None, :]).expand(b, h, w).reshape(b, -1)  # (B, H*W)
+    cell = (ri[:, None] * cols + ci[None, :]).reshape(1, -1)  # (1, H*W)
     occupied = torch.zeros(b, rows * cols, dtype=torch.float32, device=mask.device)
-    occupied = occupied.scatter_reduce(1, cell, hit.reshape(b, -1).float(), reduce="amax")  # (B, rows*cols)
-    return occupied.gather(1, cell).view(b, 1, h, w).to(dtype)
+    return occupied.scatter_reduce(1, cell.expand(b, -1), hit.reshape(b, -1).float(), reduce="amax"), cell
 
 
 def offset_union_mask(

@@ -234,7 +234,7 @@ class BottleneckTask(RegressionTask):
         """The per-pixel weight of the training L_r (``instrument_balance``; None at 0, the paper's
         mean over the image): each instrument's share spread over the grid cells of beta's hole
         that its silhouette at k_s touches (:mod:`strasnet.losses.instrument_balance`). The cells
-        of each k_s are rendered once per fit and kept (a few bytes a frame)."""
+        of each k_s are rendered once and kept (a few bytes a frame; they depend on k_s alone)."""
         balance = self.hparams.instrument_balance
         if not balance:
             return None

@@ -24,9 +24,11 @@ protocol:
   # to tell ours' gaps to the baselines apart; testing them costs seconds
   splits: [1200, 100, 300]
   # the learned rho: the benchmark's sub-pixel stack on a pool of 4096 pairs, one-cycle to 3e-3
-  # with bce+dice, 6 epochs (docs/studies/learned-rho.md)
-  physical: [data.train_size=4096, data.fresh=false, data.batch_size=8, trainer.max_epochs=6, stage.task.subpixel=4, stage.task.per_instrument=true, stage.task.lr_schedule=onecycle, stage.task.lr=3e-3, stage.task.loss=bce+dice]
-  inpaint: [trainer.max_epochs=3]
+  # with bce+dice, 4 epochs (docs/studies/learned-rho.md); reported beside the analytic rho that
+  # the bottleneck renders with, so its epochs change no regressor's row
+  physical: [data.train_size=4096, data.fresh=false, data.batch_size=8, trainer.max_epochs=4, stage.task.subpixel=4, stage.task.per_instrument=true, stage.task.lr_schedule=onecycle, stage.task.lr=3e-3, stage.task.loss=bce+dice]
+  # beta at half the stage's width (base 16, not 32): a quarter of its arithmetic, for the demo's time
+  inpaint: [trainer.max_epochs=3, stage.task.base=16]
   # overrides shared by every regressor (BSupK_s, BSupSoftK_s, ours, oracle_k), e.g.
   # [data/augment=photometric, regressor.head_dropout=0.2]; the final evaluation takes none of them
   regressors: []
@@ -35,7 +37,9 @@ protocol:
   # docs/studies/ours-warm-start.md)
   # phi's and psi's warm-ups over the bottleneck's first epoch (75 batches of 16): psi on L_a alone
   # while the fresh phi learns, and a fresh Adam's rate ramped (docs/studies/right-instrument.md)
-  ours: [stage.task.alpha_a=1.0, stage.task.select=loss_r_frozen0, stage.task.phi_warmup_steps=75, stage.task.lr_warmup_steps=75]
+  # phi at half the stage's width (decoder_base 8, not 16): its forward + backward is about half
+  # the bottleneck's step at 16, for the demo's time (docs/studies/demo-run.md)
+  ours: [stage.task.alpha_a=1.0, stage.task.select=loss_r_frozen0, stage.task.phi_warmup_steps=75, stage.task.lr_warmup_steps=75, stage.task.decoder_base=8]
   # equal compute (strasnet.pipeline.budget): every regressor's epochs of psi; ours: 3 epochs with
   # BSupSoftK_s' loss, then the rest of the budget of the bottleneck from that fit's chosen psi
   budget: 10

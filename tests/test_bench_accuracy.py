@@ -208,9 +208,12 @@ def test_bench_cpu_is_the_warm_start_then_the_bottleneck_with_l_a_weighed_1_in_o
     assert (ours.stage.task.alpha_a, ours.trainer.max_epochs, ours.stage.task.select) == (1.0, 8, "loss_r_frozen0")
     assert ours.stage.monitor == "val/select" and 0 in ours.stage.task.criteria.frozen_epochs
     # the demo: the benchmark's ours, with phi's and psi's warm-ups over its first epoch (1200 / 16)
+    # and phi at half the stage's width; beta at half its width too (docs/studies/demo-run.md)
     demo = protocol_settings("demo")
     assert demo["ours_init"] == now["ours_init"]
-    assert demo["ours"] == [*now["ours"], "stage.task.phi_warmup_steps=75", "stage.task.lr_warmup_steps=75"]
+    assert demo["ours"] == [*now["ours"], "stage.task.phi_warmup_steps=75", "stage.task.lr_warmup_steps=75",
+                            "stage.task.decoder_base=8"]
+    assert "stage.task.base=16" in demo["inpaint"]
 
 
 @pytest.mark.parametrize("experiment", ["smoke", "demo", "bench_cpu", *ABLATIONS])

@@ -1,5 +1,5 @@
 # @package _global_
-# `make demo`: the whole pipeline at 128 x 160 on 2 CPU cores, about 27 minutes on a native-bf16 EPYC.
+# `make demo`: the whole pipeline at 128 x 160 on 2 CPU cores (its time: docs/studies/demo-run.md).
 defaults:
   - override /regressor: resnet18
   - override /trainer: cpu

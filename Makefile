@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml scripts/install-system-deps.sh
 demo: install
 	$(STRASNET) demo outputs/demo
 test: install
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q --durations=25  # the 25 slowest tests close the output
 test-slow: install
 	$(PY) -m pytest -q -m slow
 

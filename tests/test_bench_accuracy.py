@@ -14,7 +14,7 @@ import pytest
 import yaml
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
-from lightning.pytorch.callbacks import EarlyStopping
+from strasnet.tasks.callbacks import PatienceStopping
 from omegaconf import OmegaConf
 
 from strasnet.bench import accuracy
@@ -233,7 +233,7 @@ def test_every_protocol_gives_every_regressor_the_same_budget(experiment):
         cfg = compose("config", overrides=[f"experiment={experiment}", "stage=baseline",
                                            *epoch_overrides(settings)["oracle_k"]])
     stop = hydra.utils.instantiate(cfg.callbacks.early_stopping)
-    assert isinstance(stop, EarlyStopping) and stop.monitor == "val/select" and stop.patience == settings["ceiling"]["patience"]
+    assert isinstance(stop, PatienceStopping) and stop.monitor == "val/select" and stop.patience == settings["ceiling"]["patience"]
     assert cfg.trainer.min_epochs == settings["budget"]
 
 

@@ -13,8 +13,9 @@ convergence of its own label-free ``val/select``, at least the budget, on one co
 report gives the epochs each used.
 
 The ceiling, oracle_k, trains to the convergence of its validation loss against k
-(``protocol.ceiling``): one cosine schedule over ``max_epochs`` epochs, stopped by Lightning's
-``EarlyStopping`` once ``patience`` epochs in a row bring no new best, and never before the
+(``protocol.ceiling``): one cosine schedule over ``max_epochs`` epochs, stopped by
+:class:`~strasnet.tasks.callbacks.PatienceStopping` (Lightning's ``EarlyStopping``, never before
+``trainer.min_epochs``) once ``patience`` epochs in a row bring no new best, and never before the
 longest of the other regressors (``trainer.min_epochs``: the budget, or under ``converge`` the
 most epochs any of them used). A fit that reaches ``max_epochs`` without being stopped was still
 improving; :func:`compute_table` says so.
@@ -77,8 +78,8 @@ def convergence_of(settings: dict) -> dict | None:
 
 def early_stopping(patience: int) -> str:
     """The override that stops a fit once ``patience`` epochs in a row bring no new best of its
-    ``val/select`` (Lightning's EarlyStopping)."""
-    return ("+callbacks.early_stopping={_target_:lightning.pytorch.callbacks.EarlyStopping,"
+    ``val/select``, at or past ``trainer.min_epochs`` (:class:`~strasnet.tasks.callbacks.PatienceStopping`)."""
+    return ("+callbacks.early_stopping={_target_:strasnet.tasks.callbacks.PatienceStopping,"
             f"monitor:'val/select',mode:min,patience:{patience},min_delta:0.0}}")
 
 

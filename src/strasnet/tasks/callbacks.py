@@ -1,5 +1,5 @@
 """Lightning callbacks of the regression stages: the EMA of the weights used for validation,
-test and export.
+test and export, and the patience rule of the fits trained to their convergence.
 
 :class:`WarmupEMA` is Lightning's ``WeightAveraging`` with an exponential average whose decay
 grows with the number of updates n as ``min(decay, (1 + n) / (10 + n))``, so that a short CPU run
@@ -7,6 +7,12 @@ is not dominated by its initial weights (DESIGN: these trainings swing from epoc
 Lightning swaps the average in for every validation, saves it as the checkpoint's ``state_dict``
 (the current weights go to ``current_model_state`` for resuming) and leaves it in the module when
 fitting ends.
+
+:class:`PatienceStopping` is Lightning's ``EarlyStopping`` with ``trainer.min_epochs`` honoured
+as "never before": it stops at the first epoch at or past ``min_epochs`` whose last ``patience``
+epochs brought no new best. Lightning's own callback latches ``trainer.should_stop`` when its
+patience runs out inside the ``min_epochs`` window, so a fit whose metric then improves again is
+still stopped the moment ``min_epochs`` is reached (Lightning-AI/pytorch-lightning#19966).
 """
 
 from __future__ import annotations
@@ -15,7 +21,7 @@ from typing import Any
 
 import lightning as L
 import torch
-from lightning.pytorch.callbacks import WeightAveraging
+from lightning.pytorch.callbacks import EarlyStopping, WeightAveraging
 
 
 def ema_with_warmup(decay: float):
@@ -58,3 +64,17 @@ class WarmupEMA(WeightAveraging):
         if trainer.state.fn == "fit":  # resuming: the average must exist to receive its state
             self._build(trainer, pl_module)
         super().on_load_checkpoint(trainer, pl_module, checkpoint)
+
+
+class PatienceStopping(EarlyStopping):
+    """``EarlyStopping`` whose verdict inside the ``trainer.min_epochs`` window is not latched
+    (module docstring): there the trainer would ignore a stop anyway, so it is dropped and derived
+    again at the next check; at or past ``min_epochs`` it stops exactly as ``EarlyStopping``."""
+
+    def _run_early_stopping_check(self, trainer: L.Trainer) -> None:
+        latched = trainer.should_stop  # set by someone else (an interruption, another callback)
+        super()._run_early_stopping_check(trainer)
+        # the check runs at the end of epoch current_epoch; the loop acts on it before the next
+        if trainer.should_stop and not latched and trainer.current_epoch + 1 < (trainer.fit_loop.min_epochs or 0):
+            trainer.should_stop = False
+            self.stopped_epoch = 0

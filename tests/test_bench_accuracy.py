@@ -14,7 +14,6 @@ import pytest
 import yaml
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
-from strasnet.tasks.callbacks import PatienceStopping
 from omegaconf import OmegaConf
 
 from strasnet.bench import accuracy
@@ -25,6 +24,7 @@ from strasnet.errors import InputError, UserError
 from strasnet.paths import CONF_DIR
 from strasnet.pipeline.budget import ceiling_overrides, early_stopping, epoch_overrides
 from strasnet.pipeline.protocol import protocol_settings
+from strasnet.tasks.callbacks import PatienceStopping
 
 KEYS = ("t_mae_mm", "r_mae_deg", "b_mae_mm", "iou")
 REPORTS = Path(__file__).resolve().parents[1] / "reports"

@@ -14,9 +14,9 @@ report gives the epochs each used.
 
 The ceiling, oracle_k, trains to the convergence of its validation loss against k
 (``protocol.ceiling``): one cosine schedule over ``max_epochs`` epochs, stopped by
-:class:`~strasnet.tasks.callbacks.PatienceStopping` (Lightning's ``EarlyStopping``, never before
-``trainer.min_epochs``) once ``patience`` epochs in a row bring no new best, and never before the
-longest of the other regressors (``trainer.min_epochs``: the budget, or under ``converge`` the
+:class:`~strasnet.tasks.callbacks.PatienceStopping` (Lightning's ``EarlyStopping``) once
+``patience`` epochs in a row bring no new best, and never before the longest of the other
+regressors (``trainer.min_epochs``: the budget, or under ``converge`` the
 most epochs any of them used). A fit that reaches ``max_epochs`` without being stopped was still
 improving; :func:`compute_table` says so.
 """

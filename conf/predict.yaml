@@ -17,10 +17,12 @@ fps: null              # frame rate of image folders and untimed datasets (defau
 split: null            # a dataset's split to predict (train | val | test); null: every frame
 tta: false             # photometric test-time augmentation (8 views a frame; fills the std columns)
 fit_score: auto        # auto: when the model file carries the decoder | on | off
-fit_precision: auto    # the fit score's numbers: auto (bf16 on a CPU with native bf16 unless backend is
-                       # float32) | bf16 | float32 (src/strasnet/inference/fit_score.py)
-threads: null          # torch's intra-op threads for psi and the fit score; null: one fewer than the
-                       # cores torch sees (at least 1), leaving one to decoding, drawing and encoding
+fit_backend: auto      # how the fit score runs: auto (the fastest measured of float32, float32-cl, onnx
+                       # and, with native bf16, bf16; float32 when backend is) | float32 | float32-cl |
+                       # onnx | bf16 (src/strasnet/inference/fit_score.py)
+threads: null          # torch's intra-op threads for psi and the fit score; null: the cores torch sees
+                       # when the fit score runs, else one fewer (at least 1), leaving one to decoding,
+                       # drawing and encoding (src/strasnet/inference/predict.py: default_threads)
 
 overlay:
   draw: filtered       # which prediction the overlay draws: filtered | raw

@@ -7,12 +7,19 @@ noise) and returns the root. ``tiny_dataset`` is one such dataset in ``tmp_path`
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
+import tempfile
 
 # One intra-op thread for the whole suite and the CLI subprocesses it starts: on a 2-core machine
 # with anything else running, torch's 2 threads contend and a test runs 10-20x slower (measured:
 # the same smoke fit took 137 s with 2 threads under load and 8.6 s with 1).
 os.environ.setdefault("OMP_NUM_THREADS", "1")
+# The fit score's ONNX graphs (strasnet.inference.fit_graph) are cached for the suite's run only,
+# never in the user's cache; the CLI subprocesses inherit it.
+os.environ["STRASNET_CACHE"] = tempfile.mkdtemp(prefix="strasnet-test-cache-")
+atexit.register(shutil.rmtree, os.environ["STRASNET_CACHE"], True)
 
 from pathlib import Path  # noqa: E402
 from typing import Sequence

@@ -150,6 +150,15 @@ def test_a_passed_check_makes_int8_a_candidate_and_no_check_keeps_auto_exact(set
     assert "made here, calibrated on 32 frames of" in check["backends"]["onnx-int8"]["int8"]["source"]
     assert accepted_backends(content) == {"onnx-int8": True} and "onnx-int8" in text and "wrote the check" in text
     assert Predictor([model], backend="auto").runners[0].backend == "onnx-int8"
+    int8 = check["backends"]["onnx-int8"]["int8"]
+    assert int8["weight_bits"] in (7, 8) and int8["int8_arithmetic"] in ("vnni", "saturating")
+    # on a CPU without VNNI an 8-bit int8 file saturates: its pass elsewhere does not count here
+    monkeypatch.setattr(acceptance, "int8_arithmetic", lambda: "saturating")
+    for bits, counts in ((8, False), (7, True)):
+        monkeypatch.setattr(acceptance, "file_weight_bits", lambda model, bits=bits: bits)
+        assert accepted_backends(content) == {"onnx-int8": counts}
+    monkeypatch.setattr(acceptance, "int8_arithmetic", lambda: "vnni")
+    assert accepted_backends(content) == {"onnx-int8": True}
     content["int8_onnx"] = torch.frombuffer(bytearray(setup["black"].read_bytes()), dtype=torch.uint8)
     assert accepted_backends(content) == {"onnx-int8": False}  # another int8 file than the one checked
 

@@ -190,7 +190,7 @@ def test_int8_gemm_computes_the_integer_product():
 
     (y,) = int8_matmul(8)()
     rng = np.random.default_rng(0)
-    b = rng.integers(-128, 128, size=(8, 8), dtype=np.int8)  # the same draws, in the same order
+    b = rng.integers(-64, 64, size=(8, 8), dtype=np.int8)  # the same draws, in the same order
     a = rng.integers(0, 256, size=(8, 8), dtype=np.uint8)
     assert y.dtype == np.int32 and (y == a.astype(np.int32) @ b.astype(np.int32)).all()
 
@@ -246,6 +246,10 @@ def test_predict_loops_time_the_loop_of_a_model_file(tiny_runs, tmp_path):
     assert "drawing" in rows[("predict + overlay", 570)]["parts_frames_per_s"]
     assert {"drawing", "fit_score"} <= set(rows[(OVERLAY_LOOP, 570)]["parts_frames_per_s"])
     assert rows[("predict float32", 32)]["backend"] == "float32"
+    scored = rows[(OVERLAY_LOOP, 570)]
+    assert scored["fit_score_backend"] in ("float32", "float32-cl", "onnx", "bf16")
+    assert set(scored["gflop_per_frame"]) == {"psi", "fit_score"} and min(scored["gflop_per_frame"].values()) > 0
+    assert set(rows[("predict", 570)]["gflop_per_frame"]) == {"psi"} and rows[("predict", 570)]["fit_score_backend"] is None
     goal = next(g for g in result["goals"] if "predict loop" in g["goal"])
     assert goal["frames_per_s"] == max(r["frames_per_s"] for (n, h), r in rows.items() if n == "predict" and h == 32)
     overlay = next(g for g in result["goals"] if g["goal"].startswith("predict with overlay"))
@@ -366,6 +370,26 @@ def test_the_overlay_goal_follows_native_bf16(bf16, target):
 
     assert (f"{goal['goal']}: end to end 30.0 frames / s; its parts decode 300, drawing 90 frames / s."
             in goal_lines({"goals": goals}))
+
+
+def test_a_loop_goal_gets_the_ceilings_of_its_networks_together():
+    loop = {"name": OVERLAY_LOOP, "device": "cpu", "height": 570, "width": 760, "model_size": [128, 160],
+            "frames_per_s": 11.0, "backend": "float32-channels_last", "fit_score_backend": "onnx",
+            "gflop_per_frame": {"psi": 3.0, "fit_score": 12.0}, "parts_frames_per_s": {"fit_score": 16.0}}
+    goal = _goal(check_goals({"gemm": GEMM, "regressors": [], "loops": [loop], "machine": {}}), "predict with overlay")
+    # 15 GFLOP a frame: float32 300 / 15 = 20, bf16 40, int8 80; only float32 ran, so its ceiling is the
+    # one, under the target (25: no native bf16 here)
+    assert goal["ceilings"] == {"float32": 20.0, "bf16": 40.0, "int8": 80.0}
+    assert (goal["ceiling_format"], goal["above_ceiling"], goal["met"]) == ("float32", True, False)
+    goal = _goal(check_goals({"gemm": GEMM, "regressors": [], "loops": [dict(loop, fit_score_backend="bf16")],
+                              "machine": {}}), "predict with overlay")
+    assert (goal["ceiling_format"], goal["ceiling_frames_per_s"], goal["above_ceiling"]) == ("bf16", 40.0, False)
+    from strasnet.bench.speed_report_goals import goal_lines
+
+    assert "its networks' GFLOP per frame psi 3.00, fit_score 12.00." in "\n".join(goal_lines({"goals": [goal]}))
+    bare = _goal(check_goals({"gemm": GEMM, "regressors": [], "loops": [dict(loop, gflop_per_frame=None)],
+                              "machine": {}}), "predict with overlay")
+    assert bare["ceilings"] == {} and bare["ceiling_format"] is None  # no GFLOP measured: no ceiling
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="checks the report of a machine without CUDA")

@@ -53,7 +53,7 @@ def test_a_scheme_keeps_the_nodes_it_names_in_float32(tmp_path):
 
     from strasnet.bench.speed_psi import pattern_images, settle
     from strasnet.inference.onnx_export import export_onnx
-    from strasnet.inference.quantize import Scheme, float_nodes, quantize_onnx
+    from strasnet.inference.quantize import Scheme, file_weight_bits, float_nodes, quantize_onnx, weight_bits
     from strasnet.models.regressor import build_regressor
     from strasnet.robot.config import default_robot
 
@@ -75,10 +75,13 @@ def test_a_scheme_keeps_the_nodes_it_names_in_float32(tmp_path):
     qdq = onnx.load(str(quantize_onnx(fp32, tmp_path / "qdq.onnx", x.numpy(), Scheme(format="qdq", calibration="entropy"))))
     kinds = {n.op_type for n in qdq.graph.node}
     assert "QuantizeLinear" in kinds and "DequantizeLinear" in kinds and "QLinearConv" not in kinds
+    bits = weight_bits()  # 7 on a CPU whose int8 kernels saturate (no VNNI), else 8
+    allowed = TOLERANCE["onnx-int8"] * (2 if bits == 7 else 1)  # a bit less: twice the weights' rounding step
     for path in (tmp_path / "q.onnx", tmp_path / "qdq.onnx"):
+        assert file_weight_bits(path) == bits
         runner = make_runner(psi, (32, 40), backend="onnx-int8", onnx_path=path)
         with torch.no_grad():
             diff = float((runner(x) - psi(x)).abs().max())
-        assert 0 < diff <= TOLERANCE["onnx-int8"], (path.name, diff)  # quantised, close on its own frames
+        assert 0 < diff <= allowed, (path.name, diff)  # quantised, close on its own frames
     with pytest.raises(ValueError, match="keep_float .stem. unknown"):
         float_nodes(src, ("stem",))

@@ -1,6 +1,5 @@
-"""Facts about the machine a benchmark ran on, for its report: the CPU's model and its int8 dot
-product units, the load, the devices torch sees, the versions of the libraries that matter, and
-what else was running."""
+"""Facts about the machine a benchmark ran on, for its report: the CPU's model, the load, the
+devices torch sees, the versions of the libraries that matter, and what else was running."""
 
 from __future__ import annotations
 
@@ -12,9 +11,6 @@ from pathlib import Path
 
 import torch
 
-# int8 dot-product instructions (VNNI) and tiles, as /proc/cpuinfo names them: what int8 kernels
-# (ONNX Runtime's QLinearConv / MatMulInteger, oneDNN's) run on; without them int8 is no faster
-CPU_INT8_FLAGS = ("avx512_vnni", "avx_vnni", "amx_int8")
 PACKAGES = ("torch", "torchvision", "lightning", "torchmetrics", "hydra-core", "opencv-python-headless", "vtk", "pyvista", "numpy")
 
 
@@ -27,17 +23,6 @@ def cpu_model() -> str:
     except OSError:
         pass
     return platform.processor() or platform.machine() or "unknown"
-
-
-def cpu_flags(wanted: tuple[str, ...] = CPU_INT8_FLAGS, cpuinfo: str | Path = "/proc/cpuinfo") -> list[str]:
-    """Those of ``wanted`` that the first ``flags`` line of ``cpuinfo`` lists, in ``wanted``'s order
-    (none where the file is missing: not Linux)."""
-    try:
-        text = Path(cpuinfo).read_text()
-    except OSError:
-        return []
-    flags = set(next((line.split(":", 1)[1].split() for line in text.splitlines() if line.startswith("flags")), []))
-    return [f for f in wanted if f in flags]
 
 
 def load_averages() -> list[float] | None:

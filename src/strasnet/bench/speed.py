@@ -55,7 +55,7 @@ from typing import Any
 
 import torch
 
-from strasnet.bench.machine import available_devices, busy_processes, cpu_flags, cpu_model, device_name, load_averages
+from strasnet.bench.machine import available_devices, busy_processes, cpu_model, device_name, load_averages
 from strasnet.bench.speed_check import CheckFn, joint_units, numbers, run_check
 from strasnet.bench.speed_goals import bench_loop, check_goals
 from strasnet.bench.speed_parts import (
@@ -69,6 +69,7 @@ from strasnet.bench.speed_gemm import GEMM_N, gemm_rates
 from strasnet.bench.speed_psi import bench_psi, build_psi, gflop_per_frame
 from strasnet.errors import UsageError
 from strasnet.inference.model_file import load_model
+from strasnet.inference.runners import CPU_INT8_FLAGS, cpu_flags
 from strasnet.inference.runtime import BACKENDS, cpu_bf16_flags, native_bf16
 from strasnet.paths import CONF_DIR
 from strasnet.robot.config import Robot, default_robot
@@ -90,7 +91,7 @@ def machine_info(devices: Sequence[str]) -> dict[str, Any]:
         "cpu_count": os.cpu_count(),
         "cpu_bf16": cpu_bf16_flags(),
         "native_bf16": native_bf16("cpu"),
-        "cpu_int8": cpu_flags(),
+        "cpu_int8": cpu_flags(CPU_INT8_FLAGS),
         "torch_threads": torch.get_num_threads(),
         "torch": torch.__version__,
         "cuda": torch.version.cuda,
@@ -286,9 +287,13 @@ def time_loop(loop: Mapping[str, Any]) -> dict[str, Any]:
     """One whole loop's row; a predict loop's seconds and parts are predict's own (start-up apart)."""
     loop = dict(loop)
     detail = loop.pop("detail", None)  # filled by the run: predict's own summary
+    gflop = loop.pop("gflop_per_frame", None)  # of the loop's networks, by network
     row = bench_loop(**loop)
     if detail and detail.get("summary"):
         row["backend"] = row["backend"] or detail["summary"]["backend"]
+        row["fit_score_backend"] = detail["summary"].get("fit_score_backend")
+        if gflop:
+            row["gflop_per_frame"] = {k: v for k, v in gflop.items() if k == "psi" or row["fit_score_backend"]}
         speed = detail["summary"]["speed"]
         # the loop itself; loading the model and choosing the backend happen once, before it
         row["startup_s"] = row["seconds"] - speed["wall_s"]

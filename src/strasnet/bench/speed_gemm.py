@@ -16,7 +16,9 @@ AMD EPYC), and a ceiling below what psi reaches proves nothing.
   its float32 rate, about a minute a call at 2048, and the report shows it);
 - int8, on the CPU: ONNX Runtime's ``MatMulInteger`` (uint8 activations x int8 weights -> int32),
   the integer GEMM of the library (MLAS) whose QLinearConv runs the ``onnx-int8`` backend, on its
-  VNNI kernels where the CPU has AVX-512 VNNI / AVX-VNNI (``bench.machine.cpu_flags``).
+  VNNI kernels where the CPU has AVX-512 VNNI / AVX-VNNI (``inference.runners.int8_arithmetic``); its weights
+  are 7-bit, so that the product is exact on the kernels without VNNI too (the rate does not depend
+  on the values).
 
 ONNX Runtime's rates are left out without onnxruntime / onnx, and off the CPU.
 """
@@ -49,7 +51,9 @@ def onnx_matmul(n: int, integer: bool) -> Callable[[], Any] | None:
         return None
     rng = np.random.default_rng(0)
     if integer:
-        weight = rng.integers(-128, 128, size=(n, n), dtype=np.int8)
+        # 7-bit weights, as the int8 scheme quantises them on a CPU without VNNI: there MLAS adds pairs of
+        # uint8 x int8 products in saturating int16 (vpmaddubsw), exact only below 2^15; the rate is the same
+        weight = rng.integers(-64, 64, size=(n, n), dtype=np.int8)
         x = rng.integers(0, 256, size=(n, n), dtype=np.uint8)
         op, x_type, w_type, y_type = "MatMulInteger", TensorProto.UINT8, TensorProto.INT8, TensorProto.INT32
     else:

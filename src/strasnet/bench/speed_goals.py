@@ -18,7 +18,9 @@ are named, and so are faster ones left unchecked (neither counts). Each psi goal
 *ceilings*: the frames/s psi's GFLOP per frame would allow at the machine's GEMM rate in each
 number format (float32, bf16, int8: :mod:`strasnet.bench.speed_psi`), and the highest among the
 formats accepted for it (a backend of that format passed): a goal above that ceiling cannot be
-met on this machine in any accepted format, and the report says so.
+met on this machine in any accepted format, and the report says so. A loop goal's ceilings are
+those of its networks together (psi's and the fit score's GFLOP per frame, the row's
+``gflop_per_frame``), with float32 and the formats its backends ran in accepted.
 
 :func:`bench_loop` times a callable that processes ``frames`` frames (the predict loop: decode,
 preprocessing, psi, filter, fit score, drawing, encoding) and returns a row for ``result["loops"]``.
@@ -106,6 +108,30 @@ def _psi_goal(entry: dict[str, Any], rows: list[dict[str, Any]], goal: dict[str,
         entry["met"] = False  # measured, but no backend of it passed the check
 
 
+def backend_format(name: str | None) -> str:
+    """The number format a backend (by its name or its runner's) computes in: int8, bf16 or float32."""
+    name = str(name or "")
+    return "int8" if "int8" in name else "bf16" if "bf16" in name else "float32"
+
+
+def _loop_ceilings(entry: dict[str, Any], row: dict[str, Any], gemm: dict[str, dict[str, Any]]) -> None:
+    """A loop's ceilings: the frames/s its networks' GFLOP per frame (psi's and, when the fit score
+    ran, the fit score's: ``row["gflop_per_frame"]``) allow at each format's GEMM rate, all of them in
+    that format; accepted: float32 (the exact paths) and the formats the loop's backends ran in."""
+    gflop = row.get("gflop_per_frame") or {}
+    total = sum(v for v in gflop.values() if v)
+    if not total:
+        return
+    entry["ceilings"] = {f: v["gflop_per_s"] / total for f, v in gemm.items()}
+    entry["gflop_per_frame"] = dict(gflop)
+    ran = [row.get("backend")] + ([row["fit_score_backend"]] if row.get("fit_score_backend") else [])
+    accepted = ({"float32"} | {backend_format(b) for b in ran}) & set(entry["ceilings"])
+    if accepted:
+        best = max(accepted, key=entry["ceilings"].get)
+        entry.update(ceiling_format=best, ceiling_frames_per_s=entry["ceilings"][best],
+                     above_ceiling=entry["target_frames_per_s"] > entry["ceilings"][best])
+
+
 def check_goals(result: dict[str, Any]) -> list[dict[str, Any]]:
     """One entry per goal: the fastest counted row (see the module's docstring), its frames/s,
     backend and check, met / not met (``met`` None where nothing was measured for it, e.g. no CUDA
@@ -130,6 +156,7 @@ def check_goals(result: dict[str, Any]) -> list[dict[str, Any]]:
             entry.update(frames_per_s=best["frames_per_s"], backend=best.get("backend"),
                          met=best["frames_per_s"] >= entry["target_frames_per_s"],
                          parts_frames_per_s=best.get("parts_frames_per_s"))
+            _loop_ceilings(entry, best, gemm.get(goal["device"], {}))
         out.append(entry)
     return out
 

@@ -9,7 +9,8 @@ size is the one held against the 100 frames/s goal), batch 1, float32, with the 
 the model file carries the decoder) and with the overlay video; at 570 x 760 the default, the
 overlay, and the overlay with the fit score (``predict + overlay + fit score``: the overlay goal's
 row when the model is at 128 x 160). Each row also carries the loop's own per-part frames per
-second (predictions.json's ``speed``) and the model's size.
+second (predictions.json's ``speed``), the model's size, the fit score's backend and its networks'
+GFLOP per frame (:func:`network_gflop`: the goals' ceilings).
 """
 
 from __future__ import annotations
@@ -19,9 +20,14 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+
 from strasnet.bench.speed_goals import FULL, OVERLAY_LOOP
+from strasnet.bench.speed_psi import gflop_per_frame
 from strasnet.data.sequence import generate_sequence
 from strasnet.data.video import VideoWriter, read_video, video_info
+from strasnet.inference.fit_score import FitScorer
 from strasnet.inference.model_file import load_model
 from strasnet.inference.predict import run_predict
 from strasnet.hydra_app import compose_config
@@ -59,18 +65,35 @@ def _runner(model: Path, inputs: dict[int, Path], work: Path, overrides: list[st
     return run
 
 
+def network_gflop(psi: torch.nn.Module, content: dict[str, Any]) -> dict[str, float]:
+    """GFLOP per frame of the loop's networks at the model's size (FlopCounterMode, 2 per
+    multiply-add): ``psi`` and, for a model file with the decoder, ``fit_score`` (beta's inpainter,
+    phi and Gamma's three passes: :class:`~strasnet.inference.fit_graph.RelativeGraph`; the renders
+    are element-wise and not counted)."""
+    size = tuple(int(v) for v in content["image_size"])
+    out = {"psi": gflop_per_frame(psi, size)}
+    if "decoder" in content:
+        scorer = FitScorer.from_model(content)
+        x, masks = torch.rand(1, 3, *size), torch.rand(1, len(scorer.robot.instruments), *size)
+        with torch.inference_mode(), FlopCounterMode(display=False) as counter:
+            scorer.graph(x, masks, (masks > 0.5).float().amax(1, keepdim=True))
+        out["fit_score"] = counter.get_total_flops() / 1e9
+    return out
+
+
 def predict_loops(model: str | Path, work: str | Path | None = None, frames_small: int = 200,
                   frames_full: int = 100, log: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
     """``bench_loop`` arguments for the predict loop of ``model`` (see the module's docstring);
     ``work``: a folder for the clips and outputs (default: a temporary one, kept while the process
     lives)."""
     model = Path(model)
-    _, _, content = load_model(model)
+    psi, _, content = load_model(model)
     size = tuple(int(v) for v in content["image_size"])
     work = Path(work) if work is not None else Path(tempfile.mkdtemp(prefix="strasnet-bench-predict-"))
     log = log or (lambda _m: None)
     loops = []
     has_decoder = "decoder" in content
+    gflop = network_gflop(psi, content)
     for frame_size, frames in ((size, frames_small), (FULL, frames_full)):
         log(f"predict loop: generating a {frames}-frame clip at {frame_size[0]}x{frame_size[1]}")
         video = _clip(work, frame_size, frames)
@@ -89,5 +112,5 @@ def predict_loops(model: str | Path, work: str | Path | None = None, frames_smal
             tag = f"{name.replace(' ', '_').replace('+', '')}_{frame_size[0]}x{frame_size[1]}"
             loops.append({"name": name, "run": _runner(model, inputs, work / tag, overrides, overlay, last),
                           "frames": frames, "size": frame_size, "model_size": size, "warmup_frames": 2,
-                          "detail": last})
+                          "detail": last, "gflop_per_frame": gflop})
     return loops

@@ -76,13 +76,17 @@ def goal_lines(result: dict[str, Any]) -> list[str]:
         + "The ceilings are the frames / s psi's GFLOP per frame allow at this machine's GEMM rate in each "
         "number format (above); the accepted formats are those with a backend that passed: a goal above the "
         "highest accepted ceiling cannot be met on this CPU in those formats. A loop goal is predict's own "
-        "frames / s end to end."
+        "frames / s end to end; its ceilings are those of its networks together (psi's and, with the fit "
+        "score, the fit score's GFLOP per frame, given below the table), float32 and the formats its "
+        "backends ran in accepted: the networks' arithmetic alone, without decoding, drawing or encoding."
         + (" Overlay target: " + "; ".join(rules) + "." if rules else ""),
         "",
         *md_table(head, rows),
         "",
         *(f"{g['goal']}: end to end {g['frames_per_s']:.1f} frames / s; its parts "
-          + ", ".join(f"{part} {fmt(v, '.0f')}" for part, v in g["parts_frames_per_s"].items()) + " frames / s."
+          + ", ".join(f"{part} {fmt(v, '.0f')}" for part, v in g["parts_frames_per_s"].items()) + " frames / s"
+          + ("; its networks' GFLOP per frame " + ", ".join(f"{k} {v:.2f}" for k, v in g["gflop_per_frame"].items())
+             if g.get("gflop_per_frame") else "") + "."
           for g in result["goals"] if g.get("parts_frames_per_s")),
         "",
     ]

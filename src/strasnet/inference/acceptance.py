@@ -42,7 +42,8 @@ import strasnet
 from strasnet.errors import UsageError, UserError
 from strasnet.inference.backend_scores import deviation, score_backends, split_records
 from strasnet.inference.model_file import load_model, read_content
-from strasnet.inference.quantize import int8_model
+from strasnet.inference.quantize import file_weight_bits, int8_model
+from strasnet.inference.runners import int8_arithmetic
 from strasnet.inference.runtime import BACKENDS, make_runner, unavailable
 from strasnet.paths import write_atomically
 
@@ -143,7 +144,8 @@ def check_backends(model: str | Path, data: str | Path, split: str = "test", bac
                 source, how = _int8_file(psi, content, Path(data), int8, out)
                 reason = None if source is not None else how
                 if source is not None:
-                    int8_info = {"source": how, "sha256": sha256(source.read_bytes())}
+                    int8_info = {"source": how, "sha256": sha256(source.read_bytes()),
+                                 "weight_bits": file_weight_bits(source), "int8_arithmetic": int8_arithmetic()}
             if reason is not None:
                 skipped[b] = reason
                 say(f"skipped {b}: {reason}")
@@ -201,7 +203,9 @@ def write_check(model: str | Path, check: dict, int8: str | Path | None = None) 
 
 def accepted_backends(content: Mapping[str, Any]) -> dict[str, bool]:
     """Backend -> passed, from the model file's ``backend_check`` (empty without one); onnx-int8's
-    pass holds only for the int8 ONNX the check measured: False when the file carries another."""
+    pass holds only for the int8 ONNX the check measured (False when the file carries another) and,
+    on a CPU whose int8 kernels saturate (no VNNI: :func:`~strasnet.inference.runners.int8_arithmetic`),
+    only for 7-bit weights (an 8-bit file checked on a CPU with VNNI computes other numbers here)."""
     check = content.get("backend_check")
     if not isinstance(check, Mapping):
         return {}
@@ -210,6 +214,8 @@ def accepted_backends(content: Mapping[str, Any]) -> dict[str, bool]:
     if out.get("onnx-int8") and embedded is not None:
         measured = (check["backends"]["onnx-int8"].get("int8") or {}).get("sha256")
         out["onnx-int8"] = measured == sha256(embedded)
+        if out["onnx-int8"] and int8_arithmetic() == "saturating":
+            out["onnx-int8"] = file_weight_bits(embedded) == 7
     return out
 
 

@@ -11,8 +11,9 @@ the previous one's output from a bounded queue, in input order::
       -> drawing (the overlay at the frame's own size) -> encoding (mp4 or PNGs)
 
 so decoding, drawing and encoding run while psi works on the next batch. torch uses ``threads``
-intra-op threads (null: one fewer than torch's own count, one per core, so that a core is left to
-decoding, drawing and encoding; at least 1). Each part is timed in its own thread;
+intra-op threads (null, :func:`default_threads`: torch's own count, one per core, with the fit
+score; one fewer without it, so that a core is left to decoding, drawing and encoding). Each part
+is timed in its own thread;
 predictions.json gives every part's busy seconds and frames per second, and the end-to-end rate
 over the wall time. Frames of another size than the model's are resized to it (cv2.INTER_AREA),
 and the overlay is drawn with the model's camera scaled to the frame (``Camera.resized``): the
@@ -36,8 +37,9 @@ from strasnet.data.frames import image_batch
 from strasnet.data.ks_table import read_ks_table
 from strasnet.errors import UserError
 from strasnet.inference.filters import make_filter
-from strasnet.inference.fit_score import fit_precision
+from strasnet.inference.fit_score import fit_backend
 from strasnet.inference.overlay_output import OverlayOutput
+from strasnet.inference.model_file import read_content
 from strasnet.inference.predict_output import PredictionLog
 from strasnet.inference.predict_pipeline import Clock as PartClock
 from strasnet.inference.predict_pipeline import Pipeline
@@ -90,7 +92,8 @@ def run_fields(predictor: Predictor, cfg: DictConfig, filt_cfg: Any) -> dict[str
     return {"backend": predictor.backend, "batch": int(cfg.batch), "uncertainty": predictor.uncertainty(),
             "fit_score": ("L_r(x_hat, x) / L_r(x_b, x) under the predicted joints (beta fed them too): lower is "
                           "a better fit") if predictor.scorer else None,
-            "fit_score_precision": predictor.scorer.precision if predictor.scorer else None,
+            "fit_score_backend": predictor.scorer.backend if predictor.scorer else None,
+            "fit_score_probe": predictor.scorer.probe if predictor.scorer else None,
             "filter": filt_cfg}
 
 
@@ -176,6 +179,21 @@ def _loop(source: FrameSource, predictor: Predictor, cfg: DictConfig, filt, log:
     return frame_size
 
 
+def default_threads(cores: int, fit_score: bool) -> int:
+    """torch's (and ONNX Runtime's) intra-op threads when ``threads`` is null: every core when the
+    fit score runs, one fewer without it. With the fit score psi's stage costs several times the
+    rest of the loop (its networks: about 5 GFLOP a frame at 128 x 160 against psi's 0.7), so the
+    last core is worth more there than kept free for decoding, drawing and encoding: measured on a
+    2-core AMD EPYC without native bf16, 570 x 760 clip, overlay and fit score (ONNX Runtime) on,
+    10.9 frames/s with 2 threads against 8.2 with 1 (docs/predict.md)."""
+    return max(1, cores if fit_score else cores - 1)
+
+
+def _scores(models: list[str | Path], fit_score: str) -> bool:
+    """Whether the fit score will run: on, or auto with a decoder in the first model file."""
+    return fit_score == "on" or (fit_score == "auto" and "decoder" in read_content(models[0]))
+
+
 def run_predict(models: list[str | Path], input_path: str | Path, out: str | Path, cfg: DictConfig,
                 overlay: str | Path | None = None, ks: str | Path | None = None,
                 quiet: bool = False) -> dict[str, Any]:
@@ -192,7 +210,7 @@ def run_predict(models: list[str | Path], input_path: str | Path, out: str | Pat
     source = open_source(input_path, fps=cfg.fps, split=cfg.split)
     torch_threads = torch.get_num_threads()
     try:
-        torch.set_num_threads(int(threads) if threads is not None else max(1, torch_threads - 1))
+        torch.set_num_threads(int(threads) if threads is not None else default_threads(torch_threads, _scores(models, cfg.fit_score)))
         return _predict(models, source, out, cfg, overlay, ks, quiet)
     finally:
         torch.set_num_threads(torch_threads)
@@ -200,7 +218,7 @@ def run_predict(models: list[str | Path], input_path: str | Path, out: str | Pat
 
 def _predict(models, source: FrameSource, out: Path, cfg: DictConfig, overlay, ks, quiet: bool) -> dict[str, Any]:
     predictor = Predictor(list(models), backend=cfg.backend, tta=cfg.tta, fit_score=cfg.fit_score, onnx=cfg.onnx,
-                          batch=int(cfg.batch), fit_precision=fit_precision(cfg.get("fit_precision", "auto"), cfg.backend))
+                          batch=int(cfg.batch), fit_backend=fit_backend(cfg.get("fit_backend", "auto"), cfg.backend))
     _check_robot(source, predictor)
     robot, names = predictor.robot, list(predictor.robot.joints.names)
     table = read_ks_table(ks, robot) if ks is not None else None

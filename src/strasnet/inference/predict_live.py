@@ -30,7 +30,7 @@ from rich.progress import Progress, TextColumn
 
 from strasnet.errors import InputError, Interrupted, UsageError
 from strasnet.inference.filters import make_filter
-from strasnet.inference.fit_score import fit_precision
+from strasnet.inference.fit_score import fit_backend
 from strasnet.inference.live import LiveSource
 from strasnet.inference.predict import Clock, infer_batch, model_fields, run_fields, size_note
 from strasnet.inference.predict_output import PredictionLog
@@ -82,7 +82,7 @@ def run_live_predict(models: list[str | Path], spec: str, out: str | Path, cfg: 
     timeout = _positive(lv.timeout_s, "--timeout")
     queue_size = _positive(32 if lv.queue is None else lv.queue, "live.queue", int)
     predictor = Predictor(list(models), backend=cfg.backend, tta=cfg.tta, fit_score=cfg.fit_score, onnx=cfg.onnx,
-                          batch=int(cfg.batch), fit_precision=fit_precision(cfg.get("fit_precision", "auto"), cfg.backend))
+                          batch=int(cfg.batch), fit_backend=fit_backend(cfg.get("fit_backend", "auto"), cfg.backend))
     robot, names = predictor.robot, list(predictor.robot.joints.names)
     filt_cfg = OmegaConf.to_container(cfg.filter, resolve=True)
     filt = make_filter(filt_cfg["name"], filt_cfg, len(names), kinds=robot.joints.kinds)

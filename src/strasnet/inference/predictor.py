@@ -14,7 +14,7 @@ size it gives:
 - ``k`` (B, n): the mean over members (and augmentations) in the robot's units;
 - ``std`` (B, n): their sample standard deviation, or None with one member and no augmentation;
 - ``fit`` (B,): the reconstruction loss of each frame under its predicted joints, or None
-  (in ``fit_precision``: float32 or bf16, :mod:`strasnet.inference.fit_score`).
+  (run by ``fit_backend``: float32, float32-cl, onnx, bf16 or auto, :mod:`strasnet.inference.fit_score`).
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ import torch
 
 from strasnet.errors import UsageError, UserError
 from strasnet.inference.acceptance import accepted_backends
-from strasnet.inference.fit_score import FitScorer
+from strasnet.inference.fit_score import PROBE_BATCH, FitScorer
 from strasnet.inference.runtime import make_runner
 from strasnet.inference.uncertainty import Ensemble, load_members
 
@@ -38,7 +38,7 @@ class Predictor:
     """Images (B, 3, H, W) in [0, 1] at ``image_size`` -> physical joints, std, fit score."""
 
     def __init__(self, models: list[str | Path], backend: str = "auto", tta: bool = False, fit_score: str = "auto",
-                 onnx: str | Path | None = None, batch: int = 1, fit_precision: str = "float32"):
+                 onnx: str | Path | None = None, batch: int = 1, fit_backend: str = "float32"):
         members = load_members(models)
         first = members[0]
         self.content: dict[str, Any] = first.content
@@ -51,17 +51,19 @@ class Predictor:
                                     "backend_check" in m.content else None, int8_onnx=m.content.get("int8_onnx"))
                         for i, m in enumerate(members)]
         self.ensemble = Ensemble(members, tta=bool(tta) or None, runners=self.runners) if len(members) > 1 or tta else None
-        self.scorer = self._scorer(fit_score, first.path, fit_precision)
+        self.scorer = self._scorer(fit_score, first.path, fit_backend, batch)
         self.models = [m.path for m in members]
 
-    def _scorer(self, fit_score: str, path: str, precision: str) -> FitScorer | None:
+    def _scorer(self, fit_score: str, path: str, backend: str, batch: int) -> FitScorer | None:
         if fit_score not in FIT_SCORE:
             raise UsageError(f"fit_score must be one of {', '.join(FIT_SCORE)}, got {fit_score!r}")
         has = "decoder" in self.content
         if fit_score == "on" and not has:
             raise UserError(f"{path}: the model file carries no decoder for the fit score "
                             "(export it with `strasnet export CKPT OUT.pt --with-decoder`)")
-        return FitScorer.from_model(self.content, where=path, precision=precision) if has and fit_score != "off" else None
+        if not has or fit_score == "off":
+            return None
+        return FitScorer.from_model(self.content, where=path, backend=backend, probe_batch=min(batch, PROBE_BATCH))
 
     @property
     def backend(self) -> str:

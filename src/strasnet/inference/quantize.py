@@ -20,6 +20,13 @@ smaller deviations, at 54.3 ms. Per-tensor weights, 7-bit weights (``reduce_rang
 with nodes left in float failed the check on one model or both; percentile ranges passed like
 min-max, at no gain; the heads in float32 were slower and no more accurate; 288 calibration
 frames instead of 128 changed nothing that the check sees.
+
+On a CPU without int8 dot products (no AVX-512 VNNI, AVX-VNNI or AMX) ONNX Runtime's kernels add
+pairs of uint8 x int8 products in saturating int16 (AVX2's vpmaddubsw), which 8-bit weights
+overflow: on such a 2-core AMD EPYC (AVX2 only) a tiny psi's QDQ int8 moved its joints by 0.37 of
+their range against 0.05 allowed (tests/test_quantize.py). There the scheme takes 7-bit weights
+(``reduce_range``), whose pair sums stay exact; an int8 file made with 8-bit weights elsewhere is
+no ``auto`` candidate there (:mod:`strasnet.inference.runtime`).
 """
 
 from __future__ import annotations
@@ -37,6 +44,7 @@ import numpy as np
 from strasnet.data.frames import image_batch
 from strasnet.errors import UserError
 from strasnet.inference.onnx_export import INPUT, OnnxUnavailable, export_onnx
+from strasnet.inference.runners import int8_arithmetic
 from strasnet.inference.sources import open_source
 from strasnet.models.regressor import Regressor
 from strasnet.paths import write_atomically
@@ -74,7 +82,8 @@ class Scheme:
     """How psi is quantised: ONNX Runtime's ``format`` (``qoperator``: QLinearConv and friends;
     ``qdq``: QuantizeLinear / DequantizeLinear pairs that its optimiser fuses), the activation
     ranges' ``calibration`` (``minmax``; ``percentile``, at ``percentile``; ``entropy``), weights
-    ``per_channel``, ``reduce_range`` (7-bit weights), the nodes kept in float32 (``keep_float``:
+    ``per_channel``, ``reduce_range`` (7-bit weights; None: where this CPU's int8 kernels saturate,
+    :func:`~strasnet.inference.runners.int8_arithmetic`, else 8-bit), the nodes kept in float32 (``keep_float``:
     ``first_conv``, the trunk's stem; ``first_convs:N``, the first N convolutions in the graph's
     order; ``head_fc``, the heads' fully connected layers; ``heads``, all of the heads), and ``stride``, the calibration frames whose activations ONNX Runtime holds
     at once before it merges their ranges into the running ones (None: all of them; every
@@ -85,7 +94,7 @@ class Scheme:
     format: str = "qoperator"
     calibration: str = "minmax"
     per_channel: bool = True
-    reduce_range: bool = False
+    reduce_range: bool | None = None
     keep_float: tuple[str, ...] = ()
     percentile: float = 99.999
     stride: int | None = 1
@@ -96,6 +105,29 @@ class Scheme:
 
 
 SCHEME = Scheme(keep_float=("first_convs:2",))  # measured the best (module docstring)
+
+
+def weight_bits(scheme: Scheme = SCHEME) -> int:
+    """7 or 8: the weights' bits ``scheme`` quantises to on this CPU."""
+    if scheme.reduce_range is None:
+        return 7 if int8_arithmetic() == "saturating" else 8
+    return 7 if scheme.reduce_range else 8
+
+
+def file_weight_bits(model: bytes | str | Path) -> int:
+    """7 or 8: the bits the int8 weights of the ONNX ``model`` (bytes or file) use (7: every int8
+    initializer within [-64, 64], what ``reduce_range`` writes: a pair of uint8 x int8 products then
+    stays within 2 x 255 x 64 = 32640 < 2^15)."""
+    import onnx
+    from onnx import numpy_helper
+
+    proto = onnx.load_from_string(model) if isinstance(model, bytes) else onnx.load(str(model))
+    for init in proto.graph.initializer:
+        if init.data_type == onnx.TensorProto.INT8:
+            w = numpy_helper.to_array(init)
+            if w.size and (w.min() < -64 or w.max() > 64):
+                return 8
+    return 7
 
 
 def _scopes(node: Any) -> list[str]:
@@ -163,9 +195,10 @@ def quantize_onnx(src: str | Path, out: str | Path, images: np.ndarray, scheme: 
         if scheme.stride is not None and scheme.stride < len(images):
             options["CalibStridedMinMax"] = scheme.stride  # ONNX Runtime needs it to divide the frames
             images = images[: len(images) - len(images) % scheme.stride]
+        reduce_range = weight_bits(scheme) == 7
         return write_atomically(out, lambda path: q.quantize_static(
             str(prepared), str(path), Frames(), quant_format=formats[scheme.format], per_channel=scheme.per_channel,
-            reduce_range=scheme.reduce_range, weight_type=q.QuantType.QInt8, activation_type=q.QuantType.QUInt8,
+            reduce_range=reduce_range, weight_type=q.QuantType.QInt8, activation_type=q.QuantType.QUInt8,
             calibrate_method=methods[scheme.calibration], nodes_to_exclude=exclude, extra_options=options))
 
 

@@ -42,6 +42,7 @@ LOSSY = ("bf16", "bf16-cl", "bf16-model-cl", "onnx-int8")
 # pessimistic case; whether a trained model keeps its accuracy is the accuracy check's question.
 TOLERANCE = {"float32": 0.0, "float32-cl": 1e-4, "bf16": 0.05, "bf16-cl": 0.05, "bf16-model-cl": 0.1, "onnx": 1e-4,
              "onnx-int8": 0.05}
+CPU_INT8_FLAGS = ("avx512_vnni", "avx_vnni", "amx_int8")  # int8 dot products (/proc/cpuinfo names)
 CPU_BF16_FLAGS = ("avx512_bf16", "amx_bf16")
 
 
@@ -59,14 +60,28 @@ def onnxruntime_module() -> Any:
     return onnxruntime
 
 
-def cpu_bf16_flags(cpuinfo: str | Path = "/proc/cpuinfo") -> list[str]:
-    """The CPU's native bf16 features (``avx512_bf16``, ``amx_bf16``) listed in ``cpuinfo``."""
+def cpu_flags(wanted: tuple[str, ...], cpuinfo: str | Path = "/proc/cpuinfo") -> list[str]:
+    """Those of ``wanted`` that the first ``flags`` line of ``cpuinfo`` lists, in ``wanted``'s order
+    (none where the file is missing: not Linux)."""
     try:
         text = Path(cpuinfo).read_text()
     except OSError:
         return []
-    flags = next((line.split(":", 1)[1].split() for line in text.splitlines() if line.startswith("flags")), [])
-    return [f for f in CPU_BF16_FLAGS if f in flags]
+    flags = set(next((line.split(":", 1)[1].split() for line in text.splitlines() if line.startswith("flags")), []))
+    return [f for f in wanted if f in flags]
+
+
+def cpu_bf16_flags(cpuinfo: str | Path = "/proc/cpuinfo") -> list[str]:
+    """The CPU's native bf16 features (``avx512_bf16``, ``amx_bf16``) listed in ``cpuinfo``."""
+    return cpu_flags(CPU_BF16_FLAGS, cpuinfo)
+
+
+def int8_arithmetic(cpuinfo: str | Path = "/proc/cpuinfo") -> str:
+    """How ONNX Runtime's int8 kernels add uint8 x int8 products on this CPU: ``vnni`` (int32 dot
+    products: AVX-512 VNNI, AVX-VNNI or AMX) or ``saturating`` (AVX2's vpmaddubsw: pairs of products
+    summed in int16 with saturation, exact only while a pair stays below 2^15, i.e. with 7-bit
+    weights)."""
+    return "vnni" if cpu_flags(CPU_INT8_FLAGS, cpuinfo) else "saturating"
 
 
 def native_bf16(device: str | torch.device = "cpu") -> bool:

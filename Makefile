@@ -17,8 +17,10 @@ $(STAMP): pyproject.toml scripts/install-system-deps.sh
 	touch $(STAMP)
 demo: install
 	$(STRASNET) demo outputs/demo
+# the default suite on every core (pytest-xdist; one torch thread a test, tests/conftest.py), the
+# 25 slowest tests at the end
 test: install
-	$(PY) -m pytest -q --durations=25  # the 25 slowest tests close the output
+	$(PY) -m pytest -q -n auto --dist worksteal --durations=25
 test-slow: install
 	$(PY) -m pytest -q -m slow
 

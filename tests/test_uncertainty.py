@@ -38,7 +38,7 @@ def test_two_identical_models_have_no_spread(tiny_runs, tmp_path):
 
 def test_two_different_models_spread_as_computed_by_hand(tiny_runs):
     a, b = _model(tiny_runs, "bsup_ks"), _model(tiny_runs, "bsup_soft_ks")
-    x = torch.rand(5, 3, 32, 40)
+    x = torch.rand(5, 3, 32, 40, generator=torch.Generator().manual_seed(0))
     psi_a, robot, _ = load_model(a)
     psi_b, _, _ = load_model(b)
     with torch.no_grad():
@@ -46,7 +46,7 @@ def test_two_different_models_spread_as_computed_by_hand(tiny_runs):
     mean, std = Ensemble([a, b]).predict(x)
     span, lower = _span(robot), torch.as_tensor(robot.joints.lower, dtype=torch.float32)
     # sample std of two values: |a - b| / sqrt(2); in physical units times each joint's range
-    assert (std > 0).all()
+    assert (std > 0).float().mean() > 0.5  # two different fits (a joint that both clamp to a bound agrees)
     assert torch.allclose(std, (ka - kb).abs() / 2**0.5 * span, rtol=1e-5, atol=1e-6)
     assert torch.allclose(mean, lower + (ka + kb) / 2 * span, rtol=1e-5, atol=1e-5)
 

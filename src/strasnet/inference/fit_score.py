@@ -152,6 +152,11 @@ class FitScorer(nn.Module):
             except OnnxUnavailable as e:
                 skipped[backend] = str(e)
                 continue
+            except Exception as e:  # noqa: BLE001 - an optional path that fails to build is left out, not fatal
+                if backend != "onnx":
+                    raise
+                skipped[backend] = f"the ONNX export failed: {type(e).__name__}: {(str(e).strip().splitlines() or [''])[0][:200]}"
+                continue
             out = self.relative(x, k)  # warm-up, and the scores compared with float32's
             reference = out if reference is None else reference  # float32 comes first
             times = []

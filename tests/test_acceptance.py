@@ -152,11 +152,13 @@ def test_a_passed_check_makes_int8_a_candidate_and_no_check_keeps_auto_exact(set
     assert Predictor([model], backend="auto").runners[0].backend == "onnx-int8"
     int8 = check["backends"]["onnx-int8"]["int8"]
     assert int8["weight_bits"] in (7, 8) and int8["int8_arithmetic"] in ("vnni", "saturating")
-    # on a CPU without VNNI an 8-bit int8 file saturates: its pass elsewhere does not count here
+    # on a CPU without VNNI an 8-bit int8 file saturates: its pass on a CPU with VNNI does not count
+    # there; a check made on such a CPU, or 7-bit weights, do
     monkeypatch.setattr(acceptance, "int8_arithmetic", lambda: "saturating")
-    for bits, counts in ((8, False), (7, True)):
+    for kind, bits, counts in (("vnni", 8, False), ("vnni", 7, True), ("saturating", 8, True)):
+        int8["int8_arithmetic"] = kind
         monkeypatch.setattr(acceptance, "file_weight_bits", lambda model, bits=bits: bits)
-        assert accepted_backends(content) == {"onnx-int8": counts}
+        assert accepted_backends(content) == {"onnx-int8": counts}, (kind, bits)
     monkeypatch.setattr(acceptance, "int8_arithmetic", lambda: "vnni")
     assert accepted_backends(content) == {"onnx-int8": True}
     content["int8_onnx"] = torch.frombuffer(bytearray(setup["black"].read_bytes()), dtype=torch.uint8)

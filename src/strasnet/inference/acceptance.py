@@ -205,7 +205,8 @@ def accepted_backends(content: Mapping[str, Any]) -> dict[str, bool]:
     """Backend -> passed, from the model file's ``backend_check`` (empty without one); onnx-int8's
     pass holds only for the int8 ONNX the check measured (False when the file carries another) and,
     on a CPU whose int8 kernels saturate (no VNNI: :func:`~strasnet.inference.runners.int8_arithmetic`),
-    only for 7-bit weights (an 8-bit file checked on a CPU with VNNI computes other numbers here)."""
+    only for 7-bit weights or a check made on such a CPU (an 8-bit file checked on a CPU with VNNI
+    computes other numbers here)."""
     check = content.get("backend_check")
     if not isinstance(check, Mapping):
         return {}
@@ -215,7 +216,8 @@ def accepted_backends(content: Mapping[str, Any]) -> dict[str, bool]:
         measured = (check["backends"]["onnx-int8"].get("int8") or {}).get("sha256")
         out["onnx-int8"] = measured == sha256(embedded)
         if out["onnx-int8"] and int8_arithmetic() == "saturating":
-            out["onnx-int8"] = file_weight_bits(embedded) == 7
+            checked_on = (check["backends"]["onnx-int8"].get("int8") or {}).get("int8_arithmetic")
+            out["onnx-int8"] = checked_on == "saturating" or file_weight_bits(embedded) == 7
     return out
 
 

@@ -90,8 +90,11 @@ def _check_gate(backend: str, accepted: Mapping[str, bool] | None) -> str | None
     if backend not in accepted:
         return f"not in the model file's accuracy check: strasnet check-backends MODEL DATA --backends {backend}"
     if not accepted[backend]:
-        return ("failed the model file's accuracy check (its backend_check: MAE or IoU moved beyond the rule), or its "
-                "int8 file has 8-bit weights, which this CPU's int8 kernels saturate (no VNNI: check it here)")
+        why = "failed the model file's accuracy check (its backend_check: MAE or IoU moved beyond the rule)"
+        if backend == "onnx-int8":
+            why += (", or its int8 file has 8-bit weights checked on a CPU with VNNI, which this CPU's int8 kernels "
+                    "saturate (run strasnet check-backends here)")
+        return why
     return None
 
 

@@ -250,6 +250,11 @@ def test_predict_loops_time_the_loop_of_a_model_file(tiny_runs, tmp_path):
     assert scored["fit_score_backend"] in ("float32", "float32-cl", "onnx", "bf16")
     assert set(scored["gflop_per_frame"]) == {"psi", "fit_score"} and min(scored["gflop_per_frame"].values()) > 0
     assert set(rows[("predict", 570)]["gflop_per_frame"]) == {"psi"} and rows[("predict", 570)]["fit_score_backend"] is None
+    # the other parts alone, at 570 x 760 only; drawing and encoding for the rows with an overlay
+    assert set(scored["parts_alone_ms"]) == {"decode", "preprocess", "drawing", "encoding"}
+    assert min(scored["parts_alone_ms"].values()) > 0
+    assert set(rows[("predict", 570)]["parts_alone_ms"]) == {"decode", "preprocess"}
+    assert "parts_alone_ms" not in rows[("predict", 32)]
     goal = next(g for g in result["goals"] if "predict loop" in g["goal"])
     assert goal["frames_per_s"] == max(r["frames_per_s"] for (n, h), r in rows.items() if n == "predict" and h == 32)
     overlay = next(g for g in result["goals"] if g["goal"].startswith("predict with overlay"))
@@ -390,6 +395,29 @@ def test_a_loop_goal_gets_the_ceilings_of_its_networks_together():
     bare = _goal(check_goals({"gemm": GEMM, "regressors": [], "loops": [dict(loop, gflop_per_frame=None)],
                               "machine": {}}), "predict with overlay")
     assert bare["ceilings"] == {} and bare["ceiling_format"] is None  # no GFLOP measured: no ceiling
+
+
+def test_a_loop_goal_with_its_other_parts_alone_gets_the_ceilings_with_the_parts():
+    loop = {"name": OVERLAY_LOOP, "device": "cpu", "height": 570, "width": 760, "model_size": [128, 160],
+            "frames_per_s": 11.0, "backend": "float32-channels_last", "fit_score_backend": "onnx",
+            "gflop_per_frame": {"psi": 3.0, "fit_score": 12.0}, "parts_frames_per_s": {"fit_score": 16.0},
+            "parts_alone_ms": {"decode": 5.0, "drawing": 20.0}}
+    machine = {"torch_threads": 2, "cpu_count": 2}
+    goal = _goal(check_goals({"gemm": GEMM, "regressors": [], "loops": [loop], "machine": machine}), "predict with overlay")
+    # float32: the networks alone 20 frames/s = 0.1 core-s a frame on 2 threads, + 0.025 of the parts:
+    # 2 / 0.125 = 16; bf16 2 / (0.05 + 0.025) = 26.7 (above the target 25, but bf16 did not run)
+    assert goal["ceilings"] == {"float32": 20.0, "bf16": 40.0, "int8": 80.0}
+    assert goal["ceilings_with_parts"] == pytest.approx({"float32": 16.0, "bf16": 80 / 3, "int8": 2 / 0.05})
+    assert (goal["ceiling_format"], goal["ceiling_frames_per_s"], goal["above_ceiling"]) == ("float32", 16.0, True)
+    # a spare core takes the parts: 4 cores, 2 threads: min(20, 4 / 0.125 = 32) = the networks' 20
+    wide = _goal(check_goals({"gemm": GEMM, "regressors": [], "loops": [loop],
+                              "machine": {"torch_threads": 2, "cpu_count": 4}}), "predict with overlay")
+    assert wide["ceilings_with_parts"]["float32"] == 20.0
+    from strasnet.bench.speed_report_goals import goal_lines
+
+    text = "\n".join(goal_lines({"goals": [goal]}))
+    assert "**float32 20.0 (16.0 with the parts)**" in text
+    assert "its other parts alone, one thread each, ms a frame decode 5.00, drawing 20.00." in text
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="checks the report of a machine without CUDA")

@@ -188,7 +188,7 @@ def run_benchmark(
             checks[name, device] = run_check(name, model, check_data, backends, device, work, check_frames, log=log,
                                              **kwargs)
             result["checks"].append(checks[name, device])
-        if psis:
+        if psis or (loops and torch.device(device).type == "cpu"):  # the ceilings of psi and of the CPU loops
             gemm = result["gemm"][device] = gemm_rates(device, n=gemm_n, **timing)
             log(f"GEMM {device}: " + ", ".join(f"{k} {v['gflop_per_s']:.0f} G{'OP' if k == 'int8' else 'FLOP'}/s"
                                                for k, v in gemm.items()))
@@ -288,7 +288,10 @@ def time_loop(loop: Mapping[str, Any]) -> dict[str, Any]:
     loop = dict(loop)
     detail = loop.pop("detail", None)  # filled by the run: predict's own summary
     gflop = loop.pop("gflop_per_frame", None)  # of the loop's networks, by network
+    alone = loop.pop("parts_alone_ms", None)  # its other parts' ms a frame, each alone
     row = bench_loop(**loop)
+    if alone:
+        row["parts_alone_ms"] = dict(alone)
     if detail and detail.get("summary"):
         row["backend"] = row["backend"] or detail["summary"]["backend"]
         row["fit_score_backend"] = detail["summary"].get("fit_score_backend")

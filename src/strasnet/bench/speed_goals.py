@@ -20,7 +20,13 @@ number format (float32, bf16, int8: :mod:`strasnet.bench.speed_psi`), and the hi
 formats accepted for it (a backend of that format passed): a goal above that ceiling cannot be
 met on this machine in any accepted format, and the report says so. A loop goal's ceilings are
 those of its networks together (psi's and the fit score's GFLOP per frame, the row's
-``gflop_per_frame``), with float32 and the formats its backends ran in accepted.
+``gflop_per_frame``), with float32 and the formats its backends ran in accepted; where the row
+also has the cost of its other parts alone (``parts_alone_ms``: decoding, resizing, drawing,
+encoding, :func:`strasnet.bench.speed_predict.parts_alone`), its ceilings *with the parts* count
+those too: on C cores (``os.cpu_count``), with the networks at the GEMM rate R of T threads
+(T cores, so R / T a core) and the other parts costing at least their time alone in core-seconds,
+a frame takes at least T G / R + sum(t) core-seconds, so frames/s <= min(R / G, C / (T G / R +
+sum(t))). The accepted format's ceiling with the parts is then the one the goal is held to.
 
 :func:`bench_loop` times a callable that processes ``frames`` frames (the predict loop: decode,
 preprocessing, psi, filter, fit score, drawing, encoding) and returns a row for ``result["loops"]``.
@@ -114,22 +120,32 @@ def backend_format(name: str | None) -> str:
     return "int8" if "int8" in name else "bf16" if "bf16" in name else "float32"
 
 
-def _loop_ceilings(entry: dict[str, Any], row: dict[str, Any], gemm: dict[str, dict[str, Any]]) -> None:
+def _loop_ceilings(entry: dict[str, Any], row: dict[str, Any], gemm: dict[str, dict[str, Any]],
+                   machine: dict[str, Any]) -> None:
     """A loop's ceilings: the frames/s its networks' GFLOP per frame (psi's and, when the fit score
     ran, the fit score's: ``row["gflop_per_frame"]``) allow at each format's GEMM rate, all of them in
-    that format; accepted: float32 (the exact paths) and the formats the loop's backends ran in."""
+    that format, and with the row's ``parts_alone_ms`` those with its other parts (module docstring);
+    accepted: float32 (the exact paths) and the formats the loop's backends ran in."""
     gflop = row.get("gflop_per_frame") or {}
     total = sum(v for v in gflop.values() if v)
     if not total:
         return
-    entry["ceilings"] = {f: v["gflop_per_s"] / total for f, v in gemm.items()}
+    entry["ceilings"] = ceilings = {f: v["gflop_per_s"] / total for f, v in gemm.items()}
     entry["gflop_per_frame"] = dict(gflop)
+    parts = row.get("parts_alone_ms")
+    if parts:
+        threads = int(machine.get("torch_threads") or 1)
+        cores = max(int(machine.get("cpu_count") or threads), threads)
+        other_s = sum(parts.values()) / 1e3  # core-seconds a frame, at least
+        entry["parts_alone_ms"] = dict(parts)
+        entry["ceilings_with_parts"] = ceilings = {f: min(v, cores / (threads / v + other_s))
+                                                   for f, v in entry["ceilings"].items()}
     ran = [row.get("backend")] + ([row["fit_score_backend"]] if row.get("fit_score_backend") else [])
-    accepted = ({"float32"} | {backend_format(b) for b in ran}) & set(entry["ceilings"])
+    accepted = ({"float32"} | {backend_format(b) for b in ran}) & set(ceilings)
     if accepted:
-        best = max(accepted, key=entry["ceilings"].get)
-        entry.update(ceiling_format=best, ceiling_frames_per_s=entry["ceilings"][best],
-                     above_ceiling=entry["target_frames_per_s"] > entry["ceilings"][best])
+        best = max(accepted, key=ceilings.get)
+        entry.update(ceiling_format=best, ceiling_frames_per_s=ceilings[best],
+                     above_ceiling=entry["target_frames_per_s"] > ceilings[best])
 
 
 def check_goals(result: dict[str, Any]) -> list[dict[str, Any]]:
@@ -156,7 +172,7 @@ def check_goals(result: dict[str, Any]) -> list[dict[str, Any]]:
             entry.update(frames_per_s=best["frames_per_s"], backend=best.get("backend"),
                          met=best["frames_per_s"] >= entry["target_frames_per_s"],
                          parts_frames_per_s=best.get("parts_frames_per_s"))
-            _loop_ceilings(entry, best, gemm.get(goal["device"], {}))
+            _loop_ceilings(entry, best, gemm.get(goal["device"], {}), result.get("machine") or {})
         out.append(entry)
     return out
 

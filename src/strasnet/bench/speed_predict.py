@@ -10,12 +10,14 @@ the model file carries the decoder) and with the overlay video; at 570 x 760 the
 overlay, and the overlay with the fit score (``predict + overlay + fit score``: the overlay goal's
 row when the model is at 128 x 160). Each row also carries the loop's own per-part frames per
 second (predictions.json's ``speed``), the model's size, the fit score's backend and its networks'
-GFLOP per frame (:func:`network_gflop`: the goals' ceilings).
+GFLOP per frame (:func:`network_gflop`: the goals' ceilings); the 570 x 760 rows also carry what
+their parts other than the networks cost alone (:func:`parts_alone`: the ceilings with those parts).
 """
 
 from __future__ import annotations
 
 import tempfile
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -23,14 +25,20 @@ from typing import Any
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
+import cv2
+import numpy as np
+
 from strasnet.bench.speed_goals import FULL, OVERLAY_LOOP
 from strasnet.bench.speed_psi import gflop_per_frame
+from strasnet.data.frames import image_batch
 from strasnet.data.sequence import generate_sequence
 from strasnet.data.video import VideoWriter, read_video, video_info
 from strasnet.inference.fit_score import FitScorer
 from strasnet.inference.model_file import load_model
+from strasnet.inference.overlay_output import OverlayOutput
 from strasnet.inference.predict import run_predict
 from strasnet.hydra_app import compose_config
+from strasnet.robot.config import robot_from_dict
 
 FPS = 25.0
 
@@ -81,6 +89,48 @@ def network_gflop(psi: torch.nn.Module, content: dict[str, Any]) -> dict[str, fl
     return out
 
 
+def parts_alone(content: dict[str, Any], video: Path, work: Path) -> dict[str, float]:
+    """Milliseconds a frame of each part of predict's loop other than the networks, each run alone
+    over the whole ``video``, one after the other, on one OpenCV and one torch thread: decode (PyAV,
+    as predict reads), preprocess (resize to the model's size in predict's batches), drawing (the
+    overlay of a different joint vector every frame: nothing comes from the geometry cache) and
+    encoding (the overlay's H.264 at its preset). Each is CPU-bound, so its wall time alone is at
+    least the core-seconds it takes inside the loop (the loop goals' ceilings with the parts)."""
+    size = tuple(int(v) for v in content["image_size"])
+    robot = robot_from_dict(content["robot"])
+    cfg = compose_config("predict", [])
+    threads, cv_threads = torch.get_num_threads(), cv2.getNumThreads()
+    seconds: dict[str, float] = {}
+
+    def timed(name: str, fn: Callable[[], Any]) -> Any:
+        t0 = time.perf_counter()
+        value = fn()
+        seconds[name] = time.perf_counter() - t0
+        return value
+
+    torch.set_num_threads(1)
+    cv2.setNumThreads(1)
+    try:
+        frames = timed("decode", lambda: [rgb for _, _, rgb in read_video(video)])
+        batch = int(cfg.batch)
+        timed("preprocess", lambda: [image_batch(frames[i:i + batch], size) for i in range(0, len(frames), batch)])
+        drawer = OverlayOutput(work / "parts_alone.mp4", robot, cfg.overlay, fps=FPS)  # draws; encode() writes
+        mid = robot.joints.denormalise(torch.full((len(frames), robot.n_joints), 0.5)).numpy()
+        k = mid + 0.01 * np.arange(len(frames))[:, None]  # a new joint vector each frame
+        drawn = timed("drawing", lambda: [drawer.draw(rgb, k[i], None) for i, rgb in enumerate(frames)])
+
+        def encode() -> None:
+            with VideoWriter(work / "parts_alone.mp4", FPS, size=drawn[0].shape[:2], preset=cfg.overlay.preset) as writer:
+                for img in drawn:
+                    writer.write(img)
+
+        timed("encoding", encode)
+    finally:
+        torch.set_num_threads(threads)
+        cv2.setNumThreads(cv_threads)
+    return {name: 1e3 * s / len(frames) for name, s in seconds.items()}
+
+
 def predict_loops(model: str | Path, work: str | Path | None = None, frames_small: int = 200,
                   frames_full: int = 100, log: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
     """``bench_loop`` arguments for the predict loop of ``model`` (see the module's docstring);
@@ -98,6 +148,9 @@ def predict_loops(model: str | Path, work: str | Path | None = None, frames_smal
         log(f"predict loop: generating a {frames}-frame clip at {frame_size[0]}x{frame_size[1]}")
         video = _clip(work, frame_size, frames)
         inputs = {frames: video, 2: _head(video, 2, work / f"head_{frame_size[0]}x{frame_size[1]}.mp4")}
+        alone = parts_alone(content, video, work) if frame_size == FULL else None
+        if alone:
+            log("predict loop: the other parts alone, ms a frame: " + ", ".join(f"{k} {v:.2f}" for k, v in alone.items()))
         variants = [("predict", ["fit_score=off"], False),
                     ("predict batch 1", ["fit_score=off", "batch=1"], False),
                     ("predict float32", ["fit_score=off", "backend=float32"], False),
@@ -110,7 +163,9 @@ def predict_loops(model: str | Path, work: str | Path | None = None, frames_smal
         for name, overrides, overlay in variants:
             last: dict[str, Any] = {}
             tag = f"{name.replace(' ', '_').replace('+', '')}_{frame_size[0]}x{frame_size[1]}"
+            others = None if alone is None else {k: v for k, v in alone.items()
+                                                 if overlay or k not in ("drawing", "encoding")}
             loops.append({"name": name, "run": _runner(model, inputs, work / tag, overrides, overlay, last),
                           "frames": frames, "size": frame_size, "model_size": size, "warmup_frames": 2,
-                          "detail": last, "gflop_per_frame": gflop})
+                          "detail": last, "gflop_per_frame": gflop, "parts_alone_ms": others})
     return loops

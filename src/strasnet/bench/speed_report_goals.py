@@ -39,7 +39,9 @@ def _ceiling(g: dict[str, Any]) -> str:
     if not g["ceilings"]:
         return "-"
     accepted = g.get("ceiling_format")
-    cells = [f"{'**' if f == accepted else ''}{f} {v:.1f}{'**' if f == accepted else ''}" for f, v in g["ceilings"].items()]
+    with_parts = g.get("ceilings_with_parts") or {}
+    cells = [f"{'**' if f == accepted else ''}{f} {v:.1f}{f' ({with_parts[f]:.1f} with the parts)' if f in with_parts else ''}"
+             f"{'**' if f == accepted else ''}" for f, v in g["ceilings"].items()]
     note = " (target above every accepted format's ceiling)" if g.get("above_ceiling") and not g["met"] else ""
     return ", ".join(cells) + note
 
@@ -78,7 +80,9 @@ def goal_lines(result: dict[str, Any]) -> list[str]:
         "highest accepted ceiling cannot be met on this CPU in those formats. A loop goal is predict's own "
         "frames / s end to end; its ceilings are those of its networks together (psi's and, with the fit "
         "score, the fit score's GFLOP per frame, given below the table), float32 and the formats its "
-        "backends ran in accepted: the networks' arithmetic alone, without decoding, drawing or encoding."
+        "backends ran in accepted: the networks' arithmetic alone, without decoding, drawing or encoding; "
+        "\"with the parts\" adds those at their cost alone (given below the table), all parts sharing the "
+        "cores with no core idle (src/strasnet/bench/speed_goals.py), and is then the one the goal is held to."
         + (" Overlay target: " + "; ".join(rules) + "." if rules else ""),
         "",
         *md_table(head, rows),
@@ -86,7 +90,9 @@ def goal_lines(result: dict[str, Any]) -> list[str]:
         *(f"{g['goal']}: end to end {g['frames_per_s']:.1f} frames / s; its parts "
           + ", ".join(f"{part} {fmt(v, '.0f')}" for part, v in g["parts_frames_per_s"].items()) + " frames / s"
           + ("; its networks' GFLOP per frame " + ", ".join(f"{k} {v:.2f}" for k, v in g["gflop_per_frame"].items())
-             if g.get("gflop_per_frame") else "") + "."
+             if g.get("gflop_per_frame") else "")
+          + ("; its other parts alone, one thread each, ms a frame " + ", ".join(f"{k} {v:.2f}" for k, v in g["parts_alone_ms"].items())
+             if g.get("parts_alone_ms") else "") + "."
           for g in result["goals"] if g.get("parts_frames_per_s")),
         "",
     ]

@@ -41,7 +41,6 @@ for ``bf16``). Without k_s, the one render of the predicted joints serves both b
 
 from __future__ import annotations
 
-import statistics
 import time
 from contextlib import nullcontext
 from typing import Any
@@ -69,7 +68,10 @@ BACKENDS = ("auto", "float32", "float32-cl", "onnx", "bf16")
 BF16_BOUND = 0.05
 BOUND = {"float32": 0.0, "float32-cl": ONNX_TOLERANCE, "onnx": ONNX_TOLERANCE, "bf16": BF16_BOUND}
 PROBE_BATCH = 4  # frames of auto's probe (at most predict's batch)
-PROBE_RUNS = 2  # timed calls of each candidate, after one warm-up call
+# Timed calls of each candidate after one warm-up call; the fastest counts: on a shared 2-core VM single
+# calls varied by up to 40 % (float32-cl 72-119 ms a frame at batch 4), and the median of two let one slow
+# call pick a backend 30 % slower at predict's batch (docs/studies/predict-loop-overlap.md)
+PROBE_RUNS = 3
 
 
 def fit_backend(choice: str, backend: str = "auto") -> str:
@@ -137,8 +139,9 @@ class FitScorer(nn.Module):
         return self
 
     def choose(self, probe_batch: int = PROBE_BATCH) -> "FitScorer":
-        """``auto``: every candidate timed on a probe of ``probe_batch`` random frames and joints,
-        the fastest kept whose scores agree with float32's within its :data:`BOUND`."""
+        """``auto``: every candidate timed on a probe of ``probe_batch`` random frames and joints
+        (the fastest of :data:`PROBE_RUNS` calls), the fastest kept whose scores agree with
+        float32's within its :data:`BOUND`."""
         tried, skipped = candidates()
         g = torch.Generator().manual_seed(0)
         h, w = self.size
@@ -165,7 +168,7 @@ class FitScorer(nn.Module):
                 self.relative(x, k)
                 times.append(time.perf_counter() - t0)
             deviation = float(((out - reference).abs() / reference.abs().clamp_min(1e-12)).max())
-            ms = 1e3 * statistics.median(times) / x.shape[0]
+            ms = 1e3 * min(times) / x.shape[0]
             measured[backend] = {"ms_per_frame": round(ms, 3), "max_rel_diff": deviation,
                                  "accepted": deviation <= BOUND[backend]}
             if self._onnx is not None:

@@ -20,9 +20,9 @@ fit_score: auto        # auto: when the model file carries the decoder | on | of
 fit_backend: auto      # how the fit score runs: auto (the fastest measured of float32, float32-cl, onnx
                        # and, with native bf16, bf16; float32 when backend is) | float32 | float32-cl |
                        # onnx | bf16 (src/strasnet/inference/fit_score.py)
-threads: null          # torch's intra-op threads for psi and the fit score; null: the cores torch sees
-                       # when the fit score runs, else one fewer (at least 1), leaving one to decoding,
-                       # drawing and encoding (src/strasnet/inference/predict.py: default_threads)
+threads: null          # torch's (and ONNX Runtime's) intra-op threads for psi and the fit score; null:
+                       # the cores torch sees, shared with decoding, drawing and encoding (1 when other
+                       # jobs share the cores)
 
 overlay:
   draw: filtered       # which prediction the overlay draws: filtered | raw

@@ -197,6 +197,8 @@ def test_threads_sets_torchs_intra_op_threads_for_the_run_only(model, clip, tmp_
     before = torch.get_num_threads()
     summary = predict.run_predict([model], clip, tmp_path / "p", _cfg("threads=1", "fit_score=off"), quiet=True)
     assert summary["speed"]["threads"] == {"torch": 1} and torch.get_num_threads() == before
+    summary = predict.run_predict([model], clip, tmp_path / "n", _cfg("fit_score=off"), quiet=True)
+    assert summary["speed"]["threads"] == {"torch": before}  # null: every core torch sees
     with pytest.raises(UserError, match="threads must be >= 1"):
         predict.run_predict([model], clip, tmp_path / "q", _cfg("threads=0"), quiet=True)
     assert not (tmp_path / "q").exists()

@@ -10,11 +10,10 @@ the previous one's output from a bounded queue, in input order::
          gap), in the calling thread
       -> drawing (the overlay at the frame's own size) -> encoding (mp4 or PNGs)
 
-so decoding, drawing and encoding run while psi works on the next batch. torch uses ``threads``
-intra-op threads (null, :func:`default_threads`: torch's own count, one per core, with the fit
-score; one fewer without it, so that a core is left to decoding, drawing and encoding). Each part
-is timed in its own thread;
-predictions.json gives every part's busy seconds and frames per second, and the end-to-end rate
+so decoding, drawing and encoding run while psi works on the next batch. torch (and ONNX
+Runtime) use ``threads`` intra-op threads (null: torch's own count, one per core; the other
+stages' threads share those cores, which measured faster than a core kept for them:
+docs/studies/predict-loop-overlap.md). Each part is timed in its own thread; predictions.json gives every part's busy seconds and frames per second, and the end-to-end rate
 over the wall time. Frames of another size than the model's are resized to it (cv2.INTER_AREA),
 and the overlay is drawn with the model's camera scaled to the frame (``Camera.resized``): the
 output says so. The first error in any stage (or Ctrl-C) stops them all and is raised here; the
@@ -39,7 +38,6 @@ from strasnet.errors import UserError
 from strasnet.inference.filters import make_filter
 from strasnet.inference.fit_score import fit_backend
 from strasnet.inference.overlay_output import OverlayOutput
-from strasnet.inference.model_file import read_content
 from strasnet.inference.predict_output import PredictionLog
 from strasnet.inference.predict_pipeline import Clock as PartClock
 from strasnet.inference.predict_pipeline import Pipeline
@@ -179,21 +177,6 @@ def _loop(source: FrameSource, predictor: Predictor, cfg: DictConfig, filt, log:
     return frame_size
 
 
-def default_threads(cores: int, fit_score: bool) -> int:
-    """torch's (and ONNX Runtime's) intra-op threads when ``threads`` is null: every core when the
-    fit score runs, one fewer without it. With the fit score psi's stage costs several times the
-    rest of the loop (its networks: about 5 GFLOP a frame at 128 x 160 against psi's 0.7), so the
-    last core is worth more there than kept free for decoding, drawing and encoding: measured on a
-    2-core AMD EPYC without native bf16, 570 x 760 clip, overlay and fit score (ONNX Runtime) on,
-    10.9 frames/s with 2 threads against 8.2 with 1 (docs/predict.md)."""
-    return max(1, cores if fit_score else cores - 1)
-
-
-def _scores(models: list[str | Path], fit_score: str) -> bool:
-    """Whether the fit score will run: on, or auto with a decoder in the first model file."""
-    return fit_score == "on" or (fit_score == "auto" and "decoder" in read_content(models[0]))
-
-
 def run_predict(models: list[str | Path], input_path: str | Path, out: str | Path, cfg: DictConfig,
                 overlay: str | Path | None = None, ks: str | Path | None = None,
                 quiet: bool = False) -> dict[str, Any]:
@@ -210,7 +193,7 @@ def run_predict(models: list[str | Path], input_path: str | Path, out: str | Pat
     source = open_source(input_path, fps=cfg.fps, split=cfg.split)
     torch_threads = torch.get_num_threads()
     try:
-        torch.set_num_threads(int(threads) if threads is not None else default_threads(torch_threads, _scores(models, cfg.fit_score)))
+        torch.set_num_threads(int(threads) if threads is not None else torch_threads)
         return _predict(models, source, out, cfg, overlay, ks, quiet)
     finally:
         torch.set_num_threads(torch_threads)

@@ -22,11 +22,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import torch
-from torch.utils.flop_counter import FlopCounterMode
-
 import cv2
 import numpy as np
+import torch
+from torch.utils.flop_counter import FlopCounterMode
 
 from strasnet.bench.speed_goals import FULL, OVERLAY_LOOP
 from strasnet.bench.speed_psi import gflop_per_frame

@@ -68,6 +68,7 @@ def test_report_structure(result, tmp_path):
         assert r["gflop_per_s"] == pytest.approx(r["gflop_per_frame"] * r["frames_per_s"])
         assert r["fraction_of_bf16_gemm"] == pytest.approx(r["gflop_per_s"] / gemm["bf16"]["gflop_per_s"])
         assert r["fraction_of_float32_gemm"] == pytest.approx(r["gflop_per_s"] / gemm["float32"]["gflop_per_s"])
+        assert r["fraction_of_format_gemm"] == pytest.approx(r["gflop_per_s"] / gemm[r["format"]]["gflop_per_s"])
     f32 = [r for r in result["regressors"] if r["backend"] == "float32"]
     bf16 = [r for r in result["regressors"] if r["backend"] == "bf16-cl"]
     assert all(r["max_abs_diff_vs_float32"] == 0.0 for r in f32)  # float32 is the reference
@@ -90,6 +91,8 @@ def test_report_structure(result, tmp_path):
     assert "| resnet18 (resnet18 / layer2) |" in md and "efficientnet_lite0 / block4" in md
     assert m["cpu"] in md and "16 x 20" in md and "## Goals" in md and "## Whole loops" in md
     assert "GEMM 128 x 128, measured in this run" in md and "int8 dot products (VNNI): " in md
+    f32 = next(r for r in result["regressors"] if r["backend"] == "float32")  # its share of float32's GEMM
+    assert f"| {100 * f32['fraction_of_format_gemm']:.0f} % (float32) |" in md
 
 
 def test_time_calls_measures_what_it_calls():

@@ -278,7 +278,7 @@ def row_line(row: dict[str, Any], batch: int) -> str:
     verdict = {True: "check passed", False: "check FAILED", None: "unchecked"}[check.get("passed")]
     return (f"psi {row['name']:>18} {row['runner']:>24} {row['device']:>4} {row['height']}x{row['width']}: "
             f"{row['latency_ms']:.1f} ms ({row['frames_per_s']:.1f} frames/s, "
-            f"{100 * row['fraction_of_bf16_gemm']:.0f} % of bf16 GEMM), "
+            f"{100 * row['fraction_of_format_gemm']:.0f} % of {row['format']} GEMM), "
             + (f"{thr:.1f} images/s at batch {batch}" if thr else row["batch_skipped"])
             + f", max |d| {row['max_abs_diff_vs_float32']:.1e}, {row['weights']} weights, {verdict}")
 

@@ -167,6 +167,7 @@ def bench_psi(
         "latency_runs": lat["runs"],
         "frames_per_s": fps,
         "gflop_per_s": achieved,
+        "fraction_of_format_gemm": achieved / gemm[FORMAT[backend]]["gflop_per_s"],
         "fraction_of_bf16_gemm": achieved / gemm["bf16"]["gflop_per_s"],
         "fraction_of_float32_gemm": achieved / gemm["float32"]["gflop_per_s"],
         "batch": batch,

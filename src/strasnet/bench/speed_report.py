@@ -69,17 +69,24 @@ def machine_lines(result: dict[str, Any]) -> list[str]:
     return lines
 
 
+def _of_format(row: dict[str, Any], gemm: dict[str, dict[str, Any]]) -> str:
+    """The row's GFLOP/s as a share of its number format's GEMM rate on its device (float32,
+    bf16 or int8: what that format can reach there), with the format named."""
+    rate = ((gemm.get(row["device"]) or {}).get(row.get("format")) or {}).get("gflop_per_s")
+    return f"{fmt(100 * row['gflop_per_s'] / rate, '.0f')} % ({row['format']})" if rate else "-"
+
+
 def regressor_lines(result: dict[str, Any]) -> list[str]:
     """The table of psi: per regressor, device, size and backend, latency and throughput, GFLOP,
     fraction of the GEMM rates, and the joints' largest difference to float32."""
     batch = result["regressors"][0]["batch"]
     head = ["regressor", "parameters", "device", "size", "backend", "weights", "GFLOP / frame", "latency ms (batch 1)",
-            "frames / s", "GFLOP/s", "of bf16 GEMM", "of float32 GEMM", f"images / s (batch {batch})",
+            "frames / s", "GFLOP/s", "of its format's GEMM", "of float32 GEMM", f"images / s (batch {batch})",
             "max abs d vs float32", "accuracy check", "load"]
     rows = ([f"{r['name']} ({r['backbone']} / {r['cut'] or 'default'})", f"{fmt(r['parameters_M'])} M", r["device"],
              _size(r), r["runner"], r.get("weights", "random"), fmt(r["gflop_per_frame"]),
              f"{fmt(r['latency_ms'], '.1f')} (n={r['latency_runs']})",
-             fmt(r["frames_per_s"], ".1f"), fmt(r["gflop_per_s"], ".0f"), f"{fmt(100 * r['fraction_of_bf16_gemm'], '.0f')} %",
+             fmt(r["frames_per_s"], ".1f"), fmt(r["gflop_per_s"], ".0f"), _of_format(r, result.get("gemm") or {}),
              f"{fmt(100 * r['fraction_of_float32_gemm'], '.0f')} %",
              f"{fmt(r['throughput_images_per_s'], '.1f')} (n={r['batch_runs']})" if r["batch_ms"] else "-",
              fmt(r["max_abs_diff_vs_float32"], ".1e"), _verdict(r.get("check")), _load(r)]
@@ -97,7 +104,8 @@ def regressor_lines(result: dict[str, Any]) -> list[str]:
         "(ResNet-50 cut after layer2 and two heads). `weights`: trained (the model checked for accuracy, "
         "its int8 row on the checked int8 file) or random (the time does not depend on them); "
         "GFLOP from `torch.utils.flop_counter.FlopCounterMode` (2 per multiply-add); GFLOP/s and the "
-        "fractions at batch 1; `max abs d`: the normalised joints' largest difference to float32 on "
+        "fractions at batch 1 (`of its format's GEMM`: of the GEMM rate of the backend's number "
+        "format, above); `max abs d`: the normalised joints' largest difference to float32 on "
         "one image (random weights: psi settled to behave like a trained one, `bench.speed_psi.settle`), "
         "an indication only; `accuracy check`: the trained model's check of that backend, which is what "
         "decides whether it counts for a goal.",

@@ -169,7 +169,8 @@ def test_gemm_rate_is_its_flops_over_its_time():
         assert r["n"] == 64 and r["gflop_per_s"] == pytest.approx(2 * 64**3 / r["ms"] / 1e6) and r["runs"] >= 1
         assert r["gflop_per_s"] == max(r["candidates"].values()) == r["candidates"][r["via"]]
     assert {"torch matmul", "oneDNN 1x1 convolution, channels_last", "ONNX Runtime MatMul"} == set(rates["float32"]["candidates"])
-    assert set(rates["int8"]["candidates"]) == {"ONNX Runtime MatMulInteger (uint8 x int8)"}
+    assert set(rates["int8"]["candidates"]) == {"ONNX Runtime MatMulInteger (uint8 x int8)",
+                                                "ONNX Runtime QLinearConv 1x1 (uint8 x int8)"}
     assert set(gemm_rates(n=32, formats=("float32",), runs=1, budget_s=0.0, warmup_s=0.0)) == {"float32"}
 
 
@@ -196,6 +197,25 @@ def test_int8_gemm_computes_the_integer_product():
     b = rng.integers(-64, 64, size=(8, 8), dtype=np.int8)  # the same draws, in the same order
     a = rng.integers(0, 256, size=(8, 8), dtype=np.uint8)
     assert y.dtype == np.int32 and (y == a.astype(np.int32) @ b.astype(np.int32)).all()
+
+
+def test_int8_qlinearconv_computes_the_requantised_product():
+    """The 1 x 1 QLinearConv candidate is the n x n product of the zero-point-shifted uint8 input
+    and the int8 weights, scaled by x_scale w_scale / y_scale, shifted by y_zero, in uint8."""
+    pytest.importorskip("onnxruntime")
+    import numpy as np
+
+    from strasnet.bench.speed_gemm import onnx_qlinearconv
+
+    n = 8
+    (y,) = onnx_qlinearconv(n)()
+    rng = np.random.default_rng(0)
+    w = rng.integers(-64, 64, size=(n, n, 1, 1), dtype=np.int8)[:, :, 0, 0]  # the same draws, in the same order
+    x = rng.integers(0, 256, size=(1, n, 1, n), dtype=np.uint8)[0, :, 0, :]  # (channels, pixels)
+    acc = w.astype(np.int64) @ (x.astype(np.int64) - 128)  # (out channels, pixels)
+    expected = np.clip(np.round(acc * 0.02 * 0.01 / 0.5) + 128, 0, 255)
+    assert y.dtype == np.uint8 and y.shape == (1, n, 1, n)
+    assert np.abs(y[0, :, 0, :].astype(np.int64) - expected).max() <= 1  # rounding of the requantisation
 
 
 def test_bench_loop_times_the_whole_call():

@@ -15,10 +15,12 @@ AMD EPYC), and a ceiling below what psi reaches proves nothing.
   under bf16 autocast (a CPU without AVX-512 BF16 / AMX emulates bf16: its bf16 rate is then below
   its float32 rate, about a minute a call at 2048, and the report shows it);
 - int8, on the CPU: ONNX Runtime's ``MatMulInteger`` (uint8 activations x int8 weights -> int32),
-  the integer GEMM of the library (MLAS) whose QLinearConv runs the ``onnx-int8`` backend, on its
-  VNNI kernels where the CPU has AVX-512 VNNI / AVX-VNNI (``inference.runners.int8_arithmetic``); its weights
-  are 7-bit, so that the product is exact on the kernels without VNNI too (the rate does not depend
-  on the values).
+  the integer GEMM of the library (MLAS) whose QLinearConv runs the ``onnx-int8`` backend, and that
+  ``QLinearConv`` itself as a 1 x 1 convolution (requantised to uint8, as the backend's layers are:
+  on an AMD EPYC without VNNI it ran psi's int8 convolutions at up to 112 % of MatMulInteger's
+  rate, docs/studies/inference-speed.md), on the VNNI kernels where the CPU has AVX-512 VNNI /
+  AVX-VNNI (``inference.runners.int8_arithmetic``); the weights are 7-bit, so that the product is
+  exact on the kernels without VNNI too (the rate does not depend on the values).
 
 ONNX Runtime's rates are left out without onnxruntime / onnx, and off the CPU.
 """
@@ -71,6 +73,36 @@ def onnx_matmul(n: int, integer: bool) -> Callable[[], Any] | None:
     return lambda: session.run(None, {"a": x})
 
 
+def onnx_qlinearconv(n: int) -> Callable[[], Any] | None:
+    """A call of ONNX Runtime's ``QLinearConv``: a 1 x 1 convolution of ``n`` uint8 channels over
+    ``n`` pixels with 7-bit int8 weights, requantised to uint8 (the same 2 n^3 operations as the
+    ``n x n`` GEMM), with as many threads as torch has; None without onnxruntime / onnx."""
+    try:
+        import numpy as np
+        import onnxruntime as ort
+        from onnx import TensorProto, helper
+    except ImportError:
+        return None
+    rng = np.random.default_rng(0)
+    weight = rng.integers(-64, 64, size=(n, n, 1, 1), dtype=np.int8)
+    x = rng.integers(0, 256, size=(1, n, 1, n), dtype=np.uint8)
+    scalar = lambda name, kind, value: helper.make_tensor(name, kind, [], [value])  # noqa: E731
+    initializers = [helper.make_tensor("w", TensorProto.INT8, [n, n, 1, 1], weight.tobytes(), raw=True),
+                    scalar("x_scale", TensorProto.FLOAT, 0.02), scalar("x_zero", TensorProto.UINT8, 128),
+                    scalar("w_scale", TensorProto.FLOAT, 0.01), scalar("w_zero", TensorProto.INT8, 0),
+                    scalar("y_scale", TensorProto.FLOAT, 0.5), scalar("y_zero", TensorProto.UINT8, 128)]
+    node = helper.make_node("QLinearConv", ["x", "x_scale", "x_zero", "w", "w_scale", "w_zero", "y_scale", "y_zero"],
+                            ["y"], kernel_shape=[1, 1])
+    graph = helper.make_graph([node], "qconv", [helper.make_tensor_value_info("x", TensorProto.UINT8, [1, n, 1, n])],
+                              [helper.make_tensor_value_info("y", TensorProto.UINT8, [1, n, 1, n])],
+                              initializer=initializers)
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)])
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = torch.get_num_threads()
+    session = ort.InferenceSession(model.SerializeToString(), options, providers=["CPUExecutionProvider"])
+    return lambda: session.run(None, {"x": x})
+
+
 def int8_matmul(n: int) -> Callable[[], Any] | None:
     """ONNX Runtime's ``MatMulInteger`` call of :func:`onnx_matmul`."""
     return onnx_matmul(n, integer=True)
@@ -99,6 +131,10 @@ def candidates(fmt: str, device: str, n: int) -> dict[str, Callable[[], Any]]:
         call = onnx_matmul(n, integer=fmt == "int8")
         if call is not None:
             out["ONNX Runtime " + ("MatMulInteger (uint8 x int8)" if fmt == "int8" else "MatMul")] = call
+    if on_cpu and fmt == "int8":
+        call = onnx_qlinearconv(n)
+        if call is not None:
+            out["ONNX Runtime QLinearConv 1x1 (uint8 x int8)"] = call
     return out
 
 

@@ -40,8 +40,10 @@ def _ceiling(g: dict[str, Any]) -> str:
         return "-"
     accepted = g.get("ceiling_format")
     with_parts = g.get("ceilings_with_parts") or {}
-    cells = [f"{'**' if f == accepted else ''}{f} {v:.1f}{f' ({with_parts[f]:.1f} with the parts)' if f in with_parts else ''}"
-             f"{'**' if f == accepted else ''}" for f, v in g["ceilings"].items()]
+    cells = []
+    for f, v in g["ceilings"].items():
+        cell = f"{f} {v:.1f}" + (f" ({with_parts[f]:.1f} with the parts)" if f in with_parts else "")
+        cells.append(f"**{cell}**" if f == accepted else cell)
     note = " (target above every accepted format's ceiling)" if g.get("above_ceiling") and not g["met"] else ""
     return ", ".join(cells) + note
 
@@ -91,8 +93,9 @@ def goal_lines(result: dict[str, Any]) -> list[str]:
           + ", ".join(f"{part} {fmt(v, '.0f')}" for part, v in g["parts_frames_per_s"].items()) + " frames / s"
           + ("; its networks' GFLOP per frame " + ", ".join(f"{k} {v:.2f}" for k, v in g["gflop_per_frame"].items())
              if g.get("gflop_per_frame") else "")
-          + ("; its other parts alone, one thread each, ms a frame " + ", ".join(f"{k} {v:.2f}" for k, v in g["parts_alone_ms"].items())
-             if g.get("parts_alone_ms") else "") + "."
+          + ("; its other parts alone, one thread each, ms a frame "
+             + ", ".join(f"{k} {v:.2f}" for k, v in g["parts_alone_ms"].items()) if g.get("parts_alone_ms") else "")
+          + "."
           for g in result["goals"] if g.get("parts_frames_per_s")),
         "",
     ]

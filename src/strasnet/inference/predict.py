@@ -13,8 +13,9 @@ the previous one's output from a bounded queue, in input order::
 so decoding, drawing and encoding run while psi works on the next batch. torch (and ONNX
 Runtime) use ``threads`` intra-op threads (null: torch's own count, one per core; the other
 stages' threads share those cores, which measured faster than a core kept for them:
-docs/studies/predict-loop-overlap.md). Each part is timed in its own thread; predictions.json gives every part's busy seconds and frames per second, and the end-to-end rate
-over the wall time. Frames of another size than the model's are resized to it (cv2.INTER_AREA),
+docs/studies/predict-loop-overlap.md). Each part is timed in its own thread; predictions.json
+gives every part's busy seconds and frames per second, and the end-to-end rate over the wall
+time. Frames of another size than the model's are resized to it (cv2.INTER_AREA),
 and the overlay is drawn with the model's camera scaled to the frame (``Camera.resized``): the
 output says so. The first error in any stage (or Ctrl-C) stops them all and is raised here; the
 outputs (predictions.csv, predictions.json, the overlay) are written whole or not at all.

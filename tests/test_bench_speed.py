@@ -22,7 +22,7 @@ from strasnet.bench.speed_command import bench, parse_size
 from strasnet.bench.speed_goals import OVERLAY_LOOP, bench_loop, check_goals
 from strasnet.bench.speed_parts import regressor_spec
 from strasnet.bench.speed_gemm import gemm_rates
-from strasnet.bench.speed_psi import build_psi, gflop_per_frame
+from strasnet.bench.speed_psi import build_psi, format_share, gflop_per_frame
 from strasnet.bench.speed_report import to_markdown, write_reports
 from strasnet.bench.timing import time_calls
 from strasnet.robot.config import default_robot
@@ -68,7 +68,7 @@ def test_report_structure(result, tmp_path):
         assert r["gflop_per_s"] == pytest.approx(r["gflop_per_frame"] * r["frames_per_s"])
         assert r["fraction_of_bf16_gemm"] == pytest.approx(r["gflop_per_s"] / gemm["bf16"]["gflop_per_s"])
         assert r["fraction_of_float32_gemm"] == pytest.approx(r["gflop_per_s"] / gemm["float32"]["gflop_per_s"])
-        assert r["fraction_of_format_gemm"] == pytest.approx(r["gflop_per_s"] / gemm[r["format"]]["gflop_per_s"])
+        assert format_share(r, gemm) == pytest.approx(r["gflop_per_s"] / gemm[r["format"]]["gflop_per_s"])
     f32 = [r for r in result["regressors"] if r["backend"] == "float32"]
     bf16 = [r for r in result["regressors"] if r["backend"] == "bf16-cl"]
     assert all(r["max_abs_diff_vs_float32"] == 0.0 for r in f32)  # float32 is the reference
@@ -92,7 +92,7 @@ def test_report_structure(result, tmp_path):
     assert m["cpu"] in md and "16 x 20" in md and "## Goals" in md and "## Whole loops" in md
     assert "GEMM 128 x 128, measured in this run" in md and "int8 dot products (VNNI): " in md
     f32 = next(r for r in result["regressors"] if r["backend"] == "float32")  # its share of float32's GEMM
-    assert f"| {100 * f32['fraction_of_format_gemm']:.0f} % (float32) |" in md
+    assert f"| {100 * format_share(f32, result['gemm']['cpu']):.0f} % (float32) |" in md
 
 
 def test_time_calls_measures_what_it_calls():

@@ -66,7 +66,7 @@ from strasnet.bench.speed_parts import (
     regressor_spec,
 )
 from strasnet.bench.speed_gemm import GEMM_N, gemm_rates
-from strasnet.bench.speed_psi import bench_psi, build_psi, gflop_per_frame
+from strasnet.bench.speed_psi import bench_psi, build_psi, format_share, gflop_per_frame
 from strasnet.errors import UsageError
 from strasnet.inference.model_file import load_model
 from strasnet.inference.runners import CPU_INT8_FLAGS, cpu_flags
@@ -206,7 +206,7 @@ def run_benchmark(
                     row["weights"], row["model"] = psi["weights"], psi["model"]
                     row["check"] = row_check(entry, checks.get((psi["name"], "cpu")), backend, psi["units"])
                     result["regressors"].append(row)
-                    log(row_line(row, batch))
+                    log(row_line(row, batch, gemm))
             del net
         if "soft" in parts:
             for size in sizes:
@@ -271,14 +271,14 @@ def row_check(entry: dict[str, Any] | None, on_cpu: dict[str, Any] | None, backe
     return got
 
 
-def row_line(row: dict[str, Any], batch: int) -> str:
-    """One psi row as a progress line."""
+def row_line(row: dict[str, Any], batch: int, gemm: dict[str, dict[str, Any]]) -> str:
+    """One psi row as a progress line (``gemm``: its device's GEMM rates)."""
     thr = row["throughput_images_per_s"]
     check = row.get("check") or {}
     verdict = {True: "check passed", False: "check FAILED", None: "unchecked"}[check.get("passed")]
     return (f"psi {row['name']:>18} {row['runner']:>24} {row['device']:>4} {row['height']}x{row['width']}: "
             f"{row['latency_ms']:.1f} ms ({row['frames_per_s']:.1f} frames/s, "
-            f"{100 * row['fraction_of_format_gemm']:.0f} % of {row['format']} GEMM), "
+            f"{100 * format_share(row, gemm):.0f} % of {row['format']} GEMM), "
             + (f"{thr:.1f} images/s at batch {batch}" if thr else row["batch_skipped"])
             + f", max |d| {row['max_abs_diff_vs_float32']:.1e}, {row['weights']} weights, {verdict}")
 

@@ -39,6 +39,13 @@ FORMAT = {"float32": "float32", "float32-cl": "float32", "onnx": "float32", "bf1
           "bf16-model-cl": "bf16", "onnx-int8": "int8"}
 
 
+def format_share(row: dict[str, Any], gemm: dict[str, dict[str, Any]]) -> float | None:
+    """A psi row's GFLOP/s over the GEMM rate of its number format (``row["format"]``: float32, bf16
+    or int8, what that format reaches here) in ``gemm`` (one device's rates); None without that rate."""
+    rate = (gemm.get(row.get("format")) or {}).get("gflop_per_s")
+    return row["gflop_per_s"] / rate if rate else None
+
+
 def gflop_per_frame(net: torch.nn.Module, size: tuple[int, int], device: str = "cpu") -> float:
     """GFLOP of one float32 forward of ``net`` at batch 1 (FlopCounterMode: 2 per multiply-add)."""
     x = torch.rand(1, 3, *size).to(device)  # (1, 3, H, W)
@@ -167,7 +174,6 @@ def bench_psi(
         "latency_runs": lat["runs"],
         "frames_per_s": fps,
         "gflop_per_s": achieved,
-        "fraction_of_format_gemm": achieved / gemm[FORMAT[backend]]["gflop_per_s"],
         "fraction_of_bf16_gemm": achieved / gemm["bf16"]["gflop_per_s"],
         "fraction_of_float32_gemm": achieved / gemm["float32"]["gflop_per_s"],
         "batch": batch,

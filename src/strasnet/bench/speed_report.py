@@ -9,6 +9,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+from strasnet.bench.speed_psi import format_share
 from strasnet.bench.speed_report_goals import check_lines, goal_lines, trained_lines
 from strasnet.evaluation.tables import fmt, md_table
 from strasnet.result_files import write_pair
@@ -70,10 +71,9 @@ def machine_lines(result: dict[str, Any]) -> list[str]:
 
 
 def _of_format(row: dict[str, Any], gemm: dict[str, dict[str, Any]]) -> str:
-    """The row's GFLOP/s as a share of its number format's GEMM rate on its device (float32,
-    bf16 or int8: what that format can reach there), with the format named."""
-    rate = ((gemm.get(row["device"]) or {}).get(row.get("format")) or {}).get("gflop_per_s")
-    return f"{fmt(100 * row['gflop_per_s'] / rate, '.0f')} % ({row['format']})" if rate else "-"
+    """The row's share of its number format's GEMM rate on its device, with the format named."""
+    share = format_share(row, gemm.get(row["device"]) or {})
+    return f"{fmt(100 * share, '.0f')} % ({row['format']})" if share is not None else "-"
 
 
 def regressor_lines(result: dict[str, Any]) -> list[str]:

@@ -213,11 +213,10 @@ def accepted_backends(content: Mapping[str, Any]) -> dict[str, bool]:
     out = {b: bool(r.get("passed")) for b, r in (check.get("backends") or {}).items() if b in BACKENDS}
     embedded = _int8_bytes(content)
     if out.get("onnx-int8") and embedded is not None:
-        measured = (check["backends"]["onnx-int8"].get("int8") or {}).get("sha256")
-        out["onnx-int8"] = measured == sha256(embedded)
+        int8 = check["backends"]["onnx-int8"].get("int8") or {}  # what the check knew of the file it measured
+        out["onnx-int8"] = int8.get("sha256") == sha256(embedded)
         if out["onnx-int8"] and int8_arithmetic() == "saturating":
-            checked_on = (check["backends"]["onnx-int8"].get("int8") or {}).get("int8_arithmetic")
-            out["onnx-int8"] = checked_on == "saturating" or file_weight_bits(embedded) == 7
+            out["onnx-int8"] = int8.get("int8_arithmetic") == "saturating" or file_weight_bits(embedded) == 7
     return out
 
 

@@ -109,7 +109,8 @@ class FitScorer(nn.Module):
         self.eval().requires_grad_(False)
         object.__setattr__(self, "graph", RelativeGraph(beta.inpainter, phi, loss))  # the same networks, not a copy
         self.probe: dict[str, Any] | None = None
-        self._onnx: OnnxRelative | None = None
+        self._onnx: OnnxRelative | None = None  # the session relative() runs: set for backend onnx only
+        self._session: OnnxRelative | None = None  # built once, kept when auto's probe moves on
         if backend == "auto":
             self.choose(probe_batch)
         else:
@@ -135,7 +136,9 @@ class FitScorer(nn.Module):
         fmt = torch.channels_last if backend in ("float32-cl", "bf16") else torch.contiguous_format
         for net in (self.beta.inpainter, self.phi, self.loss):
             net.to(memory_format=fmt)
-        self._onnx = OnnxRelative(self.graph, self.size, len(self.robot.instruments)) if backend == "onnx" else None
+        if backend == "onnx" and self._session is None:
+            self._session = OnnxRelative(self.graph, self.size, len(self.robot.instruments))
+        self._onnx = self._session if backend == "onnx" else None
         return self
 
     def choose(self, probe_batch: int = PROBE_BATCH) -> "FitScorer":

@@ -109,8 +109,7 @@ class FitScorer(nn.Module):
         self.eval().requires_grad_(False)
         object.__setattr__(self, "graph", RelativeGraph(beta.inpainter, phi, loss))  # the same networks, not a copy
         self.probe: dict[str, Any] | None = None
-        self._onnx: OnnxRelative | None = None  # the session relative() runs: set for backend onnx only
-        self._session: OnnxRelative | None = None  # built once, kept when auto's probe moves on
+        self._onnx: OnnxRelative | None = None  # built at the first switch to onnx, kept when auto's probe moves on
         if backend == "auto":
             self.choose(probe_batch)
         else:
@@ -132,13 +131,12 @@ class FitScorer(nn.Module):
         """One of :data:`BACKENDS` but ``auto`` (module docstring); the networks' memory format follows."""
         if backend not in BACKENDS[1:]:
             raise UsageError(f"FitScorer: backend must be one of {', '.join(BACKENDS[1:])}, got {backend!r}")
+        if backend == "onnx" and self._onnx is None:
+            self._onnx = OnnxRelative(self.graph, self.size, len(self.robot.instruments))
         self.backend = backend
         fmt = torch.channels_last if backend in ("float32-cl", "bf16") else torch.contiguous_format
         for net in (self.beta.inpainter, self.phi, self.loss):
             net.to(memory_format=fmt)
-        if backend == "onnx" and self._session is None:
-            self._session = OnnxRelative(self.graph, self.size, len(self.robot.instruments))
-        self._onnx = self._session if backend == "onnx" else None
         return self
 
     def choose(self, probe_batch: int = PROBE_BATCH) -> "FitScorer":
@@ -174,7 +172,7 @@ class FitScorer(nn.Module):
             ms = 1e3 * min(times) / x.shape[0]
             measured[backend] = {"ms_per_frame": round(ms, 3), "max_rel_diff": deviation,
                                  "accepted": deviation <= BOUND[backend]}
-            if self._onnx is not None:
+            if backend == "onnx":
                 measured[backend]["graph"] = self._onnx.source
             if measured[backend]["accepted"] and (best is None or ms < measured[best]["ms_per_frame"]):
                 best = backend
@@ -248,7 +246,7 @@ class FitScorer(nn.Module):
         demo's held-out frames it ranked frames by their true error with Spearman 0.35 against
         -0.14 for L_r itself (docs/predict.md). Run by the scorer's backend."""
         m_hat, hole = self._masks(x, k_hat_norm, ks)
-        if self._onnx is not None:
+        if self.backend == "onnx":
             return self._onnx(x, m_hat, hole)
         with self._numbers(x):
             return self.graph(x, m_hat, hole)

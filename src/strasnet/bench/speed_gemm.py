@@ -41,13 +41,24 @@ GEMM_FORMATS = ("float32", "bf16", "int8")
 DTYPES = {"float32": torch.float32, "bf16": torch.bfloat16}
 
 
+def _cpu_session(graph: Any) -> Any:
+    """An ONNX Runtime CPU session of one ONNX ``graph`` (opset 13), with as many threads as torch has."""
+    import onnxruntime as ort
+    from onnx import helper
+
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)])
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = torch.get_num_threads()
+    return ort.InferenceSession(model.SerializeToString(), options, providers=["CPUExecutionProvider"])
+
+
 def onnx_matmul(n: int, integer: bool) -> Callable[[], Any] | None:
     """A call of ONNX Runtime's ``MatMul`` (float32) or ``MatMulInteger`` (uint8 x int8 -> int32)
     on an ``n x n`` input and an ``n x n`` weight, with as many threads as torch has; None without
     onnxruntime / onnx."""
     try:
         import numpy as np
-        import onnxruntime as ort
+        import onnxruntime  # noqa: F401 - present, or no candidate (_cpu_session runs it)
         from onnx import TensorProto, helper
     except ImportError:
         return None
@@ -66,10 +77,7 @@ def onnx_matmul(n: int, integer: bool) -> Callable[[], Any] | None:
         [helper.make_node(op, ["a", "b"], ["y"])], "gemm", [helper.make_tensor_value_info("a", x_type, [n, n])],
         [helper.make_tensor_value_info("y", y_type, [n, n])],
         initializer=[helper.make_tensor("b", w_type, [n, n], weight.tobytes(), raw=True)])
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)])
-    options = ort.SessionOptions()
-    options.intra_op_num_threads = torch.get_num_threads()
-    session = ort.InferenceSession(model.SerializeToString(), options, providers=["CPUExecutionProvider"])
+    session = _cpu_session(graph)
     return lambda: session.run(None, {"a": x})
 
 
@@ -79,7 +87,7 @@ def onnx_qlinearconv(n: int) -> Callable[[], Any] | None:
     ``n x n`` GEMM), with as many threads as torch has; None without onnxruntime / onnx."""
     try:
         import numpy as np
-        import onnxruntime as ort
+        import onnxruntime  # noqa: F401 - present, or no candidate (_cpu_session runs it)
         from onnx import TensorProto, helper
     except ImportError:
         return None
@@ -96,10 +104,7 @@ def onnx_qlinearconv(n: int) -> Callable[[], Any] | None:
     graph = helper.make_graph([node], "qconv", [helper.make_tensor_value_info("x", TensorProto.UINT8, [1, n, 1, n])],
                               [helper.make_tensor_value_info("y", TensorProto.UINT8, [1, n, 1, n])],
                               initializer=initializers)
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)])
-    options = ort.SessionOptions()
-    options.intra_op_num_threads = torch.get_num_threads()
-    session = ort.InferenceSession(model.SerializeToString(), options, providers=["CPUExecutionProvider"])
+    session = _cpu_session(graph)
     return lambda: session.run(None, {"x": x})
 
 
